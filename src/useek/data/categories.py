@@ -1,0 +1,150 @@
+"""Category registry: ShapeNet synset ids, evaluated semantic ids and default keypoint counts.
+
+One place answers "what does category X mean" for the loaders, the generators, the evaluator
+and the trainers. Semantic ids follow KeypointNet (ShapeNetCore.v2 ``model_normalized`` frame,
+y up); procedural generators use the same ids so that real and generated data mean the same.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Category:
+    """Static facts about one object category.
+
+    Attributes:
+        name: lower-case category name (``"airplane"``).
+        class_id: ShapeNet synset id used by KeypointNet (``"02691156"``).
+        eval_semantic_ids: the ground-truth semantic ids used for evaluation; a shape is kept
+            only when each of them is annotated exactly once.
+        teacher_keypoints: default number K of keypoints the teacher discovers.
+        student_channels: teacher channels the student keeps (``None`` keeps all).
+        procedural: whether :mod:`useek.data.synthetic` can generate it.
+        keypoint_names: human names of the semantic ids (documentation and plots).
+    """
+
+    name: str
+    class_id: str
+    eval_semantic_ids: tuple[int, ...]
+    teacher_keypoints: int
+    student_channels: tuple[int, ...] | None = None
+    procedural: bool = False
+    keypoint_names: dict[int, str] = field(default_factory=dict)
+
+
+CATEGORIES: dict[str, Category] = {
+    c.name: c
+    for c in (
+        Category(
+            "airplane",
+            "02691156",
+            (0, 2, 3, 5, 6),
+            teacher_keypoints=5,
+            procedural=True,
+            keypoint_names={
+                0: "nose",
+                1: "cockpit top",
+                2: "tail",
+                3: "left wingtip",
+                4: "left wing root",
+                5: "right wingtip",
+                6: "right wing root",
+                7: "fin top",
+            },
+        ),
+        Category(
+            "chair",
+            "03001627",
+            (0, 1, 2, 3, 4, 5, 17, 18, 20),
+            teacher_keypoints=10,
+            procedural=True,
+            keypoint_names={
+                0: "back top left",
+                1: "back top right",
+                2: "back-seat joint left",
+                3: "back-seat joint right",
+                4: "seat front left",
+                5: "seat front right",
+                17: "leg front left",
+                18: "leg front right",
+                19: "leg back left",
+                20: "leg back right",
+            },
+        ),
+        Category(
+            "guitar",
+            "03467517",
+            (0, 1, 4, 5),
+            teacher_keypoints=6,
+            student_channels=(1, 2, 3, 5),
+            procedural=True,
+            keypoint_names={
+                0: "head",
+                1: "neck-body joint",
+                2: "body upper left",
+                3: "body upper right",
+                4: "body bottom left",
+                5: "body bottom right",
+            },
+        ),
+        Category(
+            "knife",
+            "03624134",
+            (0, 1, 2),
+            teacher_keypoints=4,
+            student_channels=(0, 2, 3),
+            procedural=True,
+            keypoint_names={0: "tip", 1: "handle end", 2: "blade-handle junction", 3: "blade heel"},
+        ),
+        Category(
+            "mug",
+            "03797390",
+            (0, 2, 4, 6, 8, 10),
+            teacher_keypoints=6,
+            procedural=True,
+            keypoint_names={
+                0: "rim front",
+                1: "rim right",
+                2: "rim back",
+                3: "rim left",
+                4: "bottom front",
+                5: "bottom right",
+                6: "bottom back",
+                7: "bottom left",
+                8: "handle top",
+                9: "handle middle",
+                10: "handle bottom",
+            },
+        ),
+        Category(
+            "bathtub",
+            "02808440",
+            (8, 9, 10, 11),
+            teacher_keypoints=6,
+            procedural=False,
+            keypoint_names={8: "rim corner 1", 9: "rim corner 2", 10: "rim corner 3", 11: "rim corner 4"},
+        ),
+    )
+}
+
+CLASS_ID_TO_NAME: dict[str, str] = {c.class_id: c.name for c in CATEGORIES.values()}
+
+
+def get_category(name: str) -> Category:
+    """Return the :class:`Category` called ``name``.
+
+    Raises:
+        ValueError: the name is not a known category (the message lists the known ones).
+    """
+    key = name.strip().lower()
+    if key not in CATEGORIES:
+        known = ", ".join(sorted(CATEGORIES))
+        raise ValueError(f"unknown category {name!r}; known categories: {known}")
+    return CATEGORIES[key]
+
+
+def procedural_categories() -> list[str]:
+    """Names of the categories the procedural generator can build."""
+    return [c.name for c in CATEGORIES.values() if c.procedural]

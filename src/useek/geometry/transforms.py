@@ -1,0 +1,111 @@
+"""Rotations and rigid (SE(3)) transforms as 3x3 / 4x4 numpy arrays.
+
+Convention: a pose is ``world_T_frame``, a 4x4 homogeneous matrix mapping frame coordinates to
+world coordinates; points are row vectors, so ``apply_transform(T, P) = P @ R.T + t``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from useek.geometry.validation import as_cloud, as_transform, check_rotation
+
+
+def _rng(seed: int | np.random.Generator | None) -> np.random.Generator:
+    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+
+def random_rotation(seed: int | np.random.Generator | None = None) -> np.ndarray:
+    """Draw a rotation uniformly from SO(3) (Haar measure), via a random unit quaternion."""
+    q = _rng(seed).normal(size=4)
+    q /= np.linalg.norm(q)
+    return quaternion_to_matrix(q)
+
+
+def random_rotations(count: int, seed: int | np.random.Generator | None = None) -> np.ndarray:
+    """Draw ``count`` Haar-uniform rotations, shape (count, 3, 3)."""
+    rng = _rng(seed)
+    return np.stack([random_rotation(rng) for _ in range(count)]) if count else np.zeros((0, 3, 3))
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a quaternion ``(w, x, y, z)`` (normalised here)."""
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape != (4,):
+        raise ValueError(f"quaternion: expected shape (4,), got {tuple(q.shape)}")
+    norm = np.linalg.norm(q)
+    if not np.isfinite(norm) or norm < 1e-12:
+        raise ValueError("quaternion: has zero or non-finite norm")
+    w, x, y, z = q / norm
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def axis_angle_to_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` radians about ``axis`` (Rodrigues)."""
+    axis = np.asarray(axis, dtype=np.float64)
+    n = np.linalg.norm(axis)
+    if axis.shape != (3,) or n < 1e-12:
+        raise ValueError("axis: expected a non-zero 3-vector")
+    k = axis / n
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * (kx @ kx)
+
+
+def rotation_angle(rotation: np.ndarray) -> float:
+    """Angle in radians (0..pi) of a rotation matrix."""
+    cos = (np.trace(np.asarray(rotation, dtype=np.float64)) - 1.0) / 2.0
+    return float(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def make_transform(rotation: np.ndarray | None = None, translation: np.ndarray | None = None) -> np.ndarray:
+    """Build a 4x4 transform from a rotation (default identity) and translation (default 0)."""
+    T = np.eye(4)
+    if rotation is not None:
+        check_rotation(rotation)
+        T[:3, :3] = rotation
+    if translation is not None:
+        t = np.asarray(translation, dtype=np.float64)
+        if t.shape != (3,):
+            raise ValueError(f"translation: expected shape (3,), got {tuple(t.shape)}")
+        T[:3, 3] = t
+    return T
+
+
+def random_transform(
+    seed: int | np.random.Generator | None = None, translation_range: float = 0.5
+) -> np.ndarray:
+    """A Haar-random rotation with a translation uniform in ``[-range, range]^3``."""
+    rng = _rng(seed)
+    rot = random_rotation(rng)
+    return make_transform(rot, rng.uniform(-translation_range, translation_range, size=3))
+
+
+def invert_transform(transform: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid transform (uses the transpose, not a general inverse)."""
+    T = as_transform(transform)
+    inv = np.eye(4)
+    inv[:3, :3] = T[:3, :3].T
+    inv[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return inv
+
+
+def apply_transform(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 rigid transform to an (N, 3) cloud; returns float64 (N, 3)."""
+    T = as_transform(transform)
+    P = as_cloud(points, min_points=0) if np.asarray(points).size == 0 else as_cloud(points)
+    return P @ T[:3, :3].T + T[:3, 3]
+
+
+def transform_frames(transform: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Left-multiply one 4x4 frame or a stack (M, 4, 4) of frames by ``transform``."""
+    T = as_transform(transform)
+    F = np.asarray(frames, dtype=np.float64)
+    if F.shape[-2:] != (4, 4):
+        raise ValueError(f"frames: expected shape (4, 4) or (M, 4, 4), got {tuple(F.shape)}")
+    return T @ F

@@ -1,0 +1,35 @@
+"""Shared fixtures: the real-data root and a single torch thread for deterministic, fast tests."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import torch  # noqa: E402
+
+torch.set_num_threads(1)
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("USEEK_SHARED_DATA", REPO_ROOT.parent / "shared" / "data"))
+KEYPOINTNET_ROOT = SHARED_DATA / "keypointnet"
+
+
+@pytest.fixture(scope="session")
+def keypointnet_root() -> Path:
+    """The real KeypointNet copy (``../shared/data/keypointnet``); skips the test when absent."""
+    if not (KEYPOINTNET_ROOT / "annotations").is_dir():
+        pytest.skip(f"real KeypointNet data not found at {KEYPOINTNET_ROOT} (set USEEK_SHARED_DATA)")
+    return KEYPOINTNET_ROOT
+
+
+@pytest.fixture(scope="session")
+def scanned_objects_root() -> Path:
+    """The real scanned objects (``../shared/data/scanned_objects``); skips when absent."""
+    root = SHARED_DATA / "scanned_objects"
+    if not root.is_dir():
+        pytest.skip(f"scanned objects not found at {root} (set USEEK_SHARED_DATA)")
+    return root
