@@ -33,6 +33,11 @@ class Category:
     procedural: bool = False
     keypoint_names: dict[int, str] = field(default_factory=dict)
 
+    @property
+    def detector_keypoints(self) -> int:
+        """How many keypoints a detector outputs for this category (the student's channels)."""
+        return len(self.student_channels) if self.student_channels else self.teacher_keypoints
+
 
 CATEGORIES: dict[str, Category] = {
     c.name: c
