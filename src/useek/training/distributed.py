@@ -1,0 +1,71 @@
+"""DistributedDataParallel plumbing: the same training code runs alone or under ``torchrun``.
+
+Under ``torchrun`` (``WORLD_SIZE`` > 1) the process group is initialised with gloo on CPU (NCCL
+when CUDA is available), each rank trains on its own slice of every global batch, and DDP
+averages gradients, so a step equals a single-process step on the whole batch.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import torch
+import torch.distributed as dist
+
+
+@dataclass(frozen=True)
+class DistributedContext:
+    """Rank and world size of this process (0 and 1 when not distributed)."""
+
+    rank: int = 0
+    world_size: int = 1
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    @property
+    def enabled(self) -> bool:
+        return self.world_size > 1
+
+    @classmethod
+    def from_env(cls) -> "DistributedContext":
+        """Read ``RANK``/``WORLD_SIZE`` set by torchrun and initialise the process group once."""
+        world = int(os.environ.get("WORLD_SIZE", "1"))
+        if world <= 1:
+            return cls()
+        if not dist.is_initialized():
+            backend = "nccl" if torch.cuda.is_available() else "gloo"
+            dist.init_process_group(backend=backend)
+        return cls(rank=dist.get_rank(), world_size=dist.get_world_size())
+
+    def wrap(self, model: torch.nn.Module) -> torch.nn.Module:
+        """Wrap ``model`` in DDP when distributed."""
+        if not self.enabled:
+            return model
+        return torch.nn.parallel.DistributedDataParallel(model)
+
+    def shard(self, indices: torch.Tensor) -> torch.Tensor:
+        """This rank's slice of a global batch of indices (equal sizes on every rank)."""
+        if not self.enabled:
+            return indices
+        per_rank = len(indices) // self.world_size
+        return indices[self.rank * per_rank : (self.rank + 1) * per_rank]
+
+    def mean(self, value: float) -> float:
+        """Average a Python number over ranks."""
+        if not self.enabled:
+            return value
+        t = torch.tensor([value], dtype=torch.float64)
+        dist.all_reduce(t)
+        return float(t.item() / self.world_size)
+
+    def barrier(self) -> None:
+        if self.enabled:
+            dist.barrier()
+
+
+def unwrap(model: torch.nn.Module) -> torch.nn.Module:
+    """The module inside a DDP wrapper (or the module itself)."""
+    return model.module if isinstance(model, torch.nn.parallel.DistributedDataParallel) else model

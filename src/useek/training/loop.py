@@ -1,0 +1,268 @@
+"""One training loop for every learned model (teacher, student, NDF).
+
+A :class:`TrainingTask` says how to build the model, what a batch is and what the loss is; the
+loop adds what every run needs: seeded, resumable epochs; selection on the validation split;
+atomic checkpoints; a CSV log; a progress bar with ETA; DDP; a clear stop on NaN losses.
+
+Reproducibility: the permutation and the task's randomness of epoch ``e`` come from a generator
+seeded with ``(seed, e)``, so a run resumed at epoch ``e`` continues exactly as an uninterrupted
+run would.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from useek.training.checkpoints import (
+    CONFIG_FILE,
+    MODEL_FILE,
+    STATE_FILE,
+    CheckpointError,
+    atomic_write_json,
+    load_state,
+    read_json,
+    save_state,
+    save_weights,
+)
+from useek.training.distributed import DistributedContext, unwrap
+
+LOG_FILE = "log.csv"
+
+
+class TrainingError(RuntimeError):
+    """Training cannot go on (non-finite loss, unusable data)."""
+
+
+@dataclass
+class FitConfig:
+    """Optimisation settings shared by every trainer."""
+
+    epochs: int = 15
+    batch_size: int = 16
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    grad_clip: float | None = 10.0
+    seed: int = 0
+    progress: bool = True
+    max_steps_per_epoch: int | None = None  # for smoke tests and time-boxed runs
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("progress")
+        return d
+
+
+class TrainingTask(Protocol):
+    """What a trainer supplies to :func:`fit`."""
+
+    kind: str
+    n_train: int
+    n_val: int
+
+    def build_model(self) -> torch.nn.Module: ...
+
+    def batch(self, split: str, indices: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]: ...
+
+    def loss(self, model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]: ...
+
+    def run_config(self) -> dict[str, Any]: ...
+
+
+@dataclass
+class FitResult:
+    """Where the run is and how it went."""
+
+    run_dir: Path
+    best_epoch: int
+    best_val_loss: float
+    epochs_run: int
+    seconds: float
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+def _epoch_generator(seed: int, epoch: int) -> torch.Generator:
+    g = torch.Generator()
+    g.manual_seed(int(np.random.SeedSequence([seed, epoch + 1]).generate_state(1)[0]))
+    return g
+
+
+def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
+    """Refuse to overwrite a run; on resume, check the saved run is this run."""
+    cfg_path, state_path = run_dir / CONFIG_FILE, run_dir / STATE_FILE
+    if not resume:
+        if cfg_path.exists() or state_path.exists():
+            raise CheckpointError(
+                f"{run_dir} already holds a training run; pass --resume to continue it or choose another --out"
+            )
+        return None
+    saved = read_json(cfg_path, "run config")
+    for key in ("kind", "model", "data"):
+        if saved.get(key) != config.get(key):
+            raise CheckpointError(
+                f"cannot resume {run_dir}: its {key!r} differs from this run's "
+                f"(saved {saved.get(key)!r}, now {config.get(key)!r})"
+            )
+    return load_state(state_path)
+
+
+def _evaluate(task: TrainingTask, model: torch.nn.Module, batch_size: int, seed: int) -> float:
+    if task.n_val == 0:
+        return float("nan")
+    model.eval()
+    total, count = 0.0, 0
+    g = _epoch_generator(seed, -1)  # validation randomness: the same every epoch
+    with torch.no_grad():
+        for start in range(0, task.n_val, batch_size):
+            idx = torch.arange(start, min(start + batch_size, task.n_val))
+            loss, _ = task.loss(model, task.batch("val", idx, g))
+            total += float(loss) * len(idx)
+            count += len(idx)
+    model.train()
+    return total / count
+
+
+def fit(task: TrainingTask, run_dir: Path, cfg: FitConfig, resume: bool = False) -> FitResult:
+    """Train ``task`` into ``run_dir`` (see the module docstring for the guarantees)."""
+    ctx = DistributedContext.from_env()
+    run_dir = Path(run_dir)
+    global_batch = cfg.batch_size
+    if task.n_train < global_batch:
+        raise TrainingError(
+            f"the training split has {task.n_train} shapes, fewer than the batch size {global_batch}; "
+            "lower --batch-size or add data"
+        )
+    if global_batch % ctx.world_size:
+        raise TrainingError(f"batch size {global_batch} is not divisible by the {ctx.world_size} processes")
+    config = {**task.run_config(), "fit": cfg.to_dict()}
+    state = _check_run_dir(run_dir, config, resume)
+
+    torch.manual_seed(cfg.seed)
+    model = task.build_model()
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    start_epoch, best_val, best_epoch, history = 0, math.inf, -1, []
+    if state is not None:
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        start_epoch, best_val, best_epoch = int(state["epoch"]) + 1, float(state["best_val"]), int(state["best_epoch"])
+        history = list(state.get("history", []))
+    ddp_model = ctx.wrap(model)
+    if ctx.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(run_dir / CONFIG_FILE, config)
+
+    steps_per_epoch = task.n_train // global_batch
+    if cfg.max_steps_per_epoch:
+        steps_per_epoch = min(steps_per_epoch, cfg.max_steps_per_epoch)
+    t0 = time.perf_counter()
+    progress = _Progress(cfg.epochs, steps_per_epoch, start_epoch, enabled=cfg.progress and ctx.is_main)
+    with progress:
+        for epoch in range(start_epoch, cfg.epochs):
+            g = _epoch_generator(cfg.seed, epoch)
+            perm = torch.randperm(task.n_train, generator=g)
+            ddp_model.train()
+            losses, parts_sum, epoch_t0 = [], {}, time.perf_counter()
+            for step in range(steps_per_epoch):
+                global_idx = perm[step * global_batch : (step + 1) * global_batch]
+                batch = task.batch("train", ctx.shard(global_idx), g)
+                loss, parts = task.loss(ddp_model, batch)
+                if not torch.isfinite(loss):
+                    raise TrainingError(
+                        f"non-finite loss {float(loss.detach())} at epoch {epoch}, step {step}; "
+                        f"batch shape indices {global_idx.tolist()}"
+                    )
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                if cfg.grad_clip:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+                optimizer.step()
+                losses.append(float(loss.detach()))
+                for k, v in parts.items():
+                    parts_sum[k] = parts_sum.get(k, 0.0) + float(v)
+                progress.step(epoch, float(np.mean(losses)))
+            train_loss = ctx.mean(float(np.mean(losses)))
+            val_loss = _evaluate(task, unwrap(ddp_model), global_batch, cfg.seed)
+            score = train_loss if math.isnan(val_loss) else val_loss  # no val split: train loss
+            improved = score < best_val
+            if improved:
+                best_val, best_epoch = score, epoch
+            row = {
+                "epoch": epoch,
+                "train_loss": train_loss,
+                "val_loss": val_loss,
+                "seconds": time.perf_counter() - epoch_t0,
+                **{f"train_{k}": v / max(1, len(losses)) for k, v in parts_sum.items()},
+            }
+            history.append(row)
+            if ctx.is_main:
+                if improved:
+                    save_weights(run_dir / MODEL_FILE, model, {"kind": task.kind, "epoch": str(epoch)})
+                save_state(
+                    run_dir / STATE_FILE,
+                    {
+                        "model": model.state_dict(),
+                        "optimizer": optimizer.state_dict(),
+                        "epoch": epoch,
+                        "best_val": best_val,
+                        "best_epoch": best_epoch,
+                        "history": history,
+                    },
+                )
+                _append_log(run_dir / LOG_FILE, row)
+            progress.epoch_done(epoch, train_loss, val_loss)
+            ctx.barrier()
+    return FitResult(run_dir, best_epoch, best_val, len(history), time.perf_counter() - t0, history)
+
+
+def _append_log(path: Path, row: dict[str, float]) -> None:
+    new = not path.exists()
+    with path.open("a", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(row))
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+
+
+class _Progress:
+    """A rich progress bar over all steps of the run (epoch, loss, ETA), or nothing."""
+
+    def __init__(self, epochs: int, steps: int, start_epoch: int, enabled: bool) -> None:
+        self.enabled = enabled
+        self.steps = steps
+        if enabled:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self._bar = Progress(
+                TextColumn("[bold]{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[status]}"),
+                TimeRemainingColumn(),
+            )
+            self._task = self._bar.add_task(
+                "train", total=epochs * steps, completed=start_epoch * steps, status=""
+            )
+
+    def __enter__(self) -> "_Progress":
+        if self.enabled:
+            self._bar.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.enabled:
+            self._bar.__exit__(*exc)
+
+    def step(self, epoch: int, loss: float) -> None:
+        if self.enabled:
+            self._bar.update(self._task, advance=1, description=f"epoch {epoch + 1}", status=f"loss {loss:.4f}")
+
+    def epoch_done(self, epoch: int, train_loss: float, val_loss: float) -> None:
+        if self.enabled:
+            self._bar.console.print(f"epoch {epoch + 1}: train {train_loss:.4f}  val {val_loss:.4f}")

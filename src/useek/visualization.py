@@ -1,0 +1,71 @@
+"""Pictures of clouds with keypoints coloured by channel (matplotlib, headless)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def channel_colors(k: int) -> np.ndarray:
+    """``k`` distinct RGBA colours, one per keypoint channel."""
+    plt = _pyplot()
+    cmap = plt.get_cmap("tab10" if k <= 10 else "tab20")
+    return np.array([cmap(i % cmap.N) for i in range(k)])
+
+
+def _draw(ax, points: np.ndarray, keypoints: np.ndarray, gt: np.ndarray | None, title: str) -> None:
+    ax.scatter(points[:, 0], points[:, 1], points[:, 2], s=1.0, c="0.6", alpha=0.35, depthshade=False)
+    colors = channel_colors(len(keypoints))
+    ax.scatter(keypoints[:, 0], keypoints[:, 1], keypoints[:, 2], s=60, c=colors, edgecolors="k", depthshade=False)
+    if gt is not None and len(gt):
+        ax.scatter(gt[:, 0], gt[:, 1], gt[:, 2], s=40, marker="x", c="k", depthshade=False)
+    lo, hi = points.min(0), points.max(0)
+    center, half = (lo + hi) / 2, (hi - lo).max() / 2
+    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), center):
+        setter(c - half, c + half)
+    ax.set_title(title, fontsize=8)
+    ax.set_axis_off()
+
+
+def plot_keypoint_grid(
+    clouds: Sequence[np.ndarray],
+    keypoints: Sequence[np.ndarray],
+    path: Path,
+    titles: Sequence[str] | None = None,
+    ground_truth: Sequence[np.ndarray] | None = None,
+    columns: int = 4,
+    suptitle: str | None = None,
+) -> Path:
+    """Save a grid of 3D scatter plots: grey cloud, coloured predicted keypoints (channel
+    colours are consistent across panels), black crosses for ground truth when given."""
+    plt = _pyplot()
+    n = len(clouds)
+    if n == 0:
+        raise ValueError("no clouds to plot")
+    cols = min(columns, n)
+    rows = int(np.ceil(n / cols))
+    fig = plt.figure(figsize=(3.2 * cols, 3.2 * rows))
+    for i in range(n):
+        ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
+        gt = None if ground_truth is None else np.asarray(ground_truth[i])
+        title = titles[i] if titles is not None else ""
+        _draw(ax, np.asarray(clouds[i]), np.asarray(keypoints[i]), gt, title)
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,98 @@
+"""The shared training loop: resume equals an uninterrupted run, refusals, NaN stop, atomic files."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from useek.training.checkpoints import CheckpointError, load_state, load_weights, save_weights
+from useek.training.loop import FitConfig, TrainingError, fit
+
+
+class ToyTask:
+    """Fit y = x @ w with a little noise drawn from the loop's generator."""
+
+    kind = "toy"
+
+    def __init__(self, n_train: int = 40, n_val: int = 8, poison: bool = False) -> None:
+        g = torch.Generator().manual_seed(0)
+        self.x = torch.randn(n_train + n_val, 4, generator=g)
+        self.y = self.x @ torch.tensor([1.0, -2.0, 0.5, 3.0])
+        self.n_train, self.n_val, self.poison = n_train, n_val, poison
+
+    def build_model(self) -> torch.nn.Module:
+        return torch.nn.Linear(4, 1)
+
+    def batch(self, split, indices, generator):
+        offset = 0 if split == "train" else self.n_train
+        x = self.x[indices + offset]
+        noise = 0.01 * torch.randn(x.shape, generator=generator)
+        return {"x": x + noise, "y": self.y[indices + offset]}
+
+    def loss(self, model, batch):
+        pred = model(batch["x"]).squeeze(-1)
+        loss = ((pred - batch["y"]) ** 2).mean()
+        if self.poison:
+            loss = loss * float("nan")
+        return loss, {"mse": float(loss.detach())}
+
+    def run_config(self):
+        return {"kind": self.kind, "model": {"in": 4}, "data": {"n": self.n_train}}
+
+
+CFG = FitConfig(epochs=4, batch_size=8, lr=0.05, seed=1, progress=False)
+
+
+def test_fit_lowers_loss_and_writes_files(tmp_path):
+    result = fit(ToyTask(), tmp_path / "run", CFG)
+    assert result.history[-1]["train_loss"] < result.history[0]["train_loss"]
+    for name in ("config.json", "model.safetensors", "last.ckpt", "log.csv"):
+        assert (tmp_path / "run" / name).is_file()
+    assert len((tmp_path / "run" / "log.csv").read_text().strip().splitlines()) == 5
+    assert not list((tmp_path / "run").glob(".*tmp"))
+
+
+def test_resume_matches_uninterrupted_run(tmp_path):
+    full = fit(ToyTask(), tmp_path / "full", CFG)
+    fit(ToyTask(), tmp_path / "split", dataclasses.replace(CFG, epochs=2))
+    resumed = fit(ToyTask(), tmp_path / "split", CFG, resume=True)
+    assert [r["train_loss"] for r in resumed.history] == pytest.approx([r["train_loss"] for r in full.history], rel=1e-6)
+    a = load_state(tmp_path / "full" / "last.ckpt")["model"]
+    b = load_state(tmp_path / "split" / "last.ckpt")["model"]
+    assert all(torch.allclose(a[k], b[k]) for k in a)
+
+
+def test_refuses_to_overwrite_and_mismatched_resume(tmp_path):
+    fit(ToyTask(), tmp_path / "run", dataclasses.replace(CFG, epochs=1))
+    with pytest.raises(CheckpointError, match="already holds"):
+        fit(ToyTask(), tmp_path / "run", CFG)
+    with pytest.raises(CheckpointError, match="differs"):
+        fit(ToyTask(n_train=32), tmp_path / "run", CFG, resume=True)
+    with pytest.raises(CheckpointError, match="no checkpoint|not found"):
+        fit(ToyTask(), tmp_path / "empty", CFG, resume=True)
+
+
+def test_nan_loss_stops_with_step_named(tmp_path):
+    with pytest.raises(TrainingError, match="epoch 0, step 0"):
+        fit(ToyTask(poison=True), tmp_path / "run", CFG)
+
+
+def test_too_few_shapes_for_batch(tmp_path):
+    with pytest.raises(TrainingError, match="fewer than the batch size"):
+        fit(ToyTask(n_train=5), tmp_path / "run", CFG)
+
+
+def test_corrupted_files_are_refused(tmp_path):
+    model = torch.nn.Linear(4, 1)
+    save_weights(tmp_path / "m.safetensors", model)
+    data = (tmp_path / "m.safetensors").read_bytes()
+    (tmp_path / "cut.safetensors").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="corrupted"):
+        load_weights(tmp_path / "cut.safetensors", model)
+    with pytest.raises(CheckpointError, match="do not match"):
+        load_weights(tmp_path / "m.safetensors", torch.nn.Linear(5, 1))
+    (tmp_path / "bad.ckpt").write_bytes(b"\x00garbage")
+    with pytest.raises(CheckpointError, match="corrupted"):
+        load_state(tmp_path / "bad.ckpt")
