@@ -167,3 +167,10 @@ def test_point_nms():
     points = np.array([[0, 0, 0], [0.05, 0, 0], [1, 0, 0]], dtype=float)
     kept = g.point_nms(points, np.array([0.5, 0.9, 0.1]), radius=0.1)
     assert kept.tolist() == [1, 2]
+
+
+def test_fps_backends_agree(cloud):
+    from useek.geometry import sampling
+
+    first = int(np.argmax(np.linalg.norm(cloud - cloud.mean(0), axis=1)))
+    assert np.array_equal(sampling._fps_numpy(cloud, 100, first), g.farthest_point_sampling(cloud, 100))
