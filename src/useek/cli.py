@@ -91,6 +91,178 @@ def evaluate(
     )
 
 
+def _parse_channels(text: Optional[str]) -> Optional[list[int]]:
+    if text is None or not text.strip():
+        return None
+    try:
+        return [int(c) for c in text.split(",") if c.strip()]
+    except ValueError:
+        _fail(f"--channels must be comma-separated integers, got {text!r}")
+
+
+@app.command("train-teacher")
+def train_teacher(
+    data: Path = typer.Option(..., help="KeypointNet-format data root."),
+    category: str = typer.Option(..., help="Category to train on (its train split; val selects the checkpoint)."),
+    out: Path = typer.Option(..., help="Run folder (config.json, model.safetensors, last.ckpt, log.csv)."),
+    keypoints: Optional[int] = typer.Option(None, "--keypoints", "-k", help="K (default: the category's, e.g. airplane 5)."),
+    epochs: int = typer.Option(15, min=1, help="Epochs."),
+    batch_size: int = typer.Option(16, min=1, help="Global batch size (split over torchrun processes)."),
+    lr: float = typer.Option(1e-3, help="Adam learning rate."),
+    points: int = typer.Option(1024, min=64, help="Points per cloud after deterministic FPS."),
+    size: str = typer.Option("cpu", help="Architecture size: cpu (default, about half the widths) or original."),
+    augment: str = typer.Option("none", help="none, or so3: a fresh random rotation per sample and step."),
+    seed: int = typer.Option(0, help="Seed (weights, batch order, augmentation)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last epoch."),
+    threads: int = typer.Option(2, min=1, help="Torch threads per process."),
+    max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on steps per epoch (smoke tests)."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """Train the Skeleton Merger teacher self-supervised on canonical clouds of one category.
+
+    Checkpoints are atomic and written every epoch; `--resume` continues after a kill, losing
+    at most the epoch in progress. Runs unchanged under `torchrun --nproc_per_node N`
+    (DistributedDataParallel, gloo on CPU).
+    """
+    from useek.data.categories import get_category
+    from useek.models.config import PointNet2Config, SkeletonMergerConfig
+    from useek.training.loop import FitConfig, fit
+    from useek.training.teacher import TeacherSettings, TeacherTask
+
+    _threads(threads)
+    try:
+        k = keypoints if keypoints is not None else get_category(category).teacher_keypoints
+        if size == "original":
+            model_cfg = SkeletonMergerConfig.original(k)
+        elif size == "cpu":
+            model_cfg = SkeletonMergerConfig(num_keypoints=k, encoder=PointNet2Config(num_points=points))
+        else:
+            raise ValueError(f"--size must be cpu or original, got {size!r}")
+        settings = TeacherSettings(category=category, num_keypoints=k, n_points=points, augment=augment, model=model_cfg)
+        task = TeacherTask(data, settings)
+        cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
+        result = fit(task, out, cfg, resume=resume)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        _fail(str(exc))
+    console.print(
+        f"teacher {category} K={k}: best epoch {result.best_epoch + 1} (val loss {result.best_val_loss:.4f}), "
+        f"{result.seconds:.0f} s -> {out}"
+    )
+
+
+@app.command()
+def label(
+    teacher: Path = typer.Option(..., help="Teacher run folder."),
+    data: Path = typer.Option(..., help="The data root the teacher was trained on."),
+    out: Path = typer.Option(..., help="Output folder (labels.npz, labels.json)."),
+    channels: Optional[str] = typer.Option(None, help="Teacher channels to keep, e.g. 1,2,3,5 (default: the category's)."),
+    expansion: float = typer.Option(1.2, help="Scale the keypoints about the centroid by this factor."),
+    threshold: float = typer.Option(0.10, help="Positive where the min-max normalised distance is below this."),
+    points: int = typer.Option(2048, min=16, help="Points per student input cloud (deterministic FPS)."),
+) -> None:
+    """Compute pseudo-labels: K-channel per-point masks from the teacher's keypoints on every
+    canonical train/val cloud, with the positive rate per channel."""
+    from useek.training.labels import describe, make_labels
+
+    try:
+        labels = make_labels(teacher, data, _parse_channels(channels), expansion, threshold, n_points=points)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    labels.save(out)
+    console.print(f"{describe(labels)} -> {out}")
+
+
+@app.command("train-student")
+def train_student(
+    labels: Path = typer.Option(..., help="Label folder written by `useek label`."),
+    out: Path = typer.Option(..., help="Run folder (config.json, model.safetensors, last.ckpt, log.csv)."),
+    loss: str = typer.Option("bce", help="bce (masks, sampled negatives) or kl (teacher weight distributions)."),
+    negatives: float = typer.Option(3.0, help="Sampled negatives per positive, per channel (bce)."),
+    size: str = typer.Option("cpu", help="Network size: cpu (default), original (SPRIN-sized, for a GPU) or tiny."),
+    epochs: int = typer.Option(30, min=1, help="Epochs."),
+    batch_size: int = typer.Option(8, min=1, help="Global batch size (split over torchrun processes)."),
+    lr: float = typer.Option(1e-3, help="Adam learning rate."),
+    seed: int = typer.Option(0, help="Seed (weights, batch order, negative sampling)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last epoch."),
+    threads: int = typer.Option(2, min=1, help="Torch threads per process."),
+    max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on steps per epoch (smoke tests)."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """Train the SE(3)-invariant student on pseudo-labels (no rotation augmentation: the network
+    is invariant by construction); the checkpoint is selected on the validation split."""
+    from useek.training.loop import FitConfig, fit
+    from useek.training.student import StudentSettings, StudentTask
+
+    _threads(threads)
+    try:
+        task = StudentTask(labels, StudentSettings(loss=loss, negative_factor=negatives, size=size))
+        cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
+        result = fit(task, out, cfg, resume=resume)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        _fail(str(exc))
+    console.print(
+        f"student ({loss}): best epoch {result.best_epoch + 1} (val loss {result.best_val_loss:.4f}), "
+        f"{result.seconds:.0f} s -> {out}"
+    )
+
+
+@app.command()
+def detect(
+    cloud: Path = typer.Argument(..., help="Point cloud file: .pcd, .ply, .npy, .xyz or .txt."),
+    model: str = typer.Option(..., help="Shipped model name (see `useek models`) or student run folder."),
+    out: Optional[Path] = typer.Option(None, help="Write keypoints JSON here (default: print it)."),
+    png: Optional[Path] = typer.Option(None, help="Also write a picture of the keypoints on the cloud."),
+    html: Optional[Path] = typer.Option(None, help="Also write an interactive 3D view (plotly)."),
+    nms_radius: float = typer.Option(0.15, help="Suppression radius in the unit-sphere frame."),
+    threads: int = typer.Option(1, min=1, help="Torch threads."),
+) -> None:
+    """Detect keypoints on a cloud in any pose; writes
+    `{"keypoints": [[x,y,z],...], "indices": [...], "scores": [...], "model": ...}`."""
+    from useek.data.cloud_io import read_cloud
+    from useek.detector import Detector
+
+    _threads(threads)
+    try:
+        points = read_cloud(cloud)
+        detector = Detector.load(model, nms_radius=nms_radius)
+        kp = detector.detect(points)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    payload = {**kp.to_dict(), "model": str(model), "category": detector.category, "cloud": str(cloud)}
+    text = json.dumps(payload, indent=2)
+    if out is None:
+        console.print_json(text)
+    else:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
+        console.print(f"{len(kp.indices)} keypoints -> {out}")
+    if png is not None:
+        from useek.visualization import plot_keypoint_grid
+
+        plot_keypoint_grid([points], [kp.xyz], png, titles=[f"{cloud.name} ({detector.category})"], columns=1)
+    if html is not None:
+        from useek.visualization import keypoints_html
+
+        keypoints_html(points, kp.xyz, html, title=f"{cloud.name}: {detector.category} keypoints")
+
+
+@app.command("models")
+def list_models() -> None:
+    """List the models shipped with the package (loadable by name, offline)."""
+    from useek.detector import ZOO_DIR, shipped_models
+
+    names = shipped_models()
+    if not names:
+        console.print("no shipped models")
+    for name in names:
+        metrics = ZOO_DIR / name / "metrics.json"
+        extra = ""
+        if metrics.is_file():
+            m = json.loads(metrics.read_text())
+            extra = f"  mIoU(SE3) {100 * m.get('miou', float('nan')):.1f}% on {m.get('n_shapes', '?')} {m.get('split', '')} shapes"
+        console.print(f"{name}{extra}")
+
+
 @app.command()
 def methods() -> None:
     """List the registered keypoint methods."""

@@ -69,3 +69,25 @@ def plot_keypoint_grid(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def keypoints_html(points: np.ndarray, keypoints: np.ndarray, path: Path, title: str = "") -> Path:
+    """Write an interactive 3D view (plotly, self-contained HTML) of a cloud and its keypoints."""
+    import plotly.graph_objects as go
+
+    P, K = np.asarray(points), np.asarray(keypoints)
+    colors = [f"rgb({int(255 * c[0])},{int(255 * c[1])},{int(255 * c[2])})" for c in channel_colors(len(K))]
+    fig = go.Figure(
+        [
+            go.Scatter3d(x=P[:, 0], y=P[:, 1], z=P[:, 2], mode="markers", marker={"size": 1.5, "color": "gray"}, name="cloud"),
+            go.Scatter3d(
+                x=K[:, 0], y=K[:, 1], z=K[:, 2], mode="markers+text", text=[str(i) for i in range(len(K))],
+                marker={"size": 7, "color": colors}, name="keypoints",
+            ),
+        ]
+    )
+    fig.update_layout(title=title, scene={"aspectmode": "data"})
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.write_html(str(path), include_plotlyjs=True)
+    return path

@@ -26,7 +26,7 @@ class KeypointMethod(Protocol):
 
 MethodFactory = Callable[..., KeypointMethod]
 _FACTORIES: dict[str, MethodFactory] = {}
-_LAZY_MODULES = ("useek.baselines.iss",)
+_LAZY_MODULES = ("useek.baselines.iss", "useek.baselines.skeleton_merger", "useek.baselines.useek_method")
 
 
 def register_method(name: str) -> Callable[[MethodFactory], MethodFactory]:

@@ -1,0 +1,62 @@
+"""The teacher as a keypoint method: Skeleton Merger applied to a cloud in any pose.
+
+Registered as ``teacher``; evaluated on canonical clouds it is the paper's upper reference, under
+SE(3) it is the "Skeleton Merger" row (trained with ``--augment so3`` it is the augmented row).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from useek.data.categories import get_category
+from useek.evaluation.registry import register_method
+from useek.geometry.normalization import normalize_unit_sphere
+from useek.geometry.sampling import resample_cloud
+from useek.geometry.validation import as_cloud
+from useek.runs import load_teacher
+
+
+class TeacherDetector:
+    """Keypoints of a trained teacher: FPS to the trained size, unit-sphere normalisation,
+    Skeleton Merger, and keypoints mapped back to the input frame."""
+
+    name = "teacher"
+
+    def __init__(self, run: Path, category: str | None = None, channels: list[int] | None = None) -> None:
+        self.model, self.config = load_teacher(run, category)
+        self.n_points = int(self.config["n_points"])
+        self.channels = channels
+        self.run = Path(run)
+
+    def predict(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(keypoints (K,3) in the input frame, weights (K,n), input indices (n,))``: the
+        teacher's keypoints, its weights over the ``n`` resampled points and which input points
+        those are."""
+        P = as_cloud(points, min_points=4)
+        idx = resample_cloud(P, self.n_points)
+        normed, norm = normalize_unit_sphere(P[idx])
+        with torch.no_grad():
+            x = torch.from_numpy(normed.astype(np.float32))[None]
+            weights, _, _ = self.model.keypoint_weights(x)
+            w = weights[0].double().numpy()
+        keypoints = norm.invert(w @ normed)
+        if self.channels is not None:
+            keypoints, w = keypoints[self.channels], w[self.channels]
+        return keypoints, w, idx
+
+    def detect(self, points: np.ndarray) -> np.ndarray:
+        return self.predict(points)[0]
+
+
+@register_method("teacher")
+def build_teacher(category: str, model: str | None = None, channels: list[int] | None = None, **_: object) -> TeacherDetector:
+    """The teacher run at ``model`` (a run folder), restricted to ``channels`` (default: the
+    category's student channels, so teacher and student rows output the same keypoints)."""
+    if model is None:
+        raise ValueError("method 'teacher' needs --model RUN_DIR (a teacher run folder)")
+    if channels is None and get_category(category).student_channels:
+        channels = list(get_category(category).student_channels)
+    return TeacherDetector(Path(model), category=category, channels=channels)

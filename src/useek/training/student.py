@@ -1,0 +1,126 @@
+"""Student training: the SE(3)-invariant network learns the teacher's pseudo-label masks.
+
+No rotation augmentation: the network is invariant by construction, so canonical clouds
+suffice. Neighbour indices are computed once per shape and cached (pose-independent).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from useek.models.invariant import InvariantIndices, InvariantNet, InvariantNetConfig
+from useek.training.labels import LabelSet
+from useek.training.student_losses import kl_to_teacher, sampled_bce
+
+LOSSES = ("bce", "kl")
+SIZES = ("cpu", "original", "tiny")
+
+
+def student_config(size: str, num_keypoints: int, n_points: int) -> InvariantNetConfig:
+    """The network config of a named size."""
+    if size == "cpu":
+        cfg = InvariantNetConfig.cpu_default(num_keypoints)
+    elif size == "original":
+        cfg = InvariantNetConfig.original_size(num_keypoints)
+    elif size == "tiny":
+        cfg = InvariantNetConfig.tiny(num_keypoints)
+    else:
+        raise ValueError(f"size must be one of {SIZES}, got {size!r}")
+    return InvariantNetConfig.from_dict({**cfg.to_dict(), "num_points": n_points})
+
+
+@dataclass
+class StudentSettings:
+    """What defines a student run besides the optimiser."""
+
+    loss: str = "bce"
+    negative_factor: float = 3.0
+    size: str = "cpu"
+
+    def __post_init__(self) -> None:
+        if self.loss not in LOSSES:
+            raise ValueError(f"loss must be one of {LOSSES}, got {self.loss!r}")
+        if not self.negative_factor > 0:
+            raise ValueError(f"negative factor must be positive, got {self.negative_factor}")
+
+
+def _indices_for(model: InvariantNet, clouds: torch.Tensor, chunk: int = 32) -> InvariantIndices:
+    return InvariantIndices.cat([model.compute_indices(clouds[i : i + chunk]) for i in range(0, len(clouds), chunk)])
+
+
+class StudentTask:
+    """A :class:`~useek.training.loop.TrainingTask` for the student."""
+
+    kind = "student"
+
+    def __init__(self, labels_dir: Path, settings: StudentSettings) -> None:
+        self.labels_dir = Path(labels_dir)
+        self.labels = LabelSet.load(self.labels_dir)
+        self.settings = settings
+        ls = self.labels.settings
+        self.num_keypoints = len(ls.channels)
+        self.model_config = student_config(settings.size, self.num_keypoints, ls.n_points)
+        self.arrays = {s: self.labels.subset(s) for s in ("train", "val")}
+        self.points = {s: torch.from_numpy(a["points"]).float() for s, a in self.arrays.items()}
+        self.masks = {s: torch.from_numpy(a["masks"]) for s, a in self.arrays.items()}
+        self.weights = {s: torch.from_numpy(a["teacher_weights"]).float() for s, a in self.arrays.items()}
+        self.n_train, self.n_val = len(self.points["train"]), len(self.points["val"])
+        probe = InvariantNet(self.model_config)
+        self.indices = {s: _indices_for(probe, p) if len(p) else None for s, p in self.points.items()}
+
+    def build_model(self) -> InvariantNet:
+        return InvariantNet(self.model_config)
+
+    def batch(self, split: str, indices: torch.Tensor, generator: torch.Generator) -> dict[str, Any]:
+        masks = self.masks[split][indices]
+        return {
+            "points": self.points[split][indices],
+            "indices": self.indices[split].select(indices),
+            "masks": masks,
+            "weights": self.weights[split][indices],
+            "noise": torch.rand(masks.shape, generator=generator),
+        }
+
+    def loss(self, model: torch.nn.Module, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
+        logits = model(batch["points"], batch["indices"])
+        if self.settings.loss == "kl":
+            loss = kl_to_teacher(logits, batch["weights"])
+        else:
+            loss = sampled_bce(logits, batch["masks"], batch["noise"], self.settings.negative_factor)
+        return loss, {}
+
+    def run_config(self) -> dict[str, Any]:
+        ls = self.labels.settings
+        return {
+            "kind": self.kind,
+            "category": ls.category,
+            "num_keypoints": self.num_keypoints,
+            "channels": list(ls.channels),
+            "n_points": ls.n_points,
+            "normalization": "unit_sphere",
+            "loss": self.settings.loss,
+            "negative_factor": self.settings.negative_factor,
+            "size": self.settings.size,
+            "model": self.model_config.to_dict(),
+            "data": {
+                "labels": str(self.labels_dir),
+                "teacher_fingerprint": ls.teacher_fingerprint,
+                "data_fingerprint": ls.data_fingerprint,
+                "channels": list(ls.channels),
+                "expansion": ls.expansion,
+                "threshold": ls.threshold,
+                "n_train": self.n_train,
+                "n_val": self.n_val,
+            },
+            "teacher_run": ls.teacher_run,
+            "data_root": ls.data_root,
+        }
+
+
+def student_model_from_config(config: dict[str, Any]) -> InvariantNet:
+    """Build an (untrained) student from a run's ``config.json`` contents."""
+    return InvariantNet(InvariantNetConfig.from_dict(config["model"]))

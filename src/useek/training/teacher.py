@@ -1,0 +1,125 @@
+"""Teacher training: Skeleton Merger, self-supervised on canonical (aligned) clouds.
+
+``TeacherTask`` plugs the teacher into :func:`useek.training.loop.fit`: it loads the train and
+val splits, brings every cloud to the configured size by deterministic FPS, normalises it to
+the unit sphere (the normalisation used everywhere), caches the encoder's neighbour indices once
+per shape (they do not change under rotation), and computes the composite Chamfer loss. With
+``augment="so3"`` every sample gets a fresh random rotation at every step (the "Skeleton Merger
+w/ data augmentation" baseline).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from useek.data.categories import get_category
+from useek.data.keypointnet import load_category
+from useek.models.config import PointNet2Config, SkeletonLossConfig, SkeletonMergerConfig
+from useek.models.pointnet2 import PointNet2Indices
+from useek.models.skeleton_merger import SkeletonMerger
+from useek.training.checkpoints import array_fingerprint
+from useek.training.clouds import random_rotations_torch, resampled_clouds, unit_sphere_batch
+from useek.training.skeleton_loss import skeleton_merger_loss
+
+AUGMENTATIONS = ("none", "so3")
+
+
+@dataclass
+class TeacherSettings:
+    """What defines a teacher run besides the optimiser."""
+
+    category: str
+    num_keypoints: int
+    n_points: int = 1024
+    augment: str = "none"
+    model: SkeletonMergerConfig | None = None
+    loss: SkeletonLossConfig = field(default_factory=SkeletonLossConfig)
+
+    def __post_init__(self) -> None:
+        get_category(self.category)
+        if self.num_keypoints < 2:
+            raise ValueError(f"the teacher needs at least 2 keypoints (skeletons join pairs), got {self.num_keypoints}")
+        if self.augment not in AUGMENTATIONS:
+            raise ValueError(f"augment must be one of {AUGMENTATIONS}, got {self.augment!r}")
+        if self.model is None:
+            encoder = PointNet2Config(num_points=self.n_points)
+            self.model = SkeletonMergerConfig(num_keypoints=self.num_keypoints, encoder=encoder)
+        if self.model.num_keypoints != self.num_keypoints:
+            raise ValueError("model config and num_keypoints disagree")
+
+
+def _indices_for(model: SkeletonMerger, clouds: torch.Tensor, chunk: int = 64) -> PointNet2Indices:
+    parts = [model.compute_indices(clouds[i : i + chunk]) for i in range(0, len(clouds), chunk)]
+    return PointNet2Indices.cat(parts)
+
+
+class TeacherTask:
+    """A :class:`~useek.training.loop.TrainingTask` for the Skeleton Merger teacher."""
+
+    kind = "teacher"
+
+    def __init__(self, data_root: Path, settings: TeacherSettings) -> None:
+        self.data_root = Path(data_root)
+        self.settings = settings
+        splits = {s: load_category(self.data_root, settings.category, split=s, semantic_ids=None) for s in ("train", "val")}
+        self.model_ids = {s: [sh.model_id for sh in d.shapes] for s, d in splits.items()}
+        self.clouds = {
+            s: torch.from_numpy(unit_sphere_batch(resampled_clouds(list(d.shapes), settings.n_points)))
+            if len(d.shapes)
+            else torch.zeros(0, settings.n_points, 3)
+            for s, d in splits.items()
+        }
+        self.n_train, self.n_val = len(self.clouds["train"]), len(self.clouds["val"])
+        if self.n_train == 0:
+            raise ValueError(f"no training shapes of {settings.category!r} under {self.data_root}")
+        probe = SkeletonMerger(settings.model)
+        self.indices = {s: _indices_for(probe, c) if len(c) else None for s, c in self.clouds.items()}
+        self.fingerprint = array_fingerprint(
+            "|".join(self.model_ids["train"]), self.clouds["train"].numpy(), "|".join(self.model_ids["val"])
+        )
+
+    def build_model(self) -> SkeletonMerger:
+        return SkeletonMerger(self.settings.model)
+
+    def batch(self, split: str, indices: torch.Tensor, generator: torch.Generator) -> dict[str, Any]:
+        points = self.clouds[split][indices]
+        if split == "train" and self.settings.augment == "so3":
+            rot = random_rotations_torch(len(indices), generator)
+            points = points @ rot.transpose(1, 2)
+        return {"points": points, "indices": self.indices[split].select(indices)}
+
+    def loss(self, model: torch.nn.Module, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
+        out = model(batch["points"], batch["indices"])
+        total, parts = skeleton_merger_loss(batch["points"], out, self.settings.loss)
+        return total, {k: float(v.detach()) for k, v in parts.items() if k != "total"}
+
+    def run_config(self) -> dict[str, Any]:
+        s = self.settings
+        return {
+            "kind": self.kind,
+            "category": s.category,
+            "num_keypoints": s.num_keypoints,
+            "n_points": s.n_points,
+            "normalization": "unit_sphere",
+            "augment": s.augment,
+            "model": s.model.to_dict(),
+            "loss": s.loss.to_dict(),
+            "data": {
+                "root": str(self.data_root),
+                "fingerprint": self.fingerprint,
+                "n_train": self.n_train,
+                "n_val": self.n_val,
+            },
+        }
+
+
+def teacher_model_from_config(config: dict[str, Any]) -> SkeletonMerger:
+    """Build an (untrained) teacher from a run's ``config.json`` contents."""
+    return SkeletonMerger(SkeletonMergerConfig.from_dict(config["model"]))
+
+
+__all__ = ["AUGMENTATIONS", "TeacherSettings", "TeacherTask", "teacher_model_from_config"]
