@@ -264,6 +264,36 @@ def list_models() -> None:
 
 
 @app.command()
+def pipeline(
+    data: Path = typer.Option(..., help="KeypointNet-format data root."),
+    category: str = typer.Option(..., help="Category."),
+    out: Path = typer.Option(..., help="Run folder: teacher/, labels/, student/, eval/, summary.json."),
+    keypoints: Optional[int] = typer.Option(None, "--keypoints", "-k", help="Teacher K (default: the category's)."),
+    channels: Optional[str] = typer.Option(None, help="Teacher channels the student keeps (default: the category's)."),
+    teacher_epochs: int = typer.Option(15, min=1, help="Teacher epochs."),
+    student_epochs: int = typer.Option(30, min=1, help="Student epochs."),
+    loss: str = typer.Option("bce", help="Student loss: bce or kl."),
+    seed: int = typer.Option(0, help="Seed of every stage."),
+    threads: int = typer.Option(2, min=1, help="Torch threads."),
+    max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on steps per epoch (smoke tests)."),
+) -> None:
+    """Teacher -> pseudo-labels -> student -> SE(3) evaluation in one go; re-running resumes
+    an interrupted stage and skips finished ones."""
+    from useek.pipeline import PipelineSettings, run_pipeline
+
+    _threads(threads)
+    settings = PipelineSettings(
+        data=data, category=category, out=out, seed=seed, keypoints=keypoints, channels=_parse_channels(channels),
+        teacher_epochs=teacher_epochs, student_epochs=student_epochs, student_loss=loss, max_steps=max_steps,
+    )
+    try:
+        run_pipeline(settings, console)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        _fail(str(exc))
+    console.print(f"summary -> {out / 'summary.json'}")
+
+
+@app.command()
 def methods() -> None:
     """List the registered keypoint methods."""
     from useek.evaluation import available_methods

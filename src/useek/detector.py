@@ -72,6 +72,8 @@ def resolve_model(name_or_path: str | Path) -> Path:
     Raises:
         ValueError: neither an existing folder nor a shipped model (lists the shipped ones).
     """
+    if not str(name_or_path).strip():
+        raise ValueError("unknown model '': give a shipped model name or a run folder")
     path = Path(name_or_path)
     if path.is_dir():
         return path

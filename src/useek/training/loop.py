@@ -266,3 +266,11 @@ class _Progress:
     def epoch_done(self, epoch: int, train_loss: float, val_loss: float) -> None:
         if self.enabled:
             self._bar.console.print(f"epoch {epoch + 1}: train {train_loss:.4f}  val {val_loss:.4f}")
+
+
+def completed_epochs(run_dir: Path) -> int:
+    """How many epochs the run in ``run_dir`` has finished (0 when it has no checkpoint)."""
+    state_path = Path(run_dir) / STATE_FILE
+    if not state_path.is_file():
+        return 0
+    return int(load_state(state_path)["epoch"]) + 1
