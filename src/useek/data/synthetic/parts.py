@@ -11,6 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull, QhullError
 
 ArrayLike = np.ndarray | Sequence[float] | Sequence[Sequence[float]]
 
@@ -24,10 +25,17 @@ def hull(points: ArrayLike) -> trimesh.Trimesh:
     P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if P.shape[0] < 4:
         raise ValueError(f"a convex part needs at least 4 points, got {P.shape[0]}")
-    mesh = trimesh.convex.convex_hull(P, qhull_options="QbB Pp Qt")
-    if mesh.volume <= 0.0:
-        raise ValueError("points span no volume; cannot build a convex part")
-    return mesh
+    try:
+        qh = ConvexHull(P, qhull_options="Qt")
+    except QhullError as err:
+        raise ValueError("points span no volume; cannot build a convex part") from err
+    faces = qh.simplices.copy()
+    tri = P[faces]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    flip = np.einsum("ij,ij->i", normals, qh.equations[:, :3]) < 0.0
+    faces[flip] = faces[flip][:, ::-1]
+    used, inverse = np.unique(faces, return_inverse=True)
+    return trimesh.Trimesh(P[used], inverse.reshape(-1, 3), process=False)
 
 
 def box(extents: ArrayLike, center: ArrayLike = (0.0, 0.0, 0.0), rotation: np.ndarray | None = None) -> trimesh.Trimesh:
