@@ -12,7 +12,7 @@ demo: setup
 	OMP_NUM_THREADS=$(THREADS) $(VENV)/bin/useek demo --out outputs/demo
 
 test: setup
-	OMP_NUM_THREADS=1 $(PY) -m pytest
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q --durations=10
 
 test-fast: setup
 	OMP_NUM_THREADS=1 $(PY) -m pytest -m "not slow"

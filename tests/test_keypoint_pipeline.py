@@ -20,28 +20,13 @@ from useek.cli import app
 from useek.data.keypointnet import load_category
 from useek.detector import Detector, resolve_model
 from useek.geometry import apply_transform, random_transform
-from useek.models.config import PointNet2Config, SetAbstractionConfig, SkeletonMergerConfig
 from useek.training.checkpoints import CheckpointError, load_state
 from useek.training.labels import LabelSet, keypoint_masks, make_labels
 from useek.training.loop import FitConfig, fit
 from useek.training.student import StudentSettings, StudentTask
 from useek.training.teacher import TeacherSettings, TeacherTask
 
-N_POINTS = 256
-
-
-def tiny_teacher_settings(k: int = 4) -> TeacherSettings:
-    encoder = PointNet2Config(
-        levels=(
-            SetAbstractionConfig(64, (0.2,), (16,), ((16, 32),)),
-            SetAbstractionConfig(16, (0.5,), (16,), ((32, 64),)),
-        ),
-        fp_mlps=((64,), (32,)),
-        num_points=N_POINTS,
-    )
-    model = SkeletonMergerConfig(num_keypoints=k, encoder=encoder, head_hidden=(32,), activation_mlp=(32,), skeleton_samples=16)
-    return TeacherSettings("airplane", k, N_POINTS, "none", model)
-
+from tiny_configs import N_POINTS, tiny_teacher_settings
 
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory):

@@ -46,12 +46,22 @@ class DistributedContext:
             return model
         return torch.nn.parallel.DistributedDataParallel(model)
 
-    def shard(self, indices: torch.Tensor) -> torch.Tensor:
-        """This rank's slice of a global batch of indices (equal sizes on every rank)."""
+    def shard_batch(self, batch: dict) -> dict:
+        """This rank's slice of a batch built for the whole global batch.
+
+        Building the global batch on every rank (same generator, same draws) and slicing it
+        makes a DDP step use exactly the data of a single-process step. Tensors are sliced
+        along dimension 0; index structures with a ``select`` method are sub-selected.
+        """
         if not self.enabled:
-            return indices
-        per_rank = len(indices) // self.world_size
-        return indices[self.rank * per_rank : (self.rank + 1) * per_rank]
+            return batch
+        out = {}
+        for key, value in batch.items():
+            size = len(value) if isinstance(value, torch.Tensor) else value.batch_size
+            per_rank = size // self.world_size
+            rows = torch.arange(self.rank * per_rank, (self.rank + 1) * per_rank)
+            out[key] = value[rows] if isinstance(value, torch.Tensor) else value.select(rows)
+        return out
 
     def mean(self, value: float) -> float:
         """Average a Python number over ranks."""

@@ -69,7 +69,11 @@ class TrainingTask(Protocol):
 
     def build_model(self) -> torch.nn.Module: ...
 
-    def batch(self, split: str, indices: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]: ...
+    def batch(self, split: str, indices: torch.Tensor, generator: torch.Generator) -> dict[str, Any]:
+        """The batch of the shapes ``indices``; values are tensors (dim 0 = batch) or index
+        structures with ``select`` and ``batch_size``. Losses must be means over the batch's
+        clouds, so that DDP (which averages per-process gradients) equals one process."""
+        ...
 
     def loss(self, model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]: ...
 
@@ -171,7 +175,7 @@ def fit(task: TrainingTask, run_dir: Path, cfg: FitConfig, resume: bool = False)
             losses, parts_sum, epoch_t0 = [], {}, time.perf_counter()
             for step in range(steps_per_epoch):
                 global_idx = perm[step * global_batch : (step + 1) * global_batch]
-                batch = task.batch("train", ctx.shard(global_idx), g)
+                batch = ctx.shard_batch(task.batch("train", global_idx, g))
                 loss, parts = task.loss(ddp_model, batch)
                 if not torch.isfinite(loss):
                     raise TrainingError(

@@ -26,7 +26,8 @@ def negative_sample_mask(masks: Tensor, noise: Tensor, factor: float) -> Tensor:
 
 
 def sampled_bce(logits: Tensor, masks: Tensor, noise: Tensor, factor: float = 3.0) -> Tensor:
-    """Mean BCE over all positives and the sampled negatives (see the module docstring).
+    """BCE over all positives and the sampled negatives (see the module docstring), averaged
+    within each cloud, then over the clouds (so equal shards of a batch average to the batch).
 
     Args:
         logits: (B, N, K) raw scores.
@@ -42,7 +43,8 @@ def sampled_bce(logits: Tensor, masks: Tensor, noise: Tensor, factor: float = 3.
     else:
         selected = (target > 0.5) | negative_sample_mask(masks, noise, factor)
     bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
-    return (bce * selected).sum() / selected.sum().clamp_min(1)
+    per_cloud = (bce * selected).sum(dim=(1, 2)) / selected.sum(dim=(1, 2)).clamp_min(1)
+    return per_cloud.mean()
 
 
 def kl_to_teacher(logits: Tensor, teacher_weights: Tensor) -> Tensor:
