@@ -64,6 +64,7 @@ def evaluate(
     no_transform: bool = typer.Option(False, "--no-transform", help="Evaluate on canonical (aligned) clouds."),
     model: Optional[str] = typer.Option(None, help="Model name or run folder, for learned methods."),
     keypoints: Optional[int] = typer.Option(None, "--k", help="Number of keypoints, for methods that take one."),
+    channels: Optional[str] = typer.Option(None, help="Teacher channels to output, e.g. 0,2,3 (method teacher)."),
     limit: Optional[int] = typer.Option(None, min=1, help="Evaluate only the first N shapes."),
     threads: int = typer.Option(2, min=1, help="Torch threads."),
 ) -> None:
@@ -76,10 +77,11 @@ def evaluate(
 
     _threads(threads)
     try:
+        options = {"model": model, "k": keypoints, "channels": _parse_channels(channels)}
+        options = {k: v for k, v in options.items() if v is not None}
+        detector = build_method(method, category, **options)
         dataset = load_category(data, category, split=split)
         shapes = list(dataset.shapes)[:limit] if limit else list(dataset.shapes)
-        options = {k: v for k, v in {"model": model, "k": keypoints}.items() if v is not None}
-        detector = build_method(method, category, **options)
         result = evaluate_method(detector, shapes, category, split=split, seed=seed, transform=not no_transform, progress=True)
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
@@ -155,7 +157,7 @@ def label(
     teacher: Path = typer.Option(..., help="Teacher run folder."),
     data: Path = typer.Option(..., help="The data root the teacher was trained on."),
     out: Path = typer.Option(..., help="Output folder (labels.npz, labels.json)."),
-    channels: Optional[str] = typer.Option(None, help="Teacher channels to keep, e.g. 1,2,3,5 (default: the category's)."),
+    channels: Optional[str] = typer.Option(None, help="Teacher channels to keep, e.g. 1,2,3,5 (default: all)."),
     expansion: float = typer.Option(1.2, help="Scale the keypoints about the centroid by this factor."),
     threshold: float = typer.Option(0.10, help="Positive where the min-max normalised distance is below this."),
     points: int = typer.Option(2048, min=16, help="Points per student input cloud (deterministic FPS)."),
@@ -269,7 +271,9 @@ def pipeline(
     category: str = typer.Option(..., help="Category."),
     out: Path = typer.Option(..., help="Run folder: teacher/, labels/, student/, eval/, summary.json."),
     keypoints: Optional[int] = typer.Option(None, "--keypoints", "-k", help="Teacher K (default: the category's)."),
-    channels: Optional[str] = typer.Option(None, help="Teacher channels the student keeps (default: the category's)."),
+    channels: Optional[str] = typer.Option(
+        None, help="Teacher channels the student keeps (default: all, or for guitar/knife/bathtub the best 4/3/4 on the validation split)."
+    ),
     teacher_epochs: int = typer.Option(15, min=1, help="Teacher epochs."),
     student_epochs: int = typer.Option(30, min=1, help="Student epochs."),
     loss: str = typer.Option("bce", help="Student loss: bce or kl."),

@@ -83,13 +83,21 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
 
     from useek.training.labels import file_fingerprint
 
+    channels = s.channels
+    if channels is None and cat.student_keypoints and cat.student_keypoints < k:
+        from useek.training.channels import select_channels
+
+        channels = select_channels(teacher_dir, s.data, cat.student_keypoints)
+        console.print(f"channels kept for the student (best on the validation split): {channels}")
     fresh = True
     if (labels_dir / LABELS_META).is_file():
         saved = read_json(labels_dir / LABELS_META, "label description")["settings"]
-        fresh = saved.get("teacher_fingerprint") != file_fingerprint(teacher_dir / "model.safetensors")
+        fresh = saved.get("teacher_fingerprint") != file_fingerprint(teacher_dir / "model.safetensors") or (
+            channels is not None and saved.get("channels") != channels
+        )
     if fresh:
         console.print(f"[bold]labels[/] -> {labels_dir}")
-        labels = make_labels(teacher_dir, s.data, s.channels, s.expansion, s.threshold, s.student_points, progress=s.progress)
+        labels = make_labels(teacher_dir, s.data, channels, s.expansion, s.threshold, s.student_points, progress=s.progress)
         labels.save(labels_dir)
     else:
         console.print(f"[green]labels: made earlier from this teacher, reusing {labels_dir}")
@@ -104,11 +112,13 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
 
     shapes = list(load_category(s.data, s.category, split=s.evaluate_split).shapes)
     summary = {"settings": {k2: str(v) if isinstance(v, Path) else v for k2, v in asdict(s).items()}, "results": []}
+    kept = read_json(labels_dir / LABELS_META, "label description")["settings"]["channels"]
+    summary["channels"] = kept
     rows = [
         ("useek", {"model": str(student_dir)}, True),
-        ("teacher", {"model": str(teacher_dir)}, True),
-        ("teacher", {"model": str(teacher_dir)}, False),
-        ("iss", {}, True),
+        ("teacher", {"model": str(teacher_dir), "channels": kept}, True),
+        ("teacher", {"model": str(teacher_dir), "channels": kept}, False),
+        ("iss", {"k": len(kept)}, True),
     ]
     for method, options, transform in rows:
         detector = build_method(method, s.category, **options)

@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from useek.data.categories import get_category
 from useek.evaluation.registry import register_method
 from useek.geometry.normalization import normalize_unit_sphere
 from useek.geometry.sampling import resample_cloud
@@ -53,10 +52,8 @@ class TeacherDetector:
 
 @register_method("teacher")
 def build_teacher(category: str, model: str | None = None, channels: list[int] | None = None, **_: object) -> TeacherDetector:
-    """The teacher run at ``model`` (a run folder), restricted to ``channels`` (default: the
-    category's student channels, so teacher and student rows output the same keypoints)."""
+    """The teacher run at ``model`` (a run folder), optionally restricted to ``channels`` (pass
+    the student's, so teacher and student rows output the same keypoints)."""
     if model is None:
         raise ValueError("method 'teacher' needs --model RUN_DIR (a teacher run folder)")
-    if channels is None and get_category(category).student_channels:
-        channels = list(get_category(category).student_channels)
     return TeacherDetector(Path(model), category=category, channels=channels)

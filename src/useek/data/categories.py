@@ -20,7 +20,11 @@ class Category:
         eval_semantic_ids: the ground-truth semantic ids used for evaluation; a shape is kept
             only when each of them is annotated exactly once.
         teacher_keypoints: default number K of keypoints the teacher discovers.
-        student_channels: teacher channels the student keeps (``None`` keeps all).
+        student_keypoints: how many teacher channels the student keeps (``None``: all). Which
+            ones is decided per teacher run on the validation split
+            (:func:`useek.training.channels.select_channels`): channel numbers of a freshly
+            trained teacher carry no fixed meaning, so the paper's hand-picked lists (guitar
+            [1,2,3,5], knife [0,2,3]) cannot be reused.
         procedural: whether :mod:`useek.data.synthetic` can generate it.
         keypoint_names: human names of the semantic ids (documentation and plots).
     """
@@ -29,14 +33,14 @@ class Category:
     class_id: str
     eval_semantic_ids: tuple[int, ...]
     teacher_keypoints: int
-    student_channels: tuple[int, ...] | None = None
+    student_keypoints: int | None = None
     procedural: bool = False
     keypoint_names: dict[int, str] = field(default_factory=dict)
 
     @property
     def detector_keypoints(self) -> int:
         """How many keypoints a detector outputs for this category (the student's channels)."""
-        return len(self.student_channels) if self.student_channels else self.teacher_keypoints
+        return self.student_keypoints or self.teacher_keypoints
 
 
 CATEGORIES: dict[str, Category] = {
@@ -86,7 +90,7 @@ CATEGORIES: dict[str, Category] = {
             "03467517",
             (0, 1, 4, 5),
             teacher_keypoints=6,
-            student_channels=(1, 2, 3, 5),
+            student_keypoints=4,
             procedural=True,
             keypoint_names={
                 0: "head",
@@ -102,7 +106,7 @@ CATEGORIES: dict[str, Category] = {
             "03624134",
             (0, 1, 2),
             teacher_keypoints=4,
-            student_channels=(0, 2, 3),
+            student_keypoints=3,
             procedural=True,
             keypoint_names={
                 0: "tip",
@@ -136,7 +140,8 @@ CATEGORIES: dict[str, Category] = {
             "bathtub",
             "02808440",
             (8, 9, 10, 11),
-            teacher_keypoints=6,
+            teacher_keypoints=8,
+            student_keypoints=4,
             procedural=False,
             keypoint_names={8: "rim corner 1", 9: "rim corner 2", 10: "rim corner 3", 11: "rim corner 4"},
         ),

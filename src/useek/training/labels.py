@@ -163,15 +163,13 @@ def make_labels(
     Args:
         teacher_run: a teacher run folder.
         data_root: the KeypointNet-format root the teacher was trained on.
-        channels: teacher channels to keep, in order (default: the category's student channels,
-            all channels for most categories).
+        channels: teacher channels to keep, in order (default: all).
         expansion, threshold: see :func:`keypoint_masks`.
         n_points: size of the student's input clouds (deterministic FPS from the stored clouds;
             the teacher runs on its own FPS subset of those points, so its weights are spread
             onto them with zeros elsewhere).
     """
     from useek.baselines.skeleton_merger import TeacherDetector
-    from useek.data.categories import get_category
     from useek.data.keypointnet import load_category
     from useek.geometry.sampling import resample_cloud
     from useek.training.checkpoints import MODEL_FILE, array_fingerprint
@@ -180,8 +178,7 @@ def make_labels(
     category = detector.config["category"]
     K = int(detector.config["num_keypoints"])
     if channels is None:
-        default = get_category(category).student_channels
-        channels = list(default) if default else list(range(K))
+        channels = list(range(K))
     bad = [c for c in channels if not 0 <= c < K]
     if bad or len(set(channels)) != len(channels) or not channels:
         raise ValueError(f"channels {channels} must be distinct teacher channels in 0..{K - 1}")

@@ -1,0 +1,310 @@
+"""Architecture configs of the teacher (PointNet++ MSG encoder + Skeleton Merger head).
+
+Every config is a frozen dataclass that validates itself on construction and round-trips through
+plain JSON types: ``Config.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg``. Checkpoints
+store ``to_dict()`` next to the weights, so a change of architecture is caught when loading.
+
+Two sizes are provided:
+
+* the CPU default (``PointNet2Config()`` / ``SkeletonMergerConfig()``), a real PointNet++ MSG
+  segmentation network (3 set-abstraction levels with two ball-query scales each, 3 feature
+  propagation levels) sized for 1024-point clouds so that a teacher trains in minutes on 2 cores;
+* ``.original()``, the sizes of the reference Skeleton Merger code (4 levels 1024/256/64/16
+  centres on 2048 points, radii 0.05/0.1 ... 0.4/0.8, 16/32 samples, PointNet++ MSG widths).
+
+Lengths (radii) are in the unit-sphere frame of the project: centroid at 0, largest point norm 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+__all__ = [
+    "PointNet2Config",
+    "SetAbstractionConfig",
+    "SkeletonLossConfig",
+    "SkeletonMergerConfig",
+]
+
+
+def _ints(values: Any, name: str) -> tuple[int, ...]:
+    try:
+        out = tuple(int(v) for v in values)
+    except TypeError as exc:
+        raise ValueError(f"{name}: expected a sequence of integers, got {values!r}") from exc
+    if any(v < 1 for v in out):
+        raise ValueError(f"{name}: every entry must be >= 1, got {out}")
+    return out
+
+
+def _check_keys(cls: type, data: dict[str, Any]) -> None:
+    if not isinstance(data, dict):
+        raise ValueError(f"{cls.__name__}.from_dict: expected a dict, got {type(data).__name__}")
+    known = {f.name for f in fields(cls)}
+    unknown = set(data) - known
+    if unknown:
+        raise ValueError(f"{cls.__name__}.from_dict: unknown keys {sorted(unknown)}")
+
+
+@dataclass(frozen=True)
+class SetAbstractionConfig:
+    """One multi-scale-grouping set-abstraction level.
+
+    Attributes:
+        centres: number of FPS centres of this level.
+        radii: one ball radius per scale (unit-sphere units), increasing.
+        samples: neighbours per centre for each scale (the nearest ones inside the ball, padded
+            with the nearest point when the ball holds fewer).
+        mlps: output widths of the shared MLP of each scale; the level's feature width is the
+            sum of the last widths.
+    """
+
+    centres: int
+    radii: tuple[float, ...]
+    samples: tuple[int, ...]
+    mlps: tuple[tuple[int, ...], ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "centres", int(self.centres))
+        object.__setattr__(self, "radii", tuple(float(r) for r in self.radii))
+        object.__setattr__(self, "samples", _ints(self.samples, "samples"))
+        object.__setattr__(self, "mlps", tuple(_ints(m, "mlps") for m in self.mlps))
+        if self.centres < 1:
+            raise ValueError(f"centres must be >= 1, got {self.centres}")
+        if not self.radii or any(not (r > 0 and r < float("inf")) for r in self.radii):
+            raise ValueError(f"radii must be positive and finite, got {self.radii}")
+        if not (len(self.radii) == len(self.samples) == len(self.mlps)):
+            raise ValueError(
+                "radii, samples and mlps need one entry per scale, got "
+                f"{len(self.radii)}, {len(self.samples)}, {len(self.mlps)}"
+            )
+        if any(len(m) == 0 for m in self.mlps):
+            raise ValueError("every scale needs at least one MLP layer")
+
+    @property
+    def out_channels(self) -> int:
+        """Feature width of the level (concatenation of the scales)."""
+        return sum(m[-1] for m in self.mlps)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "centres": self.centres,
+            "radii": list(self.radii),
+            "samples": list(self.samples),
+            "mlps": [list(m) for m in self.mlps],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SetAbstractionConfig:
+        _check_keys(cls, data)
+        return cls(**data)
+
+
+def _default_levels() -> tuple[SetAbstractionConfig, ...]:
+    return (
+        SetAbstractionConfig(256, (0.1, 0.2), (16, 32), ((16, 16, 32), (32, 32, 64))),
+        SetAbstractionConfig(64, (0.2, 0.4), (16, 32), ((32, 32, 64), (32, 48, 64))),
+        SetAbstractionConfig(16, (0.4, 0.8), (16, 32), ((128, 128, 256), (128, 128, 256))),
+    )
+
+
+@dataclass(frozen=True)
+class PointNet2Config:
+    """PointNet++ MSG segmentation encoder.
+
+    Attributes:
+        levels: the set-abstraction levels, from the input points down; centre counts must
+            decrease.
+        fp_mlps: one unit-MLP per feature-propagation step, deepest first (``fp_mlps[0]`` maps the
+            last level onto the one before, ``fp_mlps[-1]`` maps onto the input points). One
+            entry per level.
+        num_points: the cloud size the sizes were designed for (informational; any N >= the
+            first level's centres works).
+        normalize_offsets: divide the grouped relative coordinates by the ball radius (keeps the
+            first MLP input at unit scale for every level); the reference code does not.
+        xyz_skip: feed the input coordinates as skip features to the last propagation step (the
+            reference code has no input features there).
+    """
+
+    levels: tuple[SetAbstractionConfig, ...] = field(default_factory=_default_levels)
+    fp_mlps: tuple[tuple[int, ...], ...] = ((256, 256), (128, 128), (128, 64))
+    num_points: int = 1024
+    normalize_offsets: bool = True
+    xyz_skip: bool = True
+
+    def __post_init__(self) -> None:
+        levels = tuple(
+            lv if isinstance(lv, SetAbstractionConfig) else SetAbstractionConfig.from_dict(lv)
+            for lv in self.levels
+        )
+        object.__setattr__(self, "levels", levels)
+        object.__setattr__(self, "fp_mlps", tuple(_ints(m, "fp_mlps") for m in self.fp_mlps))
+        object.__setattr__(self, "num_points", int(self.num_points))
+        object.__setattr__(self, "normalize_offsets", bool(self.normalize_offsets))
+        object.__setattr__(self, "xyz_skip", bool(self.xyz_skip))
+        if not levels:
+            raise ValueError("PointNet2Config needs at least one set-abstraction level")
+        counts = [lv.centres for lv in levels]
+        if any(b >= a for a, b in zip(counts, counts[1:])):
+            raise ValueError(f"centre counts must strictly decrease, got {counts}")
+        if self.num_points < counts[0]:
+            raise ValueError(f"num_points {self.num_points} < first level's {counts[0]} centres")
+        if len(self.fp_mlps) != len(levels):
+            raise ValueError(f"need one fp_mlps entry per level ({len(levels)}), got {len(self.fp_mlps)}")
+        if any(len(m) == 0 for m in self.fp_mlps):
+            raise ValueError("every feature-propagation step needs at least one layer")
+
+    @property
+    def point_channels(self) -> int:
+        """Width of the per-point output features."""
+        return self.fp_mlps[-1][-1]
+
+    @property
+    def global_channels(self) -> int:
+        """Width of the global feature (max over the last level)."""
+        return self.levels[-1].out_channels
+
+    @classmethod
+    def original(cls) -> PointNet2Config:
+        """The reference sizes: PointNet++ MSG segmentation as used by Skeleton Merger."""
+        return cls(
+            levels=(
+                SetAbstractionConfig(1024, (0.05, 0.1), (16, 32), ((16, 16, 32), (32, 32, 64))),
+                SetAbstractionConfig(256, (0.1, 0.2), (16, 32), ((64, 64, 128), (64, 96, 128))),
+                SetAbstractionConfig(64, (0.2, 0.4), (16, 32), ((128, 196, 256), (128, 196, 256))),
+                SetAbstractionConfig(16, (0.4, 0.8), (16, 32), ((256, 256, 512), (256, 384, 512))),
+            ),
+            fp_mlps=((512, 512), (512, 512), (256, 256), (128, 128)),
+            num_points=2048,
+            normalize_offsets=False,
+            xyz_skip=False,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "levels": [lv.to_dict() for lv in self.levels],
+            "fp_mlps": [list(m) for m in self.fp_mlps],
+            "num_points": self.num_points,
+            "normalize_offsets": self.normalize_offsets,
+            "xyz_skip": self.xyz_skip,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PointNet2Config:
+        _check_keys(cls, data)
+        data = dict(data)
+        if "levels" in data:
+            data["levels"] = tuple(SetAbstractionConfig.from_dict(lv) for lv in data["levels"])
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class SkeletonMergerConfig:
+    """Skeleton Merger teacher: encoder + keypoint head + skeleton decoder + activation MLP.
+
+    Attributes:
+        num_keypoints: K (>= 2); there are K(K-1)/2 skeletons, one per keypoint pair.
+        encoder: the PointNet++ encoder.
+        head_hidden: widths of the per-point head between the encoder and the K channel scores.
+        head_dropout: dropout before the last head layer (train mode only; 0 disables).
+        activation_mlp: hidden widths of the MLP from the global feature to the per-pair
+            activations (reference: 1024-512-256-pairs, i.e. ``(512, 256)`` after a 1024-wide
+            global feature).
+        skeleton_samples: points per skeleton. The reference code uses about one point per
+            0.01 of segment length clamped to 15..200, recomputed from the batch at each step;
+            here the count is fixed so the skeletons form one (B, pairs, S, 3) tensor. In the
+            unit-sphere frame keypoint segments are 0.3 to 2 long, so 32 samples put them
+            0.01-0.06 apart, below the spacing of a 1024-point cloud.
+        offset_init_std: standard deviation of the initial learnable offsets (reference 0.002).
+    """
+
+    num_keypoints: int = 10
+    encoder: PointNet2Config = field(default_factory=PointNet2Config)
+    head_hidden: tuple[int, ...] = (64,)
+    head_dropout: float = 0.0
+    activation_mlp: tuple[int, ...] = (256, 128)
+    skeleton_samples: int = 32
+    offset_init_std: float = 0.002
+
+    def __post_init__(self) -> None:
+        enc = self.encoder if isinstance(self.encoder, PointNet2Config) else PointNet2Config.from_dict(self.encoder)
+        object.__setattr__(self, "encoder", enc)
+        object.__setattr__(self, "num_keypoints", int(self.num_keypoints))
+        object.__setattr__(self, "head_hidden", tuple(int(v) for v in self.head_hidden))
+        object.__setattr__(self, "activation_mlp", tuple(int(v) for v in self.activation_mlp))
+        object.__setattr__(self, "skeleton_samples", int(self.skeleton_samples))
+        object.__setattr__(self, "head_dropout", float(self.head_dropout))
+        object.__setattr__(self, "offset_init_std", float(self.offset_init_std))
+        if self.num_keypoints < 2:
+            raise ValueError(f"num_keypoints must be >= 2 (skeletons join pairs), got {self.num_keypoints}")
+        if any(v < 1 for v in self.head_hidden + self.activation_mlp):
+            raise ValueError("head_hidden and activation_mlp widths must be >= 1")
+        if self.skeleton_samples < 2:
+            raise ValueError(f"skeleton_samples must be >= 2, got {self.skeleton_samples}")
+        if not 0.0 <= self.head_dropout < 1.0:
+            raise ValueError(f"head_dropout must be in [0, 1), got {self.head_dropout}")
+        if not self.offset_init_std >= 0.0:
+            raise ValueError(f"offset_init_std must be >= 0, got {self.offset_init_std}")
+
+    @property
+    def num_pairs(self) -> int:
+        return self.num_keypoints * (self.num_keypoints - 1) // 2
+
+    @classmethod
+    def original(cls, num_keypoints: int = 10) -> SkeletonMergerConfig:
+        """Reference sizes (2048 points; activation MLP 1024-512-256-pairs; head 128-128-K)."""
+        return cls(
+            num_keypoints=num_keypoints,
+            encoder=PointNet2Config.original(),
+            head_hidden=(128,),
+            head_dropout=0.0,
+            activation_mlp=(512, 256),
+            skeleton_samples=64,
+            offset_init_std=0.002,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["encoder"] = self.encoder.to_dict()
+        d["head_hidden"] = list(self.head_hidden)
+        d["activation_mlp"] = list(self.activation_mlp)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SkeletonMergerConfig:
+        _check_keys(cls, data)
+        data = dict(data)
+        if "encoder" in data:
+            data["encoder"] = PointNet2Config.from_dict(data["encoder"])
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class SkeletonLossConfig:
+    """Weights of the composite Chamfer loss (see :mod:`useek.training.skeleton_loss`).
+
+    Attributes:
+        coverage_penalty: weight of the activation mass left uncovered (reference 20).
+        offset_weight: weight of the sum of squared skeleton offsets (reference 0.01).
+        eps: added to squared distances before the square root (reference 1e-4).
+    """
+
+    coverage_penalty: float = 20.0
+    offset_weight: float = 0.01
+    eps: float = 1e-4
+
+    def __post_init__(self) -> None:
+        for name in ("coverage_penalty", "offset_weight", "eps"):
+            v = float(getattr(self, name))
+            if not (v >= 0.0 and v < float("inf")):
+                raise ValueError(f"{name} must be finite and >= 0, got {v}")
+            object.__setattr__(self, name, v)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SkeletonLossConfig:
+        _check_keys(cls, data)
+        return cls(**data)

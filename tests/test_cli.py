@@ -1,0 +1,66 @@
+"""The command line: help texts, generate -> evaluate (ISS), the demo, and clear errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from useek.cli import app
+
+runner = CliRunner()
+COMMANDS = ["generate", "evaluate", "methods", "demo", "train-teacher", "label", "train-student", "detect", "models", "pipeline"]
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_command_has_help(command):
+    result = runner.invoke(app, [command, "--help"])
+    assert result.exit_code == 0, result.output
+    assert "Usage" in result.output and len(result.output) > 200
+
+
+def test_generate_then_evaluate_iss(tmp_path):
+    result = runner.invoke(app, ["generate", "--category", "knife", "--count", "10", "--out", str(tmp_path / "d"),
+                                 "--workers", "1", "--points", "512"])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["evaluate", "--method", "iss", "--data", str(tmp_path / "d"), "--category", "knife",
+                                 "--split", "all", "--out", str(tmp_path / "e")])
+    assert result.exit_code == 0, result.output
+    metrics = json.loads((tmp_path / "e" / "metrics.json").read_text())
+    assert {"method", "category", "n_shapes", "miou", "das", "threshold_curve"} <= set(metrics)
+    assert metrics["n_shapes"] == 10 and 0 <= metrics["miou"] <= 1
+    with np.load(tmp_path / "e" / "predictions.npz") as z:
+        assert z["pred"].shape == (10, 3, 3) and z["gt"].shape == (10, 3, 3)
+        assert z["thresholds"].shape == (10,) and z["model_ids"].shape == (10,)
+
+
+def test_demo_writes_pictures(tmp_path):
+    result = runner.invoke(app, ["demo", "--out", str(tmp_path), "--categories", "guitar", "--count", "3"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary[0]["category"] == "guitar" and summary[0]["n_shapes"] == 3
+    assert (tmp_path / "guitar_iss.png").stat().st_size > 10_000
+
+
+def test_methods_lists_builtin_methods():
+    result = runner.invoke(app, ["methods"])
+    assert result.exit_code == 0
+    assert {"iss", "teacher", "useek"} <= set(result.output.split())
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["generate", "--category", "spaceship", "--count", "2", "--out", "/tmp/x"], "unknown category"),
+        (["evaluate", "--method", "nope", "--data", "/tmp", "--category", "airplane", "--out", "/tmp/x"], "unknown method"),
+        (["evaluate", "--method", "teacher", "--data", "/nonexistent", "--category", "airplane", "--out", "/tmp/x"], ""),
+        (["detect", "/nonexistent.ply", "--model", "airplane"], ""),
+    ],
+)
+def test_bad_arguments_give_clear_errors(args, message):
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2
+    assert "error" in result.output.lower()
+    assert message in result.output
