@@ -2,9 +2,10 @@
 
 ``InvariantNet(points (B, N, 3)) -> logits (B, N, K)``; ``encode`` gives the per-point features
 (B, N, C) and a global feature (B, G) for heads built on the encoder (e.g. "Skeleton Merger with
-an invariant encoder"). Configs: :class:`InvariantNetConfig` (CPU default),
-``InvariantNetConfig.original_size()`` (about the original SPRIN student: ~29 M parameters,
-~10 GFLOP per 2048-point cloud, for a GPU) and ``.tiny()`` (tests).
+an invariant encoder"). Configs: :class:`InvariantNetConfig` (CPU default, 2048 -> 256 -> 64),
+``.fast()`` (2048 -> 128 -> 32, ~30% faster), ``InvariantNetConfig.original_size()`` (about the
+original SPRIN student: ~29 M parameters, ~10 GFLOP per 2048-point cloud, for a GPU) and
+``.tiny()`` (tests).
 
 Why the output is invariant
 ---------------------------
@@ -427,6 +428,21 @@ class InvariantNetConfig:
     def cpu_default(cls, num_keypoints: int = 10) -> InvariantNetConfig:
         """The CPU default (same as ``InvariantNetConfig(num_keypoints=...)``)."""
         return cls(num_keypoints=num_keypoints)
+
+    @classmethod
+    def fast(cls, num_keypoints: int = 10) -> InvariantNetConfig:
+        """The default with SPRIN's level sizes, N -> 128 -> 32: about 30% less inference time on
+        CPU and half the training step; in one procedural-airplane run it ended slightly below
+        the default (argmax on a positive for 88% vs 93% of test channels)."""
+        d = cls(num_keypoints=num_keypoints)
+        lv1, lv2 = d.levels
+        return cls(
+            num_keypoints=num_keypoints,
+            levels=(
+                InvariantLevelConfig(128, lv1.down, lv1.convs),
+                InvariantLevelConfig(32, lv2.down, lv2.convs),
+            ),
+        )
 
     @classmethod
     def tiny(cls, num_keypoints: int = 4) -> InvariantNetConfig:
