@@ -18,6 +18,7 @@ Lengths (radii) are in the unit-sphere frame of the project: centroid at 0, larg
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
+from collections.abc import Mapping
 from typing import Any
 
 __all__ = [
@@ -38,13 +39,15 @@ def _ints(values: Any, name: str) -> tuple[int, ...]:
     return out
 
 
-def _check_keys(cls: type, data: dict[str, Any]) -> None:
-    if not isinstance(data, dict):
+def check_config_keys(cls: type, data: Mapping[str, Any]) -> dict[str, Any]:
+    """A copy of ``data`` after checking it is a mapping with only fields of dataclass ``cls``."""
+    if not isinstance(data, Mapping):
         raise ValueError(f"{cls.__name__}.from_dict: expected a dict, got {type(data).__name__}")
     known = {f.name for f in fields(cls)}
     unknown = set(data) - known
     if unknown:
         raise ValueError(f"{cls.__name__}.from_dict: unknown keys {sorted(unknown)}")
+    return dict(data)
 
 
 @dataclass(frozen=True)
@@ -97,8 +100,7 @@ class SetAbstractionConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SetAbstractionConfig:
-        _check_keys(cls, data)
-        return cls(**data)
+        return cls(**check_config_keys(cls, data))
 
 
 def _default_levels() -> tuple[SetAbstractionConfig, ...]:
@@ -192,8 +194,7 @@ class PointNet2Config:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PointNet2Config:
-        _check_keys(cls, data)
-        data = dict(data)
+        data = check_config_keys(cls, data)
         if "levels" in data:
             data["levels"] = tuple(SetAbstractionConfig.from_dict(lv) for lv in data["levels"])
         return cls(**data)
@@ -273,8 +274,7 @@ class SkeletonMergerConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SkeletonMergerConfig:
-        _check_keys(cls, data)
-        data = dict(data)
+        data = check_config_keys(cls, data)
         if "encoder" in data:
             data["encoder"] = PointNet2Config.from_dict(data["encoder"])
         return cls(**data)
@@ -306,5 +306,4 @@ class SkeletonLossConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SkeletonLossConfig:
-        _check_keys(cls, data)
-        return cls(**data)
+        return cls(**check_config_keys(cls, data))

@@ -118,6 +118,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from useek.models.config import check_config_keys
+from useek.models.indices import BatchedIndices
+
 __all__ = [
     "InvariantConvConfig",
     "InvariantIndices",
@@ -138,16 +141,6 @@ INTERP_NEIGHBORS = 3
 # ----------------------------------------------------------------------------------------------
 # Configs
 # ----------------------------------------------------------------------------------------------
-
-
-def _check_keys(cls: type, data: Mapping[str, Any]) -> dict[str, Any]:
-    if not isinstance(data, Mapping):
-        raise ValueError(f"{cls.__name__}.from_dict: expected a dict, got {type(data).__name__}")
-    known = {f.name for f in fields(cls)}
-    unknown = set(data) - known
-    if unknown:
-        raise ValueError(f"{cls.__name__}.from_dict: unknown keys {sorted(unknown)}")
-    return dict(data)
 
 
 def _int(value: Any, name: str, minimum: int) -> int:
@@ -235,7 +228,7 @@ class InvariantConvConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> InvariantConvConfig:
-        return cls(**_check_keys(cls, data))
+        return cls(**check_config_keys(cls, data))
 
 
 def _conv(value: Any) -> InvariantConvConfig:
@@ -278,7 +271,7 @@ class InvariantLevelConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> InvariantLevelConfig:
-        return cls(**_check_keys(cls, data))
+        return cls(**check_config_keys(cls, data))
 
 
 @dataclass(frozen=True)
@@ -314,7 +307,7 @@ class InvariantUpConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> InvariantUpConfig:
-        return cls(**_check_keys(cls, data))
+        return cls(**check_config_keys(cls, data))
 
 
 def _default_levels() -> tuple[InvariantLevelConfig, ...]:
@@ -525,7 +518,7 @@ class InvariantNetConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> InvariantNetConfig:
-        return cls(**_check_keys(cls, data))
+        return cls(**check_config_keys(cls, data))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -753,7 +746,7 @@ def _key(query_level: int, source_level: int) -> str:
 
 
 @dataclass(frozen=True)
-class InvariantIndices:
+class InvariantIndices(BatchedIndices):
     """Neighbour structure of a batch of clouds for one :class:`InvariantNetConfig`.
 
     Attributes:
@@ -767,20 +760,8 @@ class InvariantIndices:
     centres: tuple[Tensor, ...]
     neighbors: dict[str, Tensor]
 
-    @property
-    def batch_size(self) -> int:
-        return int(self.centres[0].shape[0])
-
     def _map(self, fn) -> InvariantIndices:
         return InvariantIndices(tuple(fn(t) for t in self.centres), {k: fn(v) for k, v in self.neighbors.items()})
-
-    def to(self, device: torch.device | str) -> InvariantIndices:
-        return self._map(lambda t: t.to(device))
-
-    def select(self, batch_index: Tensor | Sequence[int]) -> InvariantIndices:
-        """The indices of the clouds ``batch_index`` (a sub-batch, in that order)."""
-        bi = torch.as_tensor(batch_index, dtype=torch.long)
-        return self._map(lambda t: t.index_select(0, bi.to(t.device)))
 
     @staticmethod
     def cat(items: Sequence[InvariantIndices]) -> InvariantIndices:

@@ -43,6 +43,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from useek.models.indices import BatchedIndices
+
 from useek.geometry.sampling import farthest_point_sampling_torch
 from useek.models.config import PointNet2Config, SetAbstractionConfig
 
@@ -150,7 +152,7 @@ def square_distances(a: Tensor, b: Tensor) -> Tensor:
 
 
 @dataclass(frozen=True)
-class PointNet2Indices:
+class PointNet2Indices(BatchedIndices):
     """Precomputed neighbour structure of a batch of clouds for one :class:`PointNet2Config`.
 
     Attributes:
@@ -166,24 +168,12 @@ class PointNet2Indices:
     groups: tuple[tuple[Tensor, ...], ...]
     interp: tuple[Tensor, ...]
 
-    @property
-    def batch_size(self) -> int:
-        return int(self.centres[0].shape[0])
-
     def _map(self, fn) -> PointNet2Indices:
         return PointNet2Indices(
             centres=tuple(fn(t) for t in self.centres),
             groups=tuple(tuple(fn(t) for t in g) for g in self.groups),
             interp=tuple(fn(t) for t in self.interp),
         )
-
-    def to(self, device: torch.device | str) -> PointNet2Indices:
-        return self._map(lambda t: t.to(device))
-
-    def select(self, batch_index: Tensor | Sequence[int]) -> PointNet2Indices:
-        """The indices of the clouds ``batch_index`` (a sub-batch, in that order)."""
-        bi = torch.as_tensor(batch_index, dtype=torch.long)
-        return self._map(lambda t: t.index_select(0, bi.to(t.device)))
 
     @staticmethod
     def cat(items: Sequence[PointNet2Indices]) -> PointNet2Indices:
