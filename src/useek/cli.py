@@ -102,6 +102,19 @@ def _parse_channels(text: Optional[str]) -> Optional[list[int]]:
         _fail(f"--channels must be comma-separated integers, got {text!r}")
 
 
+def _fit_and_report(task, out: Path, cfg, resume: bool, what: str) -> None:
+    """Run the shared training loop and print where the selected checkpoint is."""
+    from useek.training.loop import fit
+
+    try:
+        result = fit(task, out, cfg, resume=resume)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        _fail(str(exc))
+    console.print(
+        f"{what}: best epoch {result.best_epoch + 1} (val loss {result.best_val_loss:.4f}), {result.seconds:.0f} s -> {out}"
+    )
+
+
 @app.command("train-teacher")
 def train_teacher(
     data: Path = typer.Option(..., help="KeypointNet-format data root."),
@@ -128,7 +141,7 @@ def train_teacher(
     """
     from useek.data.categories import get_category
     from useek.models.config import PointNet2Config, SkeletonMergerConfig
-    from useek.training.loop import FitConfig, fit
+    from useek.training.loop import FitConfig
     from useek.training.teacher import TeacherSettings, TeacherTask
 
     _threads(threads)
@@ -142,14 +155,10 @@ def train_teacher(
             raise ValueError(f"--size must be cpu or original, got {size!r}")
         settings = TeacherSettings(category=category, num_keypoints=k, n_points=points, augment=augment, model=model_cfg)
         task = TeacherTask(data, settings)
-        cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
-        result = fit(task, out, cfg, resume=resume)
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+    except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
-    console.print(
-        f"teacher {category} K={k}: best epoch {result.best_epoch + 1} (val loss {result.best_val_loss:.4f}), "
-        f"{result.seconds:.0f} s -> {out}"
-    )
+    cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
+    _fit_and_report(task, out, cfg, resume, f"teacher {category} K={k}")
 
 
 @app.command()
@@ -192,20 +201,16 @@ def train_student(
 ) -> None:
     """Train the SE(3)-invariant student on pseudo-labels (no rotation augmentation: the network
     is invariant by construction); the checkpoint is selected on the validation split."""
-    from useek.training.loop import FitConfig, fit
+    from useek.training.loop import FitConfig
     from useek.training.student import StudentSettings, StudentTask
 
     _threads(threads)
     try:
         task = StudentTask(labels, StudentSettings(loss=loss, negative_factor=negatives, size=size))
-        cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
-        result = fit(task, out, cfg, resume=resume)
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+    except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
-    console.print(
-        f"student ({loss}): best epoch {result.best_epoch + 1} (val loss {result.best_val_loss:.4f}), "
-        f"{result.seconds:.0f} s -> {out}"
-    )
+    cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
+    _fit_and_report(task, out, cfg, resume, f"student ({loss})")
 
 
 @app.command()
