@@ -108,7 +108,7 @@ def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
             )
         return None
     saved = read_json(cfg_path, "run config")
-    for key in ("kind", "model", "data"):
+    for key in sorted((set(saved) | set(config)) - {"fit"}):  # optimiser settings may change
         if saved.get(key) != config.get(key):
             raise CheckpointError(
                 f"cannot resume {run_dir}: its {key!r} differs from this run's "
