@@ -316,26 +316,28 @@ def demo(
     out: Path = typer.Option(Path("outputs/demo"), help="Folder for the pictures and summary.json."),
     categories: str = typer.Option("airplane,chair,guitar,knife,mug", help="Comma-separated categories."),
     count: int = typer.Option(8, min=2, help="Unseen shapes per category."),
-    method: str = typer.Option("iss", help="Keypoint method."),
+    method: str = typer.Option("auto", help="Keypoint method; auto: the shipped student where one exists, else ISS."),
     seed: int = typer.Option(0, help="Seed of shapes and poses."),
     threads: int = typer.Option(2, min=1, help="Torch threads."),
 ) -> None:
     """The main job: generate unseen procedural shapes, move each by a random SE(3) transform,
     detect keypoints, print mIoU per category and write one PNG per category."""
     from useek.demo import run_demo_category
+    from useek.detector import shipped_models
 
     _threads(threads)
-    table = Table(title=f"{method}: keypoints on unseen shapes in random SE(3) poses")
-    for col in ("category", "shapes", "mIoU %", "DAS %", "ms / cloud", "picture"):
+    table = Table(title="keypoints on unseen shapes in random SE(3) poses")
+    for col in ("category", "method", "shapes", "mIoU %", "DAS %", "ms / cloud", "picture"):
         table.add_column(col)
     summary = []
     for category in [c.strip() for c in categories.split(",") if c.strip()]:
+        chosen = method if method != "auto" else ("useek" if category in shipped_models() else "iss")
         try:
-            res = run_demo_category(category, method, count, out, seed=seed)
+            res = run_demo_category(category, chosen, count, out, seed=seed)
         except ValueError as exc:
             _fail(str(exc))
         r = res.result
-        table.add_row(category, str(len(r.model_ids)), f"{100 * r.miou:.1f}", f"{100 * r.das:.1f}",
+        table.add_row(category, chosen, str(len(r.model_ids)), f"{100 * r.miou:.1f}", f"{100 * r.das:.1f}",
                       f"{1000 * r.seconds_per_cloud:.1f}", str(res.picture))
         summary.append({**r.metrics(), "picture": str(res.picture)})
     out.mkdir(parents=True, exist_ok=True)
