@@ -6,8 +6,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from useek.data.categories import get_category
 from useek.data.records import KeypointShape
 from useek.evaluation.protocol import EvaluationResult, evaluate_method
@@ -63,7 +61,3 @@ def run_demo_category(
     )
     return DemoResult(category=category, result=result, picture=picture)
 
-
-def summarize(results: list[DemoResult]) -> np.ndarray:
-    """Mean mIoU over the demo categories."""
-    return np.mean([r.result.miou for r in results])
