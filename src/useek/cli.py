@@ -19,6 +19,8 @@ app = typer.Typer(
     rich_markup_mode="markdown",
 )
 console = Console()
+benchmark_app = typer.Typer(help="Long measurements that train what is missing, evaluate and write a report.", no_args_is_help=True)
+app.add_typer(benchmark_app, name="benchmark")
 
 
 def _threads(threads: int) -> None:
@@ -125,7 +127,11 @@ def train_teacher(
     batch_size: int = typer.Option(16, min=1, help="Global batch size (split over torchrun processes)."),
     lr: float = typer.Option(1e-3, help="Adam learning rate."),
     points: int = typer.Option(1024, min=64, help="Points per cloud after deterministic FPS."),
-    size: str = typer.Option("cpu", help="Architecture size: cpu (default, about half the widths) or original."),
+    size: str = typer.Option(
+        "cpu",
+        help="Architecture: cpu (default, PointNet++ at about half the widths), original, or sprin "
+        "(the SE(3)-invariant network as encoder: the 'w/ SPRIN encoder' baseline).",
+    ),
     augment: str = typer.Option("none", help="none, or so3: a fresh random rotation per sample and step."),
     seed: int = typer.Option(0, help="Seed (weights, batch order, augmentation)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last epoch."),
@@ -140,19 +146,13 @@ def train_teacher(
     (DistributedDataParallel, gloo on CPU).
     """
     from useek.data.categories import get_category
-    from useek.models.config import PointNet2Config, SkeletonMergerConfig
     from useek.training.loop import FitConfig
-    from useek.training.teacher import TeacherSettings, TeacherTask
+    from useek.training.teacher import TeacherSettings, TeacherTask, teacher_model_config
 
     _threads(threads)
     try:
         k = keypoints if keypoints is not None else get_category(category).teacher_keypoints
-        if size == "original":
-            model_cfg = SkeletonMergerConfig.original(k)
-        elif size == "cpu":
-            model_cfg = SkeletonMergerConfig(num_keypoints=k, encoder=PointNet2Config(num_points=points))
-        else:
-            raise ValueError(f"--size must be cpu or original, got {size!r}")
+        model_cfg = teacher_model_config(k, size, points)
         settings = TeacherSettings(category=category, num_keypoints=k, n_points=points, augment=augment, model=model_cfg)
         task = TeacherTask(data, settings)
     except (ValueError, FileNotFoundError) as exc:
@@ -343,6 +343,54 @@ def demo(
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     console.print(table)
+
+
+@benchmark_app.command("keypoints")
+def benchmark_keypoints(
+    data: Path = typer.Option(..., help="KeypointNet root; a category with enough real clouds there is benchmarked on them."),
+    categories: str = typer.Option("bathtub,airplane,chair,guitar,knife", help="Comma-separated categories."),
+    out: Path = typer.Option(..., help="Report folder: table.md, results.json, curves.png, qualitative.png."),
+    runs: Path = typer.Option(Path("runs/benchmark"), help="Trained runs (one folder per category; reused when finished)."),
+    procedural: Path = typer.Option(Path("data/procedural"), help="Procedural data root (generated when a category is absent)."),
+    rows: Optional[str] = typer.Option(None, help="Comma-separated rows (default: all of the paper's table)."),
+    seed: int = typer.Option(0, help="Seed of data generation, training and the SE(3) transforms."),
+    teacher_epochs: int = typer.Option(15, min=1, help="Teacher epochs."),
+    student_epochs: int = typer.Option(12, min=1, help="Student epochs."),
+    ablations: bool = typer.Option(True, help="Run USEEK's input-points and NMS-radius ablations."),
+    test_limit: Optional[int] = typer.Option(None, min=2, help="Evaluate only the first N test shapes (smoke runs)."),
+    max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on training steps per epoch (smoke runs)."),
+    threads: int = typer.Option(2, min=1, help="Torch threads."),
+    progress: bool = typer.Option(True, help="Show progress bars."),
+) -> None:
+    """Reproduce the paper's keypoint table: train what is missing (resumable), evaluate ISS,
+    Skeleton Merger (plain, augmented, ICP, SPRIN encoder), USEEK w/ KL, USEEK and the teacher on
+    canonical clouds with the same seeded SE(3) transforms, and write the report."""
+    import shlex
+    import sys
+
+    from useek.benchmark.keypoints import ROW_LABELS, KeypointBenchmarkSettings, run_keypoint_benchmark
+
+    _threads(threads)
+    try:
+        settings = KeypointBenchmarkSettings(
+            data=data,
+            categories=[c.strip() for c in categories.split(",") if c.strip()],
+            out=out,
+            runs=runs,
+            procedural=procedural,
+            seed=seed,
+            teacher_epochs=teacher_epochs,
+            student_epochs=student_epochs,
+            rows=[r.strip() for r in rows.split(",")] if rows else list(ROW_LABELS),
+            ablations=ablations,
+            test_limit=test_limit,
+            max_steps=max_steps,
+            progress=progress,
+        )
+        run_keypoint_benchmark(settings, console, command="useek " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    console.print(f"report -> {out / 'table.md'}")
 
 
 if __name__ == "__main__":  # pragma: no cover

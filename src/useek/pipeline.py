@@ -53,41 +53,61 @@ def _train_stage(task_factory, run_dir: Path, cfg: FitConfig, console: Console, 
     fit(task_factory(), run_dir, cfg, resume=done > 0)
 
 
-def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
-    """Run every stage (see the module docstring); returns the evaluation summary."""
-    from useek.data.keypointnet import load_category
-    from useek.evaluation import build_method, evaluate_method
-    from useek.models.config import PointNet2Config, SkeletonMergerConfig
-    from useek.training.labels import LABELS_META, make_labels, read_json
+@dataclass(frozen=True)
+class PipelineModels:
+    """Where the trained stages of a pipeline run are, and the teacher channels kept."""
+
+    teacher: Path
+    labels: Path
+    student: Path
+    channels: list[int]
+
+
+def train_teacher_stage(
+    data: Path, category: str, run_dir: Path, k: int, size: str, n_points: int, augment: str, fit_cfg: FitConfig, console: Console, name: str = "teacher"
+) -> Path:
+    """Train (or resume, or reuse) one teacher run; returns ``run_dir``."""
+    from useek.training.teacher import TeacherSettings, TeacherTask, teacher_model_config
+
+    settings = TeacherSettings(category, k, n_points, augment, teacher_model_config(k, size, n_points))
+    _train_stage(lambda: TeacherTask(data, settings), run_dir, fit_cfg, console, name)
+    return run_dir
+
+
+def train_student_stage(
+    labels_dir: Path, run_dir: Path, loss: str, negatives: float, size: str, fit_cfg: FitConfig, console: Console, name: str = "student"
+) -> Path:
+    """Train (or resume, or reuse) one student run on a label set; returns ``run_dir``."""
     from useek.training.student import StudentSettings, StudentTask
-    from useek.training.teacher import TeacherSettings, TeacherTask
 
-    console = console or Console()
-    cat = get_category(s.category)
-    k = s.keypoints or cat.teacher_keypoints
-    out = Path(s.out)
-    teacher_dir, labels_dir, student_dir, eval_dir = out / "teacher", out / "labels", out / "student", out / "eval"
+    _train_stage(lambda: StudentTask(labels_dir, StudentSettings(loss, negatives, size)), run_dir, fit_cfg, console, name)
+    return run_dir
 
-    if s.teacher_size == "original":
-        model_cfg = SkeletonMergerConfig.original(k)
-    else:
-        model_cfg = SkeletonMergerConfig(num_keypoints=k, encoder=PointNet2Config(num_points=s.teacher_points))
-    teacher_settings = TeacherSettings(s.category, k, s.teacher_points, "none", model_cfg)
-    _train_stage(
-        lambda: TeacherTask(s.data, teacher_settings),
-        teacher_dir,
-        FitConfig(s.teacher_epochs, s.teacher_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps),
-        console,
-        "teacher",
-    )
 
-    from useek.training.labels import file_fingerprint
-
-    channels = s.channels
+def kept_channels(teacher_dir: Path, data: Path, category: str, k: int, channels: list[int] | None = None) -> list[int] | None:
+    """``channels`` if given; else the category's ``student_keypoints`` best channels on the
+    validation split when it keeps fewer than ``k``; else None (all)."""
+    cat = get_category(category)
     if channels is None and cat.student_keypoints and cat.student_keypoints < k:
         from useek.training.channels import select_channels
 
-        channels = select_channels(teacher_dir, s.data, cat.student_keypoints)
+        return select_channels(teacher_dir, data, cat.student_keypoints)
+    return channels
+
+
+def train_pipeline_models(s: PipelineSettings, console: Console | None = None) -> PipelineModels:
+    """The teacher, label and student stages of the pipeline (each skipped when finished)."""
+    from useek.training.labels import LABELS_META, file_fingerprint, make_labels, read_json
+
+    console = console or Console()
+    k = s.keypoints or get_category(s.category).teacher_keypoints
+    out = Path(s.out)
+    teacher_dir, labels_dir, student_dir = out / "teacher", out / "labels", out / "student"
+    fit_teacher = FitConfig(s.teacher_epochs, s.teacher_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
+    train_teacher_stage(s.data, s.category, teacher_dir, k, s.teacher_size, s.teacher_points, "none", fit_teacher, console)
+
+    channels = kept_channels(teacher_dir, s.data, s.category, k, s.channels)
+    if channels is not None and channels != s.channels:
         console.print(f"channels kept for the student (best on the validation split): {channels}")
     fresh = True
     if (labels_dir / LABELS_META).is_file():
@@ -102,22 +122,28 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
     else:
         console.print(f"[green]labels: made earlier from this teacher, reusing {labels_dir}")
 
-    _train_stage(
-        lambda: StudentTask(labels_dir, StudentSettings(s.student_loss, s.negatives, s.student_size)),
-        student_dir,
-        FitConfig(s.student_epochs, s.student_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps),
-        console,
-        "student",
-    )
+    fit_student = FitConfig(s.student_epochs, s.student_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
+    train_student_stage(labels_dir, student_dir, s.student_loss, s.negatives, s.student_size, fit_student, console)
+    kept = read_json(labels_dir / LABELS_META, "label description")["settings"]["channels"]
+    return PipelineModels(teacher_dir, labels_dir, student_dir, list(kept))
 
+
+def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
+    """Run every stage (see the module docstring); returns the evaluation summary."""
+    from useek.data.keypointnet import load_category
+    from useek.evaluation import build_method, evaluate_method
+
+    console = console or Console()
+    models = train_pipeline_models(s, console)
+    eval_dir = Path(s.out) / "eval"
     shapes = list(load_category(s.data, s.category, split=s.evaluate_split).shapes)
     summary = {"settings": {k2: str(v) if isinstance(v, Path) else v for k2, v in asdict(s).items()}, "results": []}
-    kept = read_json(labels_dir / LABELS_META, "label description")["settings"]["channels"]
+    kept = models.channels
     summary["channels"] = kept
     rows = [
-        ("useek", {"model": str(student_dir)}, True),
-        ("teacher", {"model": str(teacher_dir), "channels": kept}, True),
-        ("teacher", {"model": str(teacher_dir), "channels": kept}, False),
+        ("useek", {"model": str(models.student)}, True),
+        ("teacher", {"model": str(models.teacher), "channels": kept}, True),
+        ("teacher", {"model": str(models.teacher), "channels": kept}, False),
         ("iss", {"k": len(kept)}, True),
     ]
     for method, options, transform in rows:
@@ -127,8 +153,8 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
         result.save(eval_dir / name)
         summary["results"].append({"row": name, **result.metrics()})
         console.print(f"  {name:18s} mIoU {100 * result.miou:5.1f}%  DAS {100 * result.das:5.1f}%")
-    atomic_write_json(out / "summary.json", summary)
+    atomic_write_json(Path(s.out) / "summary.json", summary)
     return summary
 
 
-__all__ = ["PipelineSettings", "run_pipeline"]
+__all__ = ["PipelineModels", "PipelineSettings", "kept_channels", "run_pipeline", "train_pipeline_models", "train_student_stage", "train_teacher_stage"]

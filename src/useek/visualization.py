@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the headless Agg backend."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -19,7 +20,7 @@ def _pyplot():
 
 def channel_colors(k: int) -> np.ndarray:
     """``k`` distinct RGBA colours, one per keypoint channel."""
-    plt = _pyplot()
+    plt = pyplot()
     cmap = plt.get_cmap("tab10" if k <= 10 else "tab20")
     return np.array([cmap(i % cmap.N) for i in range(k)])
 
@@ -49,7 +50,7 @@ def plot_keypoint_grid(
 ) -> Path:
     """Save a grid of 3D scatter plots: grey cloud, coloured predicted keypoints (channel
     colours are consistent across panels), black crosses for ground truth when given."""
-    plt = _pyplot()
+    plt = pyplot()
     n = len(clouds)
     if n == 0:
         raise ValueError("no clouds to plot")

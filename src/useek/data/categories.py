@@ -119,7 +119,10 @@ CATEGORIES: dict[str, Category] = {
             "mug",
             "03797390",
             (0, 2, 4, 6, 8, 10),
-            teacher_keypoints=6,
+            # a round rim gives no cue where its diagonals are: a 12-point teacher covers the
+            # rim and base densely and the best 6 channels on the validation split are kept
+            teacher_keypoints=12,
+            student_keypoints=6,
             procedural=True,
             keypoint_names={
                 # rim / bottom points sit on the diagonals, handle at -z (as in KeypointNet)

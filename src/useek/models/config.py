@@ -206,7 +206,10 @@ class SkeletonMergerConfig:
 
     Attributes:
         num_keypoints: K (>= 2); there are K(K-1)/2 skeletons, one per keypoint pair.
-        encoder: the PointNet++ encoder.
+        encoder: the PointNet++ encoder (the paper's teacher), or an
+            :class:`~useek.models.invariant.InvariantNetConfig`: the "Skeleton Merger w/ SPRIN
+            encoder" baseline, whose per-point scores and global feature (hence keypoint
+            weights and activations) are SE(3)-invariant, so its keypoints are equivariant.
         head_hidden: widths of the per-point head between the encoder and the K channel scores.
         head_dropout: dropout before the last head layer (train mode only; 0 disables).
         activation_mlp: hidden widths of the MLP from the global feature to the per-pair
@@ -221,7 +224,7 @@ class SkeletonMergerConfig:
     """
 
     num_keypoints: int = 10
-    encoder: PointNet2Config = field(default_factory=PointNet2Config)
+    encoder: Any = field(default_factory=PointNet2Config)
     head_hidden: tuple[int, ...] = (64,)
     head_dropout: float = 0.0
     activation_mlp: tuple[int, ...] = (256, 128)
@@ -229,8 +232,7 @@ class SkeletonMergerConfig:
     offset_init_std: float = 0.002
 
     def __post_init__(self) -> None:
-        enc = self.encoder if isinstance(self.encoder, PointNet2Config) else PointNet2Config.from_dict(self.encoder)
-        object.__setattr__(self, "encoder", enc)
+        object.__setattr__(self, "encoder", _encoder_config(self.encoder))
         object.__setattr__(self, "num_keypoints", int(self.num_keypoints))
         object.__setattr__(self, "head_hidden", tuple(int(v) for v in self.head_hidden))
         object.__setattr__(self, "activation_mlp", tuple(int(v) for v in self.activation_mlp))
@@ -252,6 +254,18 @@ class SkeletonMergerConfig:
     def num_pairs(self) -> int:
         return self.num_keypoints * (self.num_keypoints - 1) // 2
 
+    @property
+    def encoder_kind(self) -> str:
+        """``"pointnet2"`` or ``"invariant"``."""
+        return "pointnet2" if isinstance(self.encoder, PointNet2Config) else "invariant"
+
+    @classmethod
+    def with_invariant_encoder(cls, num_keypoints: int = 10, num_points: int = 1024) -> SkeletonMergerConfig:
+        """The "w/ SPRIN encoder" baseline: our CPU-default invariant network as the encoder."""
+        from useek.models.invariant import InvariantNetConfig
+
+        return cls(num_keypoints=num_keypoints, encoder=InvariantNetConfig(num_keypoints=num_keypoints, num_points=num_points))
+
     @classmethod
     def original(cls, num_keypoints: int = 10) -> SkeletonMergerConfig:
         """Reference sizes (2048 points; activation MLP 1024-512-256-pairs; head 128-128-K)."""
@@ -268,16 +282,34 @@ class SkeletonMergerConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["encoder"] = self.encoder.to_dict()
+        d["encoder_kind"] = self.encoder_kind
         d["head_hidden"] = list(self.head_hidden)
         d["activation_mlp"] = list(self.activation_mlp)
         return d
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SkeletonMergerConfig:
+        data = dict(data)
+        kind = data.pop("encoder_kind", "pointnet2")  # configs written before the choice existed
         data = check_config_keys(cls, data)
         if "encoder" in data:
-            data["encoder"] = PointNet2Config.from_dict(data["encoder"])
+            data["encoder"] = _encoder_config(data["encoder"], kind)
         return cls(**data)
+
+
+def _encoder_config(value: Any, kind: str = "pointnet2") -> Any:
+    """An encoder config object from itself or its dict (``kind`` says which class)."""
+    from useek.models.invariant import InvariantNetConfig
+
+    if isinstance(value, (PointNet2Config, InvariantNetConfig)):
+        return value
+    if not isinstance(value, Mapping):
+        raise ValueError(f"encoder: expected a config or a mapping, got {type(value).__name__}")
+    if kind == "pointnet2":
+        return PointNet2Config.from_dict(value)
+    if kind == "invariant":
+        return InvariantNetConfig.from_dict(value)
+    raise ValueError(f"encoder_kind must be 'pointnet2' or 'invariant', got {kind!r}")
 
 
 @dataclass(frozen=True)

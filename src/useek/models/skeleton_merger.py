@@ -2,7 +2,8 @@
 
 Pipeline of :class:`SkeletonMerger` for a batch of normalised clouds P (B, N, 3):
 
-1. a PointNet++ MSG encoder gives per-point features and a global feature;
+1. a PointNet++ MSG encoder gives per-point features and a global feature (or the SE(3)-invariant
+   network of :mod:`useek.models.invariant`, for the "w/ SPRIN encoder" baseline);
 2. a per-point head gives K channel scores; log-softmax over the K channels of each point, a
    K x K linear mix, then a softmax over the N points gives W (B, K, N) with rows on the simplex;
 3. keypoints = W @ P (B, K, 3): convex combinations of input points, inside their convex hull;
@@ -23,6 +24,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from useek.models.config import SkeletonMergerConfig
+from useek.models.invariant import InvariantIndices, InvariantNet, InvariantNetConfig
 from useek.models.pointnet2 import PointNet2, PointNet2Indices, SharedMLP
 
 __all__ = ["SkeletonMerger", "SkeletonMergerConfig", "SkeletonMergerOutput"]
@@ -48,6 +50,25 @@ class SkeletonMergerOutput(NamedTuple):
     scores: Tensor
 
 
+class InvariantEncoder(nn.Module):
+    """The invariant network as an encoder: ``forward(points, indices) -> (per-point features,
+    global feature)``, the interface of :class:`PointNet2` (the network's own logit head is not
+    built)."""
+
+    def __init__(self, config: InvariantNetConfig):
+        super().__init__()
+        self.net = InvariantNet(config)
+        del self.net.head_mlp  # unused: the teacher has its own head
+        self.point_channels = config.point_channels
+        self.global_channels = config.global_channels
+
+    def compute_indices(self, points: Tensor) -> InvariantIndices:
+        return self.net.compute_indices(points)
+
+    def forward(self, points: Tensor, indices: InvariantIndices | None = None) -> tuple[Tensor, Tensor]:
+        return self.net.encode(points, indices)
+
+
 class SkeletonMerger(nn.Module):
     """The teacher network; see the module docstring. ``forward(points, indices=None)``."""
 
@@ -56,7 +77,7 @@ class SkeletonMerger(nn.Module):
         self.config = config if config is not None else SkeletonMergerConfig()
         cfg = self.config
         K, P, S = cfg.num_keypoints, cfg.num_pairs, cfg.skeleton_samples
-        self.encoder = PointNet2(cfg.encoder)
+        self.encoder = PointNet2(cfg.encoder) if cfg.encoder_kind == "pointnet2" else InvariantEncoder(cfg.encoder)
         self.head = SharedMLP(self.encoder.point_channels, cfg.head_hidden) if cfg.head_hidden else nn.Identity()
         head_out = cfg.head_hidden[-1] if cfg.head_hidden else self.encoder.point_channels
         self.head_dropout = nn.Dropout(cfg.head_dropout) if cfg.head_dropout > 0 else nn.Identity()
@@ -78,11 +99,11 @@ class SkeletonMerger(nn.Module):
     def num_pairs(self) -> int:
         return self.config.num_pairs
 
-    def compute_indices(self, points: Tensor) -> PointNet2Indices:
+    def compute_indices(self, points: Tensor) -> PointNet2Indices | InvariantIndices:
         """Encoder neighbour structure of ``points`` (pose-independent; cache it per cloud)."""
         return self.encoder.compute_indices(points)
 
-    def keypoint_weights(self, points: Tensor, indices: PointNet2Indices | None = None) -> tuple[Tensor, Tensor, Tensor]:
+    def keypoint_weights(self, points: Tensor, indices: PointNet2Indices | InvariantIndices | None = None) -> tuple[Tensor, Tensor, Tensor]:
         """``(weights (B, K, N), scores (B, N, K), global_features (B, G))`` without the skeletons."""
         feats, glob = self.encoder(points, indices)
         scores = self.head_out(self.head_dropout(self.head(feats)))  # (B, N, K)
@@ -90,7 +111,7 @@ class SkeletonMerger(nn.Module):
         weights = F.softmax(mixed, dim=1).transpose(1, 2)  # softmax over the N points
         return weights, scores, glob
 
-    def forward(self, points: Tensor, indices: PointNet2Indices | None = None) -> SkeletonMergerOutput:
+    def forward(self, points: Tensor, indices: PointNet2Indices | InvariantIndices | None = None) -> SkeletonMergerOutput:
         """Run the teacher on normalised clouds ``points`` (B, N, 3)."""
         weights, scores, glob = self.keypoint_weights(points, indices)
         keypoints = torch.bmm(weights, points)  # (B, K, 3)

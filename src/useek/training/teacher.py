@@ -19,6 +19,7 @@ import torch
 from useek.data.categories import get_category
 from useek.data.keypointnet import load_category
 from useek.models.config import PointNet2Config, SkeletonLossConfig, SkeletonMergerConfig
+from useek.models.invariant import InvariantIndices
 from useek.models.pointnet2 import PointNet2Indices
 from useek.models.skeleton_merger import SkeletonMerger
 from useek.training.checkpoints import array_fingerprint
@@ -26,6 +27,20 @@ from useek.training.clouds import random_rotations_torch, resampled_clouds, unit
 from useek.training.skeleton_loss import skeleton_merger_loss
 
 AUGMENTATIONS = ("none", "so3")
+TEACHER_SIZES = ("cpu", "original", "sprin")
+
+
+def teacher_model_config(num_keypoints: int, size: str = "cpu", n_points: int = 1024) -> SkeletonMergerConfig:
+    """The teacher architecture called ``size``: ``cpu`` (PointNet++ at about half the reference
+    widths, the default), ``original`` (the reference sizes) or ``sprin`` (our SE(3)-invariant
+    network as the encoder: the "Skeleton Merger w/ SPRIN encoder" baseline)."""
+    if size == "cpu":
+        return SkeletonMergerConfig(num_keypoints=num_keypoints, encoder=PointNet2Config(num_points=n_points))
+    if size == "original":
+        return SkeletonMergerConfig.original(num_keypoints)
+    if size == "sprin":
+        return SkeletonMergerConfig.with_invariant_encoder(num_keypoints, n_points)
+    raise ValueError(f"teacher size must be one of {TEACHER_SIZES}, got {size!r}")
 
 
 @dataclass
@@ -46,15 +61,14 @@ class TeacherSettings:
         if self.augment not in AUGMENTATIONS:
             raise ValueError(f"augment must be one of {AUGMENTATIONS}, got {self.augment!r}")
         if self.model is None:
-            encoder = PointNet2Config(num_points=self.n_points)
-            self.model = SkeletonMergerConfig(num_keypoints=self.num_keypoints, encoder=encoder)
+            self.model = teacher_model_config(self.num_keypoints, "cpu", self.n_points)
         if self.model.num_keypoints != self.num_keypoints:
             raise ValueError("model config and num_keypoints disagree")
 
 
-def _indices_for(model: SkeletonMerger, clouds: torch.Tensor, chunk: int = 64) -> PointNet2Indices:
+def _indices_for(model: SkeletonMerger, clouds: torch.Tensor, chunk: int = 64) -> PointNet2Indices | InvariantIndices:
     parts = [model.compute_indices(clouds[i : i + chunk]) for i in range(0, len(clouds), chunk)]
-    return PointNet2Indices.cat(parts)
+    return type(parts[0]).cat(parts)
 
 
 class TeacherTask:
@@ -122,4 +136,4 @@ def teacher_model_from_config(config: dict[str, Any]) -> SkeletonMerger:
     return SkeletonMerger(SkeletonMergerConfig.from_dict(config["model"]))
 
 
-__all__ = ["AUGMENTATIONS", "TeacherSettings", "TeacherTask", "teacher_model_from_config"]
+__all__ = ["AUGMENTATIONS", "TEACHER_SIZES", "TeacherSettings", "teacher_model_config", "TeacherTask", "teacher_model_from_config"]
