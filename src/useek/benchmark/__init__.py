@@ -1,0 +1,1 @@
+"""Long measurements behind ``useek benchmark``: they train what is missing, evaluate and report."""

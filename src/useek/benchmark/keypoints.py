@@ -1,0 +1,404 @@
+"""``useek benchmark keypoints``: the paper's keypoint table, reproduced end to end.
+
+For every category it finds the data (real KeypointNet clouds where the data root holds enough
+of them, our procedural set otherwise, generated when absent), trains what is missing (the
+pipeline's teacher, labels and student, plus the augmented teacher, the SPRIN-encoder teacher
+and the KL student; every stage resumable and reused when finished), evaluates every row of the
+paper's table with the same seeded SE(3) transforms, runs the inference-time ablations and the
+real-airplane transfer check, and writes the report (:mod:`useek.evaluation.report`).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+
+from useek.data.categories import get_category
+from useek.evaluation.protocol import EvaluationResult, evaluate_method
+from useek.evaluation.registry import KeypointMethod, build_method
+from useek.geometry.sampling import resample_cloud
+from useek.pipeline import (
+    PipelineSettings,
+    kept_channels,
+    train_pipeline_models,
+    train_student_stage,
+    train_teacher_stage,
+)
+from useek.training.loop import FitConfig
+
+#: The paper's Table (mIoU %, SE(3) KeypointNet), per row and category.
+PAPER_MIOU: dict[str, dict[str, float]] = {
+    "iss": {"airplane": 31.9, "chair": 9.9, "guitar": 34.6, "knife": 35.8},
+    "skeleton_merger": {"airplane": 19.9, "chair": 10.7, "guitar": 24.2, "knife": 18.8},
+    "skeleton_merger_aug": {"airplane": 14.0, "chair": 7.3, "guitar": 10.9, "knife": 21.2},
+    "skeleton_merger_icp": {"airplane": 22.2, "chair": 10.0, "guitar": 25.8, "knife": 17.2},
+    "skeleton_merger_sprin": {"airplane": 74.7, "chair": 18.4, "guitar": 41.1, "knife": 45.6},
+    "useek_kl": {"airplane": 55.7, "chair": 40.1, "guitar": 64.9, "knife": 17.0},
+    "useek": {"airplane": 85.5, "chair": 53.8, "guitar": 70.2, "knife": 60.3},
+    "teacher_canonical": {"airplane": 87.0, "chair": 65.3, "guitar": 71.1, "knife": 40.3},
+}
+
+#: Row keys in table order, with their labels.
+ROW_LABELS: dict[str, str] = {
+    "iss": "ISS",
+    "skeleton_merger": "Skeleton Merger",
+    "skeleton_merger_aug": "... w/ data augmentation",
+    "skeleton_merger_icp": "... w/ ICP",
+    "skeleton_merger_sprin": "... w/ SPRIN encoder",
+    "useek_kl": "USEEK w/ KL divergence",
+    "useek": "USEEK",
+    "teacher_canonical": "Teacher on canonical clouds (no transform)",
+}
+
+#: Inference-time ablations of USEEK: input points and NMS radius.
+POINT_COUNTS = (512, 1024, 2048)
+NMS_RADII = (0.0, 0.075, 0.15, 0.3)
+
+#: A category whose real clouds number at least this many train shapes is benchmarked on them.
+MIN_REAL_TRAIN = 100
+
+
+@dataclass
+class KeypointBenchmarkSettings:
+    """Everything ``useek benchmark keypoints`` needs (see the CLI for the meaning of each)."""
+
+    data: Path
+    categories: list[str]
+    out: Path
+    runs: Path = Path("runs/benchmark")
+    procedural: Path = Path("data/procedural")
+    procedural_count: int = 1000
+    seed: int = 0
+    teacher_epochs: int = 15
+    student_epochs: int = 12
+    rows: list[str] = field(default_factory=lambda: list(ROW_LABELS))
+    ablations: bool = True
+    real_airplanes: bool = True
+    test_limit: int | None = None
+    max_steps: int | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        for c in self.categories:
+            get_category(c)
+        unknown = [r for r in self.rows if r not in ROW_LABELS]
+        if unknown:
+            raise ValueError(f"unknown rows {unknown}; known: {', '.join(ROW_LABELS)}")
+        if not self.categories:
+            raise ValueError("no categories to benchmark")
+
+
+@dataclass(frozen=True)
+class DataSource:
+    """Where a category's data is and whether it is real KeypointNet or procedural."""
+
+    root: Path
+    kind: str  # "real" or "procedural"
+
+
+def _count(root: Path, category: str, split: str) -> int:
+    from useek.data.errors import DataFormatError
+    from useek.data.keypointnet import load_category
+
+    try:
+        return len(load_category(root, category, split=split).shapes)
+    except (FileNotFoundError, DataFormatError, ValueError):
+        return 0
+
+
+def resolve_data(category: str, data: Path, procedural: Path, count: int, seed: int, progress: bool = True) -> DataSource:
+    """Real data when ``data`` holds at least :data:`MIN_REAL_TRAIN` train clouds of the category;
+    otherwise the procedural set under ``procedural``, generated (``count`` shapes, ``seed``)
+    when it lacks one."""
+    if _count(Path(data), category, "train") >= MIN_REAL_TRAIN:
+        return DataSource(Path(data), "real")
+    if not get_category(category).procedural:
+        raise ValueError(f"{data} holds too few {category} clouds and there is no procedural {category} generator")
+    if _count(Path(procedural), category, "train") == 0:
+        from useek.data.synthetic.dataset import generate_dataset
+
+        generate_dataset(category, count, Path(procedural), seed=seed, progress=progress)
+    return DataSource(Path(procedural), "procedural")
+
+
+class ResampledMethod:
+    """A method fed with its input reduced to ``n`` points by deterministic FPS (the
+    input-density ablation)."""
+
+    def __init__(self, method: KeypointMethod, n: int) -> None:
+        self.method, self.n = method, int(n)
+        self.name = f"{method.name}@{n}"
+
+    def detect(self, points: np.ndarray) -> np.ndarray:
+        P = np.asarray(points, dtype=np.float64)
+        return self.method.detect(P[resample_cloud(P, self.n)] if P.shape[0] > self.n else P)
+
+
+@dataclass
+class CategoryModels:
+    """The trained runs of one category and the teacher channels each row reports."""
+
+    teacher: Path
+    student: Path
+    channels: list[int]
+    teacher_so3: Path | None = None
+    channels_so3: list[int] | None = None
+    teacher_sprin: Path | None = None
+    channels_sprin: list[int] | None = None
+    student_kl: Path | None = None
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+
+
+def _training_seconds(run: Path) -> float:
+    """Sum of the epoch times recorded in a run's ``log.csv`` (0 when absent)."""
+    log = Path(run) / "log.csv"
+    if not log.is_file():
+        return 0.0
+    lines = log.read_text().strip().splitlines()
+    if len(lines) < 2:
+        return 0.0
+    col = lines[0].split(",").index("seconds")
+    return float(sum(float(line.split(",")[col]) for line in lines[1:]))
+
+
+def train_category(s: KeypointBenchmarkSettings, category: str, source: DataSource, console: Console) -> CategoryModels:
+    """Train (or reuse) every run the rows of ``category`` need."""
+    run_root = Path(s.runs) / category
+    pipe = PipelineSettings(
+        data=source.root,
+        category=category,
+        out=run_root,
+        seed=s.seed,
+        teacher_epochs=s.teacher_epochs,
+        student_epochs=s.student_epochs,
+        max_steps=s.max_steps,
+        progress=s.progress,
+    )
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    base = train_pipeline_models(pipe, console)
+    timings["teacher + labels + student (this run)"] = time.perf_counter() - start
+    models = CategoryModels(base.teacher, base.student, base.channels, stage_seconds=timings)
+    k = get_category(category).teacher_keypoints
+    fit_teacher = FitConfig(s.teacher_epochs, pipe.teacher_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
+    fit_student = FitConfig(s.student_epochs, pipe.student_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
+    if "skeleton_merger_aug" in s.rows:
+        start = time.perf_counter()
+        models.teacher_so3 = train_teacher_stage(
+            source.root, category, run_root / "teacher_so3", k, "cpu", pipe.teacher_points, "so3", fit_teacher, console, "teacher w/ augmentation"
+        )
+        models.channels_so3 = kept_channels(models.teacher_so3, source.root, category, k)
+        timings["teacher w/ augmentation (this run)"] = time.perf_counter() - start
+    if "skeleton_merger_sprin" in s.rows:
+        start = time.perf_counter()
+        models.teacher_sprin = train_teacher_stage(
+            source.root, category, run_root / "teacher_sprin", k, "sprin", pipe.teacher_points, "none", fit_teacher, console, "teacher w/ SPRIN encoder"
+        )
+        models.channels_sprin = kept_channels(models.teacher_sprin, source.root, category, k)
+        timings["teacher w/ SPRIN encoder (this run)"] = time.perf_counter() - start
+    if "useek_kl" in s.rows:
+        start = time.perf_counter()
+        models.student_kl = train_student_stage(
+            base.labels, run_root / "student_kl", "kl", pipe.negatives, pipe.student_size, fit_student, console, "student w/ KL"
+        )
+        timings["student w/ KL (this run)"] = time.perf_counter() - start
+    for name, run in (
+        ("teacher", models.teacher),
+        ("student", models.student),
+        ("teacher w/ augmentation", models.teacher_so3),
+        ("teacher w/ SPRIN encoder", models.teacher_sprin),
+        ("student w/ KL", models.student_kl),
+    ):
+        if run is not None:
+            timings[f"{name} (recorded training)"] = _training_seconds(run)
+    return models
+
+
+def row_methods(
+    category: str, models: CategoryModels, source: DataSource, rows: list[str]
+) -> list[tuple[str, Callable[[], KeypointMethod], bool]]:
+    """``(row key, method factory, transformed)`` for every requested row."""
+    ch = models.channels
+    specs: dict[str, tuple[Callable[[], KeypointMethod], bool]] = {
+        "iss": (lambda: build_method("iss", category, k=len(ch)), True),
+        "skeleton_merger": (lambda: build_method("teacher", category, model=str(models.teacher), channels=ch), True),
+        "skeleton_merger_aug": (
+            lambda: build_method("teacher", category, model=str(models.teacher_so3), channels=models.channels_so3),
+            True,
+        ),
+        "skeleton_merger_icp": (
+            lambda: build_method("teacher_icp", category, model=str(models.teacher), channels=ch, data=str(source.root)),
+            True,
+        ),
+        "skeleton_merger_sprin": (
+            lambda: build_method("teacher", category, model=str(models.teacher_sprin), channels=models.channels_sprin),
+            True,
+        ),
+        "useek_kl": (lambda: build_method("useek", category, model=str(models.student_kl)), True),
+        "useek": (lambda: build_method("useek", category, model=str(models.student)), True),
+        "teacher_canonical": (lambda: build_method("teacher", category, model=str(models.teacher), channels=ch), False),
+    }
+    return [(r, *specs[r]) for r in rows]
+
+
+def _test_shapes(root: Path, category: str, split: str, limit: int | None) -> list:
+    from useek.data.keypointnet import load_category
+
+    shapes = list(load_category(root, category, split=split).shapes)
+    return shapes[:limit] if limit is not None else shapes
+
+
+def _evaluate(method: KeypointMethod, shapes: list, category: str, split: str, s: KeypointBenchmarkSettings, transform: bool, out: Path) -> dict[str, Any]:
+    result: EvaluationResult = evaluate_method(method, shapes, category, split, s.seed, transform, progress=s.progress)
+    result.save(out)
+    return result.metrics()
+
+
+def _code_version() -> str:
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True, timeout=10, cwd=Path(__file__).parent)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def run_keypoint_benchmark(s: KeypointBenchmarkSettings, console: Console | None = None, command: str = "") -> dict[str, Any]:
+    """Train what is missing, evaluate every row, write the report; returns ``results.json``'s
+    contents."""
+    from useek import __version__
+    from useek.evaluation.report import write_keypoint_report
+
+    console = console or Console()
+    out = Path(s.out)
+    started = time.perf_counter()
+    results: dict[str, Any] = {
+        "command": command,
+        "settings": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(s).items()},
+        "code_version": _code_version(),
+        "package_version": __version__,
+        "paper_miou": PAPER_MIOU,
+        "row_labels": ROW_LABELS,
+        "categories": {},
+        "timings_seconds": {},
+    }
+    qualitative: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    for category in s.categories:
+        console.rule(f"[bold]{category}")
+        t0 = time.perf_counter()
+        source = resolve_data(category, s.data, s.procedural, s.procedural_count, s.seed, s.progress)
+        t_data = time.perf_counter() - t0
+        models = train_category(s, category, source, console)
+        t_train = time.perf_counter() - t0 - t_data
+        shapes = _test_shapes(source.root, category, "test", s.test_limit)
+        cat_out = out / "categories" / category
+        entry: dict[str, Any] = {
+            "data": source.kind,
+            "data_root": str(source.root),
+            "n_test": len(shapes),
+            "channels": models.channels,
+            "rows": {},
+            "stage_seconds": models.stage_seconds,
+        }
+        eval_start = time.perf_counter()
+        for row, factory, transform in row_methods(category, models, source, s.rows):
+            metrics = _evaluate(factory(), shapes, category, "test", s, transform, cat_out / row)
+            entry["rows"][row] = metrics
+            console.print(
+                f"  {ROW_LABELS[row]:44s} mIoU {100 * metrics['miou']:5.1f}%  DAS {100 * metrics['das']:5.1f}%  "
+                f"{1000 * metrics['seconds_per_cloud']:7.1f} ms/cloud"
+            )
+        entry["evaluation_seconds"] = time.perf_counter() - eval_start
+        if s.ablations:
+            entry["ablations"] = _ablations(category, models, shapes, s, cat_out / "ablations", console)
+        if "useek" in s.rows:
+            qualitative[category] = _panels(shapes, cat_out / "useek" / "predictions.npz")
+        results["categories"][category] = entry
+        results["timings_seconds"][category] = {
+            "data": t_data,
+            "training (this run)": t_train,
+            "evaluation": entry["evaluation_seconds"],
+            "total": time.perf_counter() - t0,
+        }
+    if s.real_airplanes and "airplane" in s.categories:
+        real = _real_airplanes(s, out / "real_airplanes", console)
+        if real is not None:
+            results["real_airplanes"] = real
+    results["timings_seconds"]["total"] = time.perf_counter() - started
+    write_keypoint_report(results, out, qualitative)
+    return results
+
+
+def _panels(shapes: list, predictions: Path, count: int = 4) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``(moved cloud, predicted keypoints, ground truth)`` of the first test shapes."""
+    from useek.geometry.transforms import apply_transform
+
+    saved = np.load(predictions)
+    return [
+        (apply_transform(saved["transforms"][i].astype(np.float64), shapes[i].points), saved["pred"][i], saved["gt"][i])
+        for i in range(min(count, len(shapes)))
+    ]
+
+
+def _ablations(category: str, models: CategoryModels, shapes: list, s: KeypointBenchmarkSettings, out: Path, console: Console) -> dict[str, Any]:
+    """USEEK at fewer input points and at several NMS radii (same shapes and transforms)."""
+    found: dict[str, Any] = {"points": {}, "nms_radius": {}}
+    for n in POINT_COUNTS:
+        method = ResampledMethod(build_method("useek", category, model=str(models.student)), n)
+        found["points"][str(n)] = _evaluate(method, shapes, category, "test", s, True, out / f"points_{n}")
+    for r in NMS_RADII:
+        method = build_method("useek", category, model=str(models.student), nms_radius=r)
+        found["nms_radius"][str(r)] = _evaluate(method, shapes, category, "test", s, True, out / f"nms_{r}")
+    console.print(
+        "  ablation, points: "
+        + ", ".join(f"{n}: {100 * m['miou']:.1f}%" for n, m in found["points"].items())
+        + " | NMS radius: "
+        + ", ".join(f"{r}: {100 * m['miou']:.1f}%" for r, m in found["nms_radius"].items())
+    )
+    return found
+
+
+def _real_airplanes(s: KeypointBenchmarkSettings, out: Path, console: Console) -> dict[str, Any] | None:
+    """Models trained on procedural airplanes, tested on every real airplane the data root
+    holds (a real-shape transfer check); None when it holds none."""
+    shapes = _test_shapes(Path(s.data), "airplane", "all", None)
+    if not shapes or _count(Path(s.data), "airplane", "train") >= MIN_REAL_TRAIN:
+        return None
+    console.rule("[bold]real airplanes (models trained on procedural airplanes)")
+    source = DataSource(Path(s.procedural), "procedural")
+    models = train_category(s, "airplane", source, console)
+    found: dict[str, Any] = {"n": len(shapes), "data_root": str(s.data), "rows": {}}
+    for row, factory, transform in row_methods("airplane", models, source, s.rows):
+        metrics = _evaluate(factory(), shapes, "airplane", "all", s, transform, out / row)
+        found["rows"][row] = metrics
+        console.print(f"  {ROW_LABELS[row]:44s} mIoU {100 * metrics['miou']:5.1f}%  DAS {100 * metrics['das']:5.1f}%")
+    return found
+
+
+def load_results(out: Path) -> dict[str, Any]:
+    """The ``results.json`` of a finished benchmark."""
+    return json.loads((Path(out) / "results.json").read_text())
+
+
+__all__ = [
+    "NMS_RADII",
+    "PAPER_MIOU",
+    "POINT_COUNTS",
+    "ROW_LABELS",
+    "CategoryModels",
+    "DataSource",
+    "KeypointBenchmarkSettings",
+    "ResampledMethod",
+    "load_results",
+    "resolve_data",
+    "row_methods",
+    "run_keypoint_benchmark",
+    "train_category",
+]
