@@ -368,9 +368,9 @@ def _ablations(category: str, models: CategoryModels, shapes: list, s: KeypointB
 def _real_airplanes(s: KeypointBenchmarkSettings, out: Path, console: Console) -> dict[str, Any] | None:
     """Models trained on procedural airplanes, tested on every real airplane the data root
     holds (a real-shape transfer check); None when it holds none."""
-    shapes = _test_shapes(Path(s.data), "airplane", "all", None)
-    if not shapes or _count(Path(s.data), "airplane", "train") >= MIN_REAL_TRAIN:
+    if _count(Path(s.data), "airplane", "all") == 0 or _count(Path(s.data), "airplane", "train") >= MIN_REAL_TRAIN:
         return None
+    shapes = _test_shapes(Path(s.data), "airplane", "all", None)
     console.rule("[bold]real airplanes (models trained on procedural airplanes)")
     source = DataSource(Path(s.procedural), "procedural")
     models = train_category(s, "airplane", source, console)

@@ -1,0 +1,139 @@
+"""``useek benchmark keypoints``: the report from a results dictionary, the data rule, and one
+end-to-end run on a tiny procedural set (one training step per model) that is then reused."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from rich.console import Console
+
+from useek.benchmark.keypoints import (
+    PAPER_MIOU,
+    ROW_LABELS,
+    KeypointBenchmarkSettings,
+    ResampledMethod,
+    resolve_data,
+    run_keypoint_benchmark,
+)
+from useek.evaluation.report import keypoint_table_markdown, write_keypoint_report
+
+
+def _metrics(miou: float, das: float = 0.5, seconds: float = 0.01) -> dict:
+    factors = [0.05, 0.1, 0.2]
+    return {
+        "miou": miou,
+        "das": das,
+        "seconds_per_cloud": seconds,
+        "threshold_curve": {"factors_of_longest_span": factors, "miou": [miou / 2, miou, min(1.0, 2 * miou)]},
+    }
+
+
+def _results() -> dict:
+    rows = {"iss": _metrics(0.30), "skeleton_merger": _metrics(0.10), "useek": _metrics(0.62), "teacher_canonical": _metrics(0.65)}
+    return {
+        "command": "useek benchmark keypoints --test",
+        "settings": {"seed": 0},
+        "code_version": "abc123",
+        "paper_miou": PAPER_MIOU,
+        "row_labels": ROW_LABELS,
+        "categories": {
+            "knife": {"data": "procedural", "n_test": 5, "rows": rows, "stage_seconds": {"student": 12.0}},
+            "bathtub": {"data": "real", "n_test": 4, "rows": {"useek": _metrics(0.2), "skeleton_merger": _metrics(0.05)}},
+        },
+        "timings_seconds": {"knife": {"total": 30.0}, "total": 31.0},
+    }
+
+
+def test_table_has_paper_columns_margins_and_times():
+    text = keypoint_table_markdown(_results())
+    assert "knife (procedural, n=5)" in text and "knife: paper" in text
+    assert "bathtub (real, n=4)" in text and "bathtub: paper" not in text  # no paper numbers for bathtub
+    assert "| USEEK | 62.0 / 50.0 | 60.3 |" in text
+    # margin over the best baseline (ISS 30.0), gap to the canonical teacher, ratio to Skeleton Merger
+    assert "| knife | 62.0 | ISS 30.0 | +32.0 | 65.0 | -3.0 | 6.2x |" in text
+    assert "| bathtub | 20.0 | Skeleton Merger 5.0 | +15.0 | - | - | 4.0x |" in text
+    assert "useek benchmark keypoints --test" in text
+
+
+def test_report_files(tmp_path):
+    panel = (np.random.default_rng(0).normal(size=(64, 3)), np.zeros((3, 3)), np.ones((3, 3)))
+    written = write_keypoint_report(_results(), tmp_path, {"knife": [panel, panel], "bathtub": [panel, panel, panel]})
+    assert {p.name for p in written} == {"results.json", "table.md", "curves.png", "qualitative.png"}
+    assert json.loads((tmp_path / "results.json").read_text())["categories"]["knife"]["n_test"] == 5
+    assert all(p.stat().st_size > 1000 for p in written if p.suffix == ".png")
+
+
+def test_settings_refuse_unknown_rows_and_categories(tmp_path):
+    with pytest.raises(ValueError, match="unknown rows"):
+        KeypointBenchmarkSettings(data=tmp_path, categories=["knife"], out=tmp_path, rows=["useek", "magic"])
+    with pytest.raises(ValueError, match="unknown category"):
+        KeypointBenchmarkSettings(data=tmp_path, categories=["teapot"], out=tmp_path)
+
+
+class _First:
+    name = "first"
+
+    def detect(self, points):
+        return np.asarray(points)[:2]
+
+
+def test_resampled_method_reduces_the_input():
+    P = np.random.default_rng(1).normal(size=(300, 3))
+    m = ResampledMethod(_First(), 100)
+    assert m.name == "first@100"
+    out = m.detect(P)
+    assert out.shape == (2, 3) and all(np.isclose(P, row).all(axis=1).any() for row in out)
+    np.testing.assert_array_equal(ResampledMethod(_First(), 500).detect(P), P[:2])  # fewer points: unchanged
+
+
+@pytest.fixture(scope="module")
+def tiny_procedural(tmp_path_factory):
+    from useek.data.synthetic.dataset import generate_dataset
+
+    root = tmp_path_factory.mktemp("bench_procedural")
+    generate_dataset("airplane", 26, root, seed=11, workers=1, progress=False)
+    return root
+
+
+def test_data_rule_real_where_enough_clouds(keypointnet_root, tiny_procedural):
+    assert resolve_data("bathtub", keypointnet_root, tiny_procedural, 26, 11).kind == "real"
+    # 13 real airplanes are too few to train on: the procedural set is used
+    src = resolve_data("airplane", keypointnet_root, tiny_procedural, 26, 11)
+    assert src.kind == "procedural" and src.root == tiny_procedural
+
+
+def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
+    settings = KeypointBenchmarkSettings(
+        data=tmp_path / "no_real_data",
+        categories=["airplane"],
+        out=tmp_path / "report",
+        runs=tmp_path / "runs",
+        procedural=tiny_procedural,
+        teacher_epochs=1,
+        student_epochs=1,
+        max_steps=1,
+        test_limit=3,
+        progress=False,
+    )
+    first = run_keypoint_benchmark(settings, Console(quiet=True))
+    entry = first["categories"]["airplane"]
+    assert entry["data"] == "procedural" and entry["n_test"] == 3
+    assert list(entry["rows"]) == list(ROW_LABELS)
+    for row, m in entry["rows"].items():
+        assert 0.0 <= m["miou"] <= 1.0 and m["seconds_per_cloud"] > 0, row
+        assert m["transformed"] == (row != "teacher_canonical")
+    assert set(entry["ablations"]["points"]) == {"512", "1024", "2048"}
+    for name in ("table.md", "results.json", "curves.png", "qualitative.png"):
+        assert (settings.out / name).is_file()
+    for run in ("teacher", "labels", "student", "teacher_so3", "teacher_sprin", "student_kl"):
+        assert (settings.runs / "airplane" / run).is_dir()
+
+    console = Console(record=True, width=200)
+    second = run_keypoint_benchmark(settings, console)
+    log = console.export_text()
+    assert log.count("finished earlier") == 5 and "reusing" in log
+    again = second["categories"]["airplane"]["rows"]
+    for row, m in entry["rows"].items():  # deterministic: the same models give the same numbers
+        assert again[row]["miou"] == m["miou"] and again[row]["das"] == m["das"], row
