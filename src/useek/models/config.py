@@ -261,10 +261,14 @@ class SkeletonMergerConfig:
 
     @classmethod
     def with_invariant_encoder(cls, num_keypoints: int = 10, num_points: int = 1024) -> SkeletonMergerConfig:
-        """The "w/ SPRIN encoder" baseline: our CPU-default invariant network as the encoder."""
+        """The "w/ SPRIN encoder" baseline: our invariant network as the encoder, in its ``fast``
+        configuration (levels N -> 128 -> 32), which halves the CPU training step against the
+        student's default (0.63 vs 1.14 s per 16 clouds of 1024 points on one thread)."""
+        from dataclasses import replace
+
         from useek.models.invariant import InvariantNetConfig
 
-        return cls(num_keypoints=num_keypoints, encoder=InvariantNetConfig(num_keypoints=num_keypoints, num_points=num_points))
+        return cls(num_keypoints=num_keypoints, encoder=replace(InvariantNetConfig.fast(num_keypoints), num_points=num_points))
 
     @classmethod
     def original(cls, num_keypoints: int = 10) -> SkeletonMergerConfig:
