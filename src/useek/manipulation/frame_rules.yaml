@@ -1,0 +1,46 @@
+# Task-frame rules per category (see useek.manipulation.frames).
+#
+# Keypoints are named by their KeypointNet semantic ids (useek.data.categories). Each rule gives
+#   primary:   the exact axis of the frame;
+#   secondary: a direction orthogonalised against the primary axis (the third axis completes a
+#              right-handed frame);
+#   fallback:  (optional) the secondary rule used when the declared one is degenerate;
+#   origin:    keypoint (one id), mean (several ids), or grasp_on_axis: the demo grasp position
+#              projected on the primary axis, stored as a fraction of the from -> to segment;
+#   tolerance: keypoints closer than this fraction of the object size, or directions whose sine
+#              with the primary axis is below it, are degenerate.
+# Axis kinds: keypoints (from the mean of `from` to the mean of `to`); flat_side (for flat parts:
+# the primary axis crossed with the smallest-variance direction of the cloud points within
+# `radius` x object size of the segment between the `near` ids, i.e. the in-plane direction
+# across the part, signed toward the mean of `sign_toward`).
+
+airplane:
+  # x along the wingtips (left -> right), z along nose -> tail, origin = grasp projected on z
+  primary: {axis: z, kind: keypoints, from: [0], to: [2]}
+  secondary: {axis: x, kind: keypoints, from: [3], to: [5]}
+  origin: {kind: grasp_on_axis}
+  tolerance: 0.05
+
+guitar:
+  # y along the neck (body joint -> head), x across the body (bottom corners)
+  primary: {axis: y, kind: keypoints, from: [1], to: [0]}
+  secondary: {axis: x, kind: keypoints, from: [5], to: [4]}
+  origin: {kind: grasp_on_axis}
+  tolerance: 0.05
+
+knife:
+  # y along the blade/handle line (handle end -> tip); the keypoints are nearly collinear, so the
+  # roll comes from the blade: the direction across it (edge -> spine) is the axis crossed with
+  # the blade's smallest-variance direction (its flat normal), signed toward the spine-side
+  # junction keypoint, which only has to be on the right side of the blade's centre line
+  primary: {axis: y, kind: keypoints, from: [1], to: [0]}
+  secondary: {axis: z, kind: flat_side, near: [0, 2], radius: 0.08, sign_toward: [2]}
+  origin: {kind: grasp_on_axis}
+  tolerance: 0.02
+
+mug:
+  # y along the body axis (bottom -> rim), z from the handle toward the body (handle at -z)
+  primary: {axis: y, kind: keypoints, from: [4, 6], to: [0, 2]}
+  secondary: {axis: z, kind: keypoints, from: [8, 10], to: [0, 2, 4, 6]}
+  origin: {kind: mean, ids: [0, 2, 4, 6]}
+  tolerance: 0.05

@@ -1,0 +1,298 @@
+"""Task frames from keypoints: the declared per-category rules of ``frame_rules.yaml``.
+
+A frame is a 4x4 ``world_T_frame``. Its rotation columns are the x, y, z axes: the rule's primary
+axis exactly, its secondary direction orthogonalised against it, and the third axis completing a
+right-handed frame. Every step is equivariant: move the keypoints and the cloud by T and the frame
+becomes ``T @ frame``. Pure numpy, no simulator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from useek.geometry.transforms import make_transform
+from useek.geometry.validation import as_cloud
+
+RULES_FILE = Path(__file__).with_name("frame_rules.yaml")
+AXES = {"x": 0, "y": 1, "z": 2}
+AXIS_KINDS = ("keypoints", "flat_side")
+ORIGIN_KINDS = ("keypoint", "mean", "grasp_on_axis")
+
+#: Semantic id -> keypoint position (3,), in any frame.
+SemanticKeypoints = Mapping[int, np.ndarray]
+
+
+class FrameError(ValueError):
+    """Keypoints or points from which the declared frame cannot be built (coincident or
+    collinear keypoints, missing ids, too few points near a part)."""
+
+
+@dataclass(frozen=True)
+class AxisRule:
+    """One axis of a rule (see ``frame_rules.yaml`` for the kinds)."""
+
+    axis: str
+    kind: str = "keypoints"
+    start: tuple[int, ...] = ()
+    end: tuple[int, ...] = ()
+    near: tuple[int, ...] = ()
+    radius: float = 0.08
+    sign_toward: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.axis not in AXES:
+            raise ValueError(f"axis must be x, y or z, got {self.axis!r}")
+        if self.kind not in AXIS_KINDS:
+            raise ValueError(f"axis kind must be one of {AXIS_KINDS}, got {self.kind!r}")
+        if self.kind == "keypoints" and not (self.start and self.end):
+            raise ValueError("a keypoints axis needs 'from' and 'to' ids")
+        if self.kind == "flat_side" and not (len(self.near) == 2 and self.sign_toward and self.radius > 0):
+            raise ValueError("a flat_side axis needs two 'near' ids, 'sign_toward' ids and a positive radius")
+
+    @property
+    def ids(self) -> set[int]:
+        return set(self.start) | set(self.end) | set(self.near) | set(self.sign_toward)
+
+
+@dataclass(frozen=True)
+class OriginRule:
+    """Where the frame's origin is: a keypoint, a mean of keypoints, or the demo grasp projected
+    on the primary axis (stored as a fraction of its from -> to segment by :func:`fit_origin`)."""
+
+    kind: str
+    ids: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.kind not in ORIGIN_KINDS:
+            raise ValueError(f"origin kind must be one of {ORIGIN_KINDS}, got {self.kind!r}")
+        if self.kind == "keypoint" and len(self.ids) != 1:
+            raise ValueError("a keypoint origin needs exactly one id")
+        if self.kind == "mean" and not self.ids:
+            raise ValueError("a mean origin needs ids")
+
+
+@dataclass(frozen=True)
+class FrameRule:
+    """The frame rule of one category."""
+
+    category: str
+    primary: AxisRule
+    secondary: AxisRule
+    origin: OriginRule
+    tolerance: float = 0.05
+    fallback: AxisRule | None = None
+
+    def __post_init__(self) -> None:
+        if self.primary.kind != "keypoints":
+            raise ValueError("the primary axis must be of kind keypoints")
+        if self.primary.axis == self.secondary.axis or (self.fallback is not None and self.fallback.axis == self.primary.axis):
+            raise ValueError("the secondary axis must differ from the primary axis")
+        if not 0 < self.tolerance < 1:
+            raise ValueError(f"tolerance must be in (0, 1), got {self.tolerance}")
+
+    @property
+    def required_ids(self) -> list[int]:
+        """Every semantic id the rule reads."""
+        ids = self.primary.ids | self.secondary.ids | set(self.origin.ids)
+        if self.fallback is not None:
+            ids |= self.fallback.ids
+        return sorted(ids)
+
+    @property
+    def needs_points(self) -> bool:
+        return "flat_side" in (self.secondary.kind, self.fallback.kind if self.fallback else None)
+
+
+def _axis_rule(d: Mapping) -> AxisRule:
+    known = {"axis", "kind", "from", "to", "near", "radius", "sign_toward"}
+    extra = set(d) - known
+    if extra:
+        raise ValueError(f"unknown axis rule keys {sorted(extra)}")
+    return AxisRule(
+        axis=str(d.get("axis")),
+        kind=str(d.get("kind", "keypoints")),
+        start=tuple(int(v) for v in d.get("from", ())),
+        end=tuple(int(v) for v in d.get("to", ())),
+        near=tuple(int(v) for v in d.get("near", ())),
+        radius=float(d.get("radius", 0.08)),
+        sign_toward=tuple(int(v) for v in d.get("sign_toward", ())),
+    )
+
+
+def parse_frame_rules(data: Mapping) -> dict[str, FrameRule]:
+    """Rules from the parsed YAML mapping ``category -> rule``.
+
+    Raises:
+        ValueError: a malformed rule (the message names the category and the problem).
+    """
+    rules = {}
+    for category, d in data.items():
+        try:
+            rules[category] = FrameRule(
+                category=category,
+                primary=_axis_rule(d["primary"]),
+                secondary=_axis_rule(d["secondary"]),
+                origin=OriginRule(str(d["origin"]["kind"]), tuple(int(v) for v in d["origin"].get("ids", ()))),
+                tolerance=float(d.get("tolerance", 0.05)),
+                fallback=_axis_rule(d["fallback"]) if "fallback" in d else None,
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"frame rule of {category!r}: {exc}") from exc
+    return rules
+
+
+@lru_cache(maxsize=4)
+def load_frame_rules(path: str | None = None) -> dict[str, FrameRule]:
+    """The rules of ``path`` (default: the shipped ``frame_rules.yaml``)."""
+    import yaml
+
+    file = Path(path) if path is not None else RULES_FILE
+    try:
+        data = yaml.safe_load(file.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{file}: not valid YAML: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"{file}: expected a mapping of categories to rules")
+    return parse_frame_rules(data)
+
+
+def frame_rule(category: str) -> FrameRule:
+    """The shipped rule of ``category``.
+
+    Raises:
+        ValueError: no rule for this category (the message lists those with one).
+    """
+    rules = load_frame_rules()
+    if category not in rules:
+        raise ValueError(f"no frame rule for category {category!r}; rules exist for {', '.join(sorted(rules))}")
+    return rules[category]
+
+
+def _mean(keypoints: SemanticKeypoints, ids: Sequence[int]) -> np.ndarray:
+    missing = [i for i in ids if i not in keypoints]
+    if missing:
+        raise FrameError(f"keypoints {missing} are missing (have {sorted(keypoints)})")
+    return np.mean([np.asarray(keypoints[i], dtype=np.float64) for i in ids], axis=0)
+
+
+def object_size(keypoints: SemanticKeypoints, points: np.ndarray | None = None) -> float:
+    """The length scale of tolerances and radii: twice the largest distance of the cloud's points
+    (or of the keypoints) from their centroid (rotation-invariant, unlike a bounding box)."""
+    P = np.asarray(points if points is not None else list(keypoints.values()), dtype=np.float64).reshape(-1, 3)
+    return float(2.0 * np.linalg.norm(P - P.mean(axis=0), axis=1).max())
+
+
+def primary_segment(rule: FrameRule, keypoints: SemanticKeypoints, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(start point, end point)`` of the primary axis.
+
+    Raises:
+        FrameError: the two ends coincide within the tolerance.
+    """
+    a, b = _mean(keypoints, rule.primary.start), _mean(keypoints, rule.primary.end)
+    if np.linalg.norm(b - a) < rule.tolerance * size:
+        raise FrameError(f"{rule.category}: the primary axis keypoints coincide ({np.linalg.norm(b - a):.3g} apart)")
+    return a, b
+
+
+def _flat_side(rule: AxisRule, primary: np.ndarray, keypoints: SemanticKeypoints, points: np.ndarray | None, size: float) -> np.ndarray:
+    if points is None:
+        raise FrameError("this frame rule needs the cloud's points (flat_side axis)")
+    a, b = _mean(keypoints, rule.near[:1]), _mean(keypoints, rule.near[1:])
+    ab = b - a
+    t = np.clip((points - a) @ ab / max(float(ab @ ab), 1e-18), 0.0, 1.0)
+    dist = np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
+    near = points[dist <= rule.radius * size]
+    if near.shape[0] < 6:
+        raise FrameError(f"only {near.shape[0]} points near the part between keypoints {list(rule.near)}")
+    centred = near - near.mean(axis=0)
+    _, vecs = np.linalg.eigh(centred.T @ centred)
+    normal = vecs[:, 0]  # smallest variance: the part's flat normal (sign arbitrary)
+    across = np.cross(primary, normal)
+    cue = _mean(keypoints, rule.sign_toward) - near.mean(axis=0)
+    side = float(across @ cue)
+    if abs(side) < 1e-9 * size:
+        raise FrameError(f"keypoints {list(rule.sign_toward)} give no side of the flat part")
+    return across if side > 0 else -across
+
+
+def _direction(rule: AxisRule, primary: np.ndarray, keypoints: SemanticKeypoints, points: np.ndarray | None, size: float) -> np.ndarray:
+    if rule.kind == "keypoints":
+        return _mean(keypoints, rule.end) - _mean(keypoints, rule.start)
+    return _flat_side(rule, primary, keypoints, points, size)
+
+
+def frame_rotation(rule: FrameRule, keypoints: SemanticKeypoints, points: np.ndarray | None = None) -> np.ndarray:
+    """The rotation (3x3, columns x, y, z) of the rule's frame.
+
+    Raises:
+        FrameError: degenerate keypoints (and no usable fallback), missing ids or points.
+    """
+    P = as_cloud(points) if points is not None else None
+    size = object_size(keypoints, P)
+    a, b = primary_segment(rule, keypoints, size)
+    u = (b - a) / np.linalg.norm(b - a)
+    problems = []
+    for second in (rule.secondary, rule.fallback):
+        if second is None:
+            continue
+        try:
+            d = _direction(second, u, keypoints, P, size)
+        except FrameError as exc:
+            problems.append(str(exc))
+            continue
+        v = d - (d @ u) * u
+        if np.linalg.norm(d) < rule.tolerance * size or np.linalg.norm(v) < rule.tolerance * np.linalg.norm(d):
+            problems.append(f"the {second.axis} direction is (nearly) parallel to the primary axis or too short")
+            continue
+        v /= np.linalg.norm(v)
+        cols: dict[int, np.ndarray] = {AXES[rule.primary.axis]: u, AXES[second.axis]: v}
+        p, s = AXES[rule.primary.axis], AXES[second.axis]
+        m = 3 - p - s
+        even = (p, s, m) in ((0, 1, 2), (1, 2, 0), (2, 0, 1))
+        cols[m] = np.cross(u, v) if even else np.cross(v, u)
+        return np.stack([cols[0], cols[1], cols[2]], axis=1)
+    raise FrameError(f"{rule.category}: no usable secondary direction: " + "; ".join(problems))
+
+
+def fit_origin(rule: FrameRule, keypoints: SemanticKeypoints, grasp_position: np.ndarray) -> float:
+    """For a ``grasp_on_axis`` origin: the fraction along the primary from -> to segment of the
+    demo grasp position's projection (0 at ``from``, 1 at ``to``)."""
+    a, b = primary_segment(rule, keypoints, object_size(keypoints))
+    ab = b - a
+    return float((np.asarray(grasp_position, dtype=np.float64) - a) @ ab / (ab @ ab))
+
+
+def task_frame(
+    rule: FrameRule, keypoints: SemanticKeypoints, points: np.ndarray | None = None, origin_fraction: float | None = None
+) -> np.ndarray:
+    """The 4x4 task frame of one object from its semantic keypoints (and cloud, where the rule
+    reads it). ``origin_fraction`` is required for ``grasp_on_axis`` origins (see
+    :func:`fit_origin`)."""
+    R = frame_rotation(rule, keypoints, points)
+    if rule.origin.kind == "grasp_on_axis":
+        if origin_fraction is None:
+            raise ValueError(f"the {rule.category} frame's origin needs the demo's origin_fraction (fit_origin)")
+        a, b = primary_segment(rule, keypoints, object_size(keypoints, points))
+        origin = a + float(origin_fraction) * (b - a)
+    else:
+        origin = _mean(keypoints, rule.origin.ids)
+    return make_transform(R, origin)
+
+
+__all__ = [
+    "AxisRule",
+    "FrameError",
+    "FrameRule",
+    "OriginRule",
+    "fit_origin",
+    "frame_rotation",
+    "frame_rule",
+    "load_frame_rules",
+    "parse_frame_rules",
+    "task_frame",
+]
