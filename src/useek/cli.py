@@ -21,6 +21,8 @@ app = typer.Typer(
 console = Console()
 benchmark_app = typer.Typer(help="Long measurements that train what is missing, evaluate and write a report.", no_args_is_help=True)
 app.add_typer(benchmark_app, name="benchmark")
+sim_app = typer.Typer(help="One-shot pick-and-place in PyBullet (headless).", no_args_is_help=True)
+app.add_typer(sim_app, name="sim")
 
 
 def _threads(threads: int) -> None:
@@ -391,6 +393,38 @@ def benchmark_keypoints(
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     console.print(f"report -> {out / 'table.md'}")
+
+
+@sim_app.command("evaluate")
+def sim_evaluate(
+    category: str = typer.Option("airplane", help="Task category (see useek.sim.tasks)."),
+    method: str = typer.Option("useek", help="useek (shipped student), oracle (ground-truth keypoints) or icp."),
+    episodes: int = typer.Option(100, min=1, help="Episodes (test instances, cycled)."),
+    out: Path = typer.Option(..., help="Folder for episodes.jsonl and summary.json."),
+    data: Path = typer.Option(Path("data/procedural"), help="Procedural data root with meshes (generated when the category is absent)."),
+    seed: int = typer.Option(0, help="Seed of poses, sensor noise and planning."),
+    workers: int = typer.Option(2, min=1, help="Worker processes."),
+    model: Optional[str] = typer.Option(None, help="Student model name or run folder for --method useek (default: the shipped one)."),
+    time_limit: float = typer.Option(60.0, help="Seconds an episode may run before it is recorded as a timeout."),
+) -> None:
+    """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
+    poses observed by four depth cameras, grasps transferred by the method, planned and executed
+    by a Franka Panda; writes per-episode results and the success summary."""
+    from useek.data.keypointnet import count_shapes
+    from useek.sim.runner import plan_episodes, run_episodes
+    from useek.sim.tasks import task_spec
+
+    try:
+        task_spec(category)
+        if count_shapes(data, category, "test") == 0:
+            from useek.data.synthetic.dataset import generate_dataset
+
+            generate_dataset(category, 1000, data, seed=0)
+        configs = plan_episodes(category, method, data, episodes, seed, model)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    summary = run_episodes(configs, out, workers=workers, time_limit=time_limit)
+    console.print_json(json.dumps(summary))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -22,6 +22,7 @@ import numpy as np
 from rich.console import Console
 
 from useek.data.categories import get_category
+from useek.data.keypointnet import count_shapes
 from useek.evaluation.protocol import EvaluationResult, evaluate_method
 from useek.evaluation.registry import KeypointMethod, build_method
 from useek.geometry.sampling import resample_cloud
@@ -104,25 +105,15 @@ class DataSource:
     kind: str  # "real" or "procedural"
 
 
-def _count(root: Path, category: str, split: str) -> int:
-    from useek.data.errors import DataFormatError
-    from useek.data.keypointnet import load_category
-
-    try:
-        return len(load_category(root, category, split=split).shapes)
-    except (FileNotFoundError, DataFormatError, ValueError):
-        return 0
-
-
 def resolve_data(category: str, data: Path, procedural: Path, count: int, seed: int, progress: bool = True) -> DataSource:
     """Real data when ``data`` holds at least :data:`MIN_REAL_TRAIN` train clouds of the category;
     otherwise the procedural set under ``procedural``, generated (``count`` shapes, ``seed``)
     when it lacks one."""
-    if _count(Path(data), category, "train") >= MIN_REAL_TRAIN:
+    if count_shapes(Path(data), category, "train") >= MIN_REAL_TRAIN:
         return DataSource(Path(data), "real")
     if not get_category(category).procedural:
         raise ValueError(f"{data} holds too few {category} clouds and there is no procedural {category} generator")
-    if _count(Path(procedural), category, "train") == 0:
+    if count_shapes(Path(procedural), category, "train") == 0:
         from useek.data.synthetic.dataset import generate_dataset
 
         generate_dataset(category, count, Path(procedural), seed=seed, progress=progress)
@@ -368,7 +359,7 @@ def _ablations(category: str, models: CategoryModels, shapes: list, s: KeypointB
 def _real_airplanes(s: KeypointBenchmarkSettings, out: Path, console: Console) -> dict[str, Any] | None:
     """Models trained on procedural airplanes, tested on every real airplane the data root
     holds (a real-shape transfer check); None when it holds none."""
-    if _count(Path(s.data), "airplane", "all") == 0 or _count(Path(s.data), "airplane", "train") >= MIN_REAL_TRAIN:
+    if count_shapes(Path(s.data), "airplane", "all") == 0 or count_shapes(Path(s.data), "airplane", "train") >= MIN_REAL_TRAIN:
         return None
     shapes = _test_shapes(Path(s.data), "airplane", "all", None)
     console.rule("[bold]real airplanes (models trained on procedural airplanes)")

@@ -32,6 +32,7 @@ from useek.data.pcd import atomic_write_bytes, checked_points, read_pcd, write_p
 from useek.data.records import KeypointShape
 
 __all__ = [
+    "count_shapes",
     "DROP_REASONS",
     "SPLITS",
     "KeypointDataset",
@@ -561,3 +562,12 @@ def write_keypointnet(
             lines.extend(members.get(split_name, []))
             body = "".join(f"{ln}\n" for ln in sorted(set(lines)))
             atomic_write_bytes(path, body.encode("utf-8"))
+
+
+def count_shapes(root: str | os.PathLike[str], category: str, split: str = "all") -> int:
+    """How many usable annotated shapes of ``category`` the root holds in ``split`` (0 when it
+    holds none or its files for this category are missing or malformed)."""
+    try:
+        return len(load_category(root, category, split=split).shapes)
+    except (FileNotFoundError, DataFormatError, ValueError):
+        return 0

@@ -1,1 +1,1 @@
-"""sim"""
+"""PyBullet simulation: scene, Panda control, motion planning, depth cameras, tasks and the episode runner."""

@@ -1,0 +1,117 @@
+"""Simulated depth cameras: render depth + segmentation (TinyRenderer), unproject the pixels of
+one body, fuse the views into its partial point cloud, with an optional noise/dropout model.
+
+Methods see only this cloud, never the mesh.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CameraSettings:
+    """Image size, intrinsics and the sensor model.
+
+    Attributes:
+        width, height: image size (pixels).
+        fov: vertical field of view (degrees).
+        near, far: clipping planes (metres).
+        depth_noise: standard deviation (metres) of Gaussian noise along each pixel's ray.
+        dropout: fraction of object pixels lost at random.
+    """
+
+    width: int = 320
+    height: int = 240
+    fov: float = 50.0
+    near: float = 0.05
+    far: float = 3.0
+    depth_noise: float = 0.0
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.width < 8 or self.height < 8:
+            raise ValueError(f"camera images must be at least 8x8, got {self.width}x{self.height}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if self.depth_noise < 0:
+            raise ValueError(f"depth_noise must be >= 0, got {self.depth_noise}")
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A camera at ``eye`` looking at ``target`` (world z up)."""
+
+    eye: tuple[float, float, float]
+    target: tuple[float, float, float]
+
+
+def corner_cameras(target: Sequence[float] = (0.5, 0.0, 0.25), radius: float = 0.9, height: float = 0.55) -> list[Camera]:
+    """Four cameras at the table corners around ``target``, looking at it from above."""
+    t = np.asarray(target, dtype=np.float64)
+    out = []
+    for angle in (np.pi / 4, 3 * np.pi / 4, 5 * np.pi / 4, 7 * np.pi / 4):
+        eye = t + np.array([radius * np.cos(angle), radius * np.sin(angle), height])
+        out.append(Camera(tuple(eye.tolist()), tuple(t.tolist())))
+    return out
+
+
+def _matrices(client, camera: Camera, s: CameraSettings) -> tuple[list[float], list[float]]:
+    view = client.computeViewMatrix(camera.eye, camera.target, [0, 0, 1])
+    proj = client.computeProjectionMatrixFOV(s.fov, s.width / s.height, s.near, s.far)
+    return view, proj
+
+
+def unproject(depth: np.ndarray, mask: np.ndarray, view: Sequence[float], proj: Sequence[float]) -> np.ndarray:
+    """World points (M, 3) of the ``mask`` pixels of an OpenGL depth buffer (values in [0, 1])
+    rendered with the column-major ``view`` and ``proj`` matrices."""
+    h, w = depth.shape
+    v, u = np.nonzero(mask)
+    # TinyRenderer's pixel (u, v) samples NDC x = 2u/w - 1, y = 1 - 2(v + 1)/h (measured: this
+    # puts the points of a rendered box on its faces to 1e-6 m)
+    x = 2.0 * u / w - 1.0
+    y = 1.0 - 2.0 * (v + 1.0) / h
+    z = 2.0 * depth[v, u] - 1.0
+    ndc = np.stack([x, y, z, np.ones_like(x)], axis=0)
+    clip_to_world = np.linalg.inv(np.asarray(proj, dtype=np.float64).reshape(4, 4).T @ np.asarray(view, dtype=np.float64).reshape(4, 4).T)
+    world = clip_to_world @ ndc
+    return (world[:3] / world[3]).T
+
+
+def observe_body(
+    client, body: int, cameras: Sequence[Camera], settings: CameraSettings | None = None, rng: np.random.Generator | None = None
+) -> np.ndarray:
+    """The fused partial cloud (M, 3) of ``body`` seen by ``cameras``.
+
+    Raises:
+        ValueError: no camera sees the body.
+    """
+    import pybullet as pb
+
+    s = settings or CameraSettings()
+    rng = rng or np.random.default_rng(0)
+    clouds = []
+    for cam in cameras:
+        view, proj = _matrices(client, cam, s)
+        _, _, _, depth, seg = client.getCameraImage(s.width, s.height, view, proj, renderer=pb.ER_TINY_RENDERER)
+        depth = np.asarray(depth, dtype=np.float64).reshape(s.height, s.width)
+        seg = np.asarray(seg).reshape(s.height, s.width)
+        mask = (seg & ((1 << 24) - 1)) == body
+        if s.dropout > 0:
+            mask &= rng.random(mask.shape) >= s.dropout
+        pts = unproject(depth, mask, view, proj)
+        if s.depth_noise > 0 and len(pts):
+            rays = pts - np.asarray(cam.eye)
+            rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+            pts = pts + rays * rng.normal(0.0, s.depth_noise, size=(len(pts), 1))
+        clouds.append(pts)
+    cloud = np.concatenate(clouds) if clouds else np.zeros((0, 3))
+    if cloud.shape[0] == 0:
+        raise ValueError(f"no camera sees body {body}")
+    return cloud
+
+
+__all__ = ["Camera", "CameraSettings", "corner_cameras", "observe_body", "unproject"]

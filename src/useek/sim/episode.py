@@ -1,0 +1,218 @@
+"""One pick-and-place episode: observe, transfer the demo grasp, plan, grasp, lift, place, score.
+
+Flow (all in a fresh headless scene):
+
+1. the demo object stands upright; the cameras observe it; each scripted demo grasp of the task
+   gives one method instance (cached per process: the demo is the same for every episode);
+2. the test instance is put in a random SE(3) pose on a support and observed; the target
+   instance is put at the target pose, observed and removed;
+3. for each demo and both symmetric finger orders (the parallel gripper is symmetric under a
+   half turn about its approach axis), the pick pose and its pre-grasp pose are solved by IK and
+   the first reachable one is planned to (RRT-Connect);
+4. approach, close, release the support, lift: grasp success = lifted by ``success_lift`` with a
+   finger still on the object;
+5. move to the place pose (planned with the object in hand) and score the object's frame, from
+   ground-truth keypoints, against the target's.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from useek.geometry.transforms import make_transform, rotation_angle
+from useek.manipulation.frames import frame_rule, task_frame
+from useek.manipulation.imitation import approach_pose
+from useek.sim.cameras import CameraSettings, corner_cameras, observe_body
+from useek.sim.methods import FrameMethod, build_frame_method, transfer
+from useek.sim.tasks import UPRIGHT, TaskSpec, demo_gripper_pose, rotation_errors, task_spec
+
+HALF_TURN_Z = make_transform(np.diag([-1.0, -1.0, 1.0]))
+DEMO_POSITION = (0.5, 0.25, 0.0)
+EVAL_ORIGIN_FRACTION = 0.5
+
+
+@dataclass
+class EpisodeConfig:
+    """Everything one episode needs (picklable, for worker processes)."""
+
+    category: str
+    method: str
+    data_root: str
+    demo_model: str
+    instance_model: str
+    target_model: str
+    episode: int
+    seed: int = 0
+    model: str | None = None
+    camera: CameraSettings = field(default_factory=CameraSettings)
+    n_points: int = 2048
+
+
+@dataclass
+class EpisodeResult:
+    """One line of ``episodes.jsonl``."""
+
+    episode: int
+    instance: str
+    grasp_success: bool = False
+    overall_success: bool = False
+    pos_err_m: float | None = None
+    rot_err_rad: float | None = None
+    inference_s: float = 0.0
+    failure: str | None = None
+    demo: str | None = None
+    wall_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+_DEMO_CACHE: dict[tuple, list[tuple[str, FrameMethod, np.ndarray]]] = {}
+
+
+def _observe(scene, body: int, cfg: EpisodeConfig, rng: np.random.Generator) -> np.ndarray:
+    from useek.geometry.sampling import resample_cloud
+
+    cloud = observe_body(scene.client, body, corner_cameras(), cfg.camera, rng)
+    return cloud[resample_cloud(cloud, cfg.n_points)] if cloud.shape[0] > cfg.n_points else cloud
+
+
+def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[tuple[str, FrameMethod, np.ndarray]]:
+    """``(demo name, method, demo gripper pose)`` per scripted demo grasp (cached)."""
+    from useek.sim.scene import lowest_point_lift
+
+    key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.model, cfg.camera, cfg.n_points)
+    if key in _DEMO_CACHE:
+        return _DEMO_CACHE[key]
+    z = lowest_point_lift(Path(cfg.data_root), cfg.category, cfg.demo_model, UPRIGHT, clearance=0.0)
+    pose = make_transform(UPRIGHT, np.asarray(DEMO_POSITION) + [0, 0, z])
+    demo = scene.add_procedural_object(Path(cfg.data_root), cfg.category, cfg.demo_model, pose)
+    cloud = _observe(scene, demo.body, cfg, np.random.default_rng([cfg.seed, 10**6]))
+    truth = demo.world_keypoints(scene.client)
+    scene.client.removeBody(demo.body)
+    rule = frame_rule(cfg.category)
+    out = []
+    for grasp in task.grasps:
+        gripper = demo_gripper_pose(grasp, truth, UPRIGHT)
+        out.append((grasp.name, build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model), gripper))
+    _DEMO_CACHE[key] = out
+    return out
+
+
+def _gt_frame(keypoints: dict[int, np.ndarray], category: str) -> np.ndarray:
+    return task_frame(frame_rule(category), keypoints, None, EVAL_ORIGIN_FRACTION)
+
+
+def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
+    """Run one episode; failures (IK, planning, a dropped object) are recorded, not raised."""
+    from useek.sim.panda import IKError, Panda
+    from useek.sim.planner import PlanningError, densify
+    from useek.sim.scene import Scene, lowest_point_lift
+
+    start = time.perf_counter()
+    task = task_spec(cfg.category)
+    rng = np.random.default_rng([cfg.seed, cfg.episode])
+    result = EpisodeResult(cfg.episode, cfg.instance_model)
+    with Scene(cfg.seed) as scene:
+        panda = Panda(scene)
+        demos = _demos(scene, task, cfg)
+        root = Path(cfg.data_root)
+
+        R = task.initial_rotation(rng)
+        lift = lowest_point_lift(root, cfg.category, cfg.instance_model, R)
+        obj = scene.add_procedural_object(root, cfg.category, cfg.instance_model, make_transform(R, task.initial_position(rng, lift)))
+        cloud = _observe(scene, obj.body, cfg, rng)
+
+        target_pose = task.target_pose(rng)
+        target = scene.add_procedural_object(root, cfg.category, cfg.target_model, target_pose)
+        target_cloud = _observe(scene, target.body, cfg, rng)
+        target_truth = target.world_keypoints(scene.client)
+        scene.client.removeBody(target.body)
+
+        # transfer every demo, keep the first reachable grasp
+        chosen = None
+        reasons = []
+        for name, method, demo_gripper in demos:
+            try:
+                frame, seconds = method.frame(cloud, obj.world_keypoints(scene.client))
+                target_frame, seconds2 = method.frame(target_cloud, target_truth)
+            except ValueError as exc:
+                reasons.append(f"{name}: no frame ({exc})")
+                continue
+            result.inference_s = max(result.inference_s, seconds + seconds2)
+            for flip in (np.eye(4), HALF_TURN_Z):
+                pick = transfer(method, frame, demo_gripper) @ flip
+                try:
+                    q_pre = panda.inverse(approach_pose(pick, 0.10))
+                    q_pick = panda.inverse(pick, seed_q=q_pre)
+                except IKError:
+                    reasons.append(f"{name}: ik")
+                    continue
+                try:
+                    path = panda.plan(q_pre, [scene.table, obj.body])
+                except PlanningError:
+                    reasons.append(f"{name}: planning")
+                    continue
+                chosen = (name, pick, frame, target_frame, q_pre, q_pick, path)
+                break
+            if chosen:
+                break
+        if chosen is None:
+            result.failure = "ik" if all(r.endswith("ik") for r in reasons) else ("planning" if reasons else "no frame")
+            result.failure += f" ({'; '.join(reasons[:4])})"
+            result.wall_s = time.perf_counter() - start
+            return result
+        name, pick, frame, target_frame, q_pre, q_pick, path = chosen
+        result.demo = name
+
+        panda.follow(path, 0.04)
+        panda.follow(densify([q_pre, q_pick], 0.02), 0.04, settle_steps=30)
+        panda.set_fingers(0.0, steps=100)
+        scene.release(obj)
+        z0 = obj.pose(scene.client)[2, 3]
+        lifted_pose = make_transform(pick[:3, :3], pick[:3, 3] + [0, 0, task.lift])
+        try:
+            q_lift = panda.inverse(lifted_pose, seed_q=q_pick)
+        except IKError:
+            result.failure = "ik (lift)"
+            result.wall_s = time.perf_counter() - start
+            return result
+        panda.follow(densify([panda.joints(), q_lift], 0.02), 0.0, settle_steps=60)
+        lifted = obj.pose(scene.client)[2, 3] - z0
+        result.grasp_success = bool(lifted >= task.success_lift and panda.finger_contacts(obj.body) >= 1)
+        if not result.grasp_success:
+            result.failure = f"grasp (lifted {lifted:.3f} m)"
+            result.wall_s = time.perf_counter() - start
+            return result
+
+        place = target_frame @ np.linalg.inv(frame) @ pick
+        pre_place = make_transform(place[:3, :3], place[:3, 3] + [0, 0, 0.10])
+        try:
+            q_preplace = panda.inverse(pre_place, seed_q=q_lift)
+            q_place = panda.inverse(place, seed_q=q_preplace)
+            path = panda.plan(q_preplace, [scene.table], held=obj.body)
+        except IKError:
+            result.failure = "ik (place)"
+        except PlanningError:
+            result.failure = "planning (place)"
+        else:
+            panda.follow(path, 0.0)
+            panda.follow(densify([q_preplace, q_place], 0.02), 0.0, settle_steps=60)
+            achieved = _gt_frame(obj.world_keypoints(scene.client), cfg.category)
+            wanted = _gt_frame(target_truth, cfg.category)
+            result.pos_err_m = float(np.linalg.norm(achieved[:3, 3] - wanted[:3, 3]))
+            errs = rotation_errors(achieved, wanted)
+            result.rot_err_rad = float(rotation_angle(wanted[:3, :3].T @ achieved[:3, :3]))
+            result.overall_success = bool(result.pos_err_m <= task.position_tolerance and (errs <= task.angle_tolerance).all())
+            if not result.overall_success:
+                result.failure = f"placed off target ({result.pos_err_m:.3f} m, {np.round(errs, 3).tolist()} rad)"
+    result.wall_s = time.perf_counter() - start
+    return result
+
+
+__all__ = ["EpisodeConfig", "EpisodeResult", "run_episode"]

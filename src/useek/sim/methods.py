@@ -1,0 +1,100 @@
+"""Grasp-transfer methods run in the simulator: keypoint frames (``useek``, ``oracle``) and the
+registration baseline (``icp``).
+
+Every method turns the demo (its observed cloud and gripper pose) and a newly observed cloud into
+an object "frame" such that ``pick = frame @ inv(demo_frame) @ demo_gripper``; the place pose is
+``target_frame @ inv(pick_frame) @ pick``. For keypoint methods the frame is the task frame; for
+ICP it is the registration of the demo cloud onto the observed one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from useek.geometry.transforms import invert_transform
+from useek.manipulation.frames import FrameRule
+from useek.manipulation.imitation import Demo, DetectorKeypoints, FixedKeypoints, OneShotImitation
+
+METHODS = ("useek", "oracle", "icp")
+
+
+class FrameMethod(Protocol):
+    """What an episode needs of a method."""
+
+    name: str
+
+    def demo_frame(self) -> np.ndarray: ...
+
+    def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
+        """``(object frame, seconds of inference)``; ``truth`` (ground-truth keypoints) is read
+        by the oracle only."""
+        ...
+
+
+@dataclass
+class KeypointFrameMethod:
+    """Task frames from keypoints: the shipped student (``useek``) or the ground truth (``oracle``)."""
+
+    name: str
+    imitation: OneShotImitation
+    detector_source: DetectorKeypoints | None = None
+
+    def demo_frame(self) -> np.ndarray:
+        return self.imitation.demo_frame
+
+    def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
+        source = self.detector_source if self.detector_source is not None else FixedKeypoints(truth)
+        start = time.perf_counter()
+        frame = self.imitation.object_frame(cloud, source)
+        return frame, time.perf_counter() - start
+
+
+@dataclass
+class RegistrationFrameMethod:
+    """The ICP baseline: RANSAC + ICP of the demo cloud onto the observed cloud."""
+
+    demo_cloud: np.ndarray
+    name: str = "icp"
+
+    def demo_frame(self) -> np.ndarray:
+        return np.eye(4)
+
+    def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
+        from useek.baselines.registration import register
+
+        start = time.perf_counter()
+        T = register(self.demo_cloud, cloud).transform
+        return T, time.perf_counter() - start
+
+
+def build_frame_method(
+    name: str, rule: FrameRule, demo_cloud: np.ndarray, demo_gripper: np.ndarray, demo_truth: dict[int, np.ndarray], model: str | None = None
+) -> FrameMethod:
+    """The method called ``name`` for one demo.
+
+    Raises:
+        ValueError: unknown method name.
+    """
+    if name == "icp":
+        return RegistrationFrameMethod(np.asarray(demo_cloud, dtype=np.float64))
+    if name == "oracle":
+        return KeypointFrameMethod("oracle", OneShotImitation(rule, Demo(demo_cloud, demo_gripper), FixedKeypoints(demo_truth)))
+    if name == "useek":
+        from useek.detector import Detector
+
+        detector = Detector.load(model or rule.category, category=rule.category)
+        source = DetectorKeypoints.name_channels(detector, demo_cloud, demo_truth, rule.required_ids)
+        return KeypointFrameMethod("useek", OneShotImitation(rule, Demo(demo_cloud, demo_gripper), source), source)
+    raise ValueError(f"unknown manipulation method {name!r}; known: {', '.join(METHODS)}")
+
+
+def transfer(method: FrameMethod, frame: np.ndarray, demo_gripper: np.ndarray) -> np.ndarray:
+    """The gripper pose that does to the object of ``frame`` what the demo did."""
+    return frame @ invert_transform(method.demo_frame()) @ demo_gripper
+
+
+__all__ = ["METHODS", "FrameMethod", "KeypointFrameMethod", "RegistrationFrameMethod", "build_frame_method", "transfer"]

@@ -1,0 +1,161 @@
+"""The episode runner: many episodes in worker processes, each under a time limit, crash-proof.
+
+An episode that raises, exceeds its time limit, or kills its worker process is recorded as a
+failure with its reason, and the run goes on. Results stream to ``episodes.jsonl`` (one JSON
+object per episode) and a ``summary.json`` closes the run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from collections import Counter
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from useek.sim.episode import EpisodeConfig, EpisodeResult, run_episode
+
+
+class EpisodeTimeout(Exception):
+    """An episode ran past its time limit."""
+
+
+def _alarm(signum, frame):  # pragma: no cover - exercised in worker processes
+    raise EpisodeTimeout()
+
+
+def guarded_episode(cfg: EpisodeConfig, time_limit: float) -> dict[str, Any]:
+    """Run one episode; an exception or a timeout becomes a failure record."""
+    start = time.perf_counter()
+    use_alarm = time_limit > 0 and hasattr(signal, "SIGALRM")
+    if use_alarm:
+        signal.signal(signal.SIGALRM, _alarm)
+        signal.setitimer(signal.ITIMER_REAL, time_limit)
+    try:
+        return run_episode(cfg).to_dict()
+    except EpisodeTimeout:
+        failure = f"timeout (over {time_limit:.0f} s)"
+    except Exception as exc:  # noqa: BLE001 - any episode error is a recorded failure
+        failure = f"error: {type(exc).__name__}: {exc}"
+    finally:
+        if use_alarm:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+    return EpisodeResult(cfg.episode, cfg.instance_model, failure=failure, wall_s=time.perf_counter() - start).to_dict()
+
+
+def _init_worker() -> None:
+    os.environ["OMP_NUM_THREADS"] = "1"
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def _isolated(cfg: EpisodeConfig, time_limit: float) -> dict[str, Any]:
+    try:
+        with ProcessPoolExecutor(1, initializer=_init_worker) as pool:
+            return pool.submit(guarded_episode, cfg, time_limit).result()
+    except BrokenProcessPool:
+        return EpisodeResult(cfg.episode, cfg.instance_model, failure="error: the episode killed its worker process").to_dict()
+
+
+def plan_episodes(
+    category: str, method: str, data_root: Path, episodes: int, seed: int = 0, model: str | None = None, split: str = "test"
+) -> list[EpisodeConfig]:
+    """Episode ``i`` uses test instance ``i`` (cycling when there are fewer), the first
+    training shape as the demo, and the same instance as the target (its cloud at the target
+    pose gives the place frame)."""
+    from useek.data.keypointnet import load_category
+
+    instances = sorted(s.model_id for s in load_category(data_root, category, split=split, semantic_ids=None).shapes)
+    demos = sorted(s.model_id for s in load_category(data_root, category, split="train", semantic_ids=None).shapes)
+    if not instances or not demos:
+        raise ValueError(f"{data_root} has no {category} {split}/train shapes to run episodes on")
+    return [
+        EpisodeConfig(category, method, str(data_root), demos[0], instances[i % len(instances)], instances[i % len(instances)], i, seed, model)
+        for i in range(episodes)
+    ]
+
+
+def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Success rates, errors of the placed episodes, failure counts and timings."""
+    n = len(records)
+    if n == 0:
+        raise ValueError("no episodes to summarize")
+    placed = [r for r in records if r["pos_err_m"] is not None]
+    kinds = Counter((r["failure"] or "none").split(" (")[0].split(":")[0] for r in records)
+    return {
+        "episodes": n,
+        "grasp_success": sum(r["grasp_success"] for r in records) / n,
+        "overall_success": sum(r["overall_success"] for r in records) / n,
+        "mean_pos_err_m": float(np.mean([r["pos_err_m"] for r in placed])) if placed else None,
+        "mean_rot_err_rad": float(np.mean([r["rot_err_rad"] for r in placed])) if placed else None,
+        "failures": dict(sorted(kinds.items())),
+        "mean_inference_s": float(np.mean([r["inference_s"] for r in records])),
+        "mean_wall_s": float(np.mean([r["wall_s"] for r in records])),
+    }
+
+
+def run_episodes(
+    configs: Sequence[EpisodeConfig], out: Path, workers: int = 2, time_limit: float = 60.0, progress: bool = True
+) -> dict[str, Any]:
+    """Run ``configs`` on ``workers`` processes (1: in this process), write
+    ``out/episodes.jsonl`` and ``out/summary.json``; returns the summary."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    records: list[dict[str, Any]] = []
+    start = time.perf_counter()
+    with open(out / "episodes.jsonl", "w") as sink:
+
+        def keep(record: dict[str, Any]) -> None:
+            records.append(record)
+            sink.write(json.dumps(record) + "\n")
+            sink.flush()
+            if progress:
+                done = len(records)
+                ok = sum(r["overall_success"] for r in records)
+                print(f"\r{done}/{len(configs)} episodes, {ok} successful", end="", flush=True)
+
+        if workers <= 1:
+            for cfg in configs:
+                keep(guarded_episode(cfg, time_limit))
+        else:
+            pending = list(configs)
+            try:
+                with ProcessPoolExecutor(workers, initializer=_init_worker) as pool:
+                    futures = {pool.submit(guarded_episode, cfg, time_limit): cfg for cfg in pending}
+                    for fut in as_completed(futures):
+                        keep(fut.result())
+            except BrokenProcessPool:
+                # a worker died (a native crash): rerun the unfinished episodes one process each,
+                # so the one that kills its process is identified and the others complete
+                done = {r["episode"] for r in records}
+                for cfg in [c for c in pending if c.episode not in done]:
+                    keep(_isolated(cfg, time_limit))
+        if progress:
+            print()
+    records.sort(key=lambda r: r["episode"])
+    summary = {**summarize(records), "run_wall_s": time.perf_counter() - start, "workers": workers}
+    if configs:
+        c = configs[0]
+        summary.update({"category": c.category, "method": c.method, "seed": c.seed, "demo_model": c.demo_model})
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def with_method(configs: Sequence[EpisodeConfig], method: str) -> list[EpisodeConfig]:
+    """The same episodes for another method."""
+    return [replace(c, method=method) for c in configs]
+
+
+__all__ = ["EpisodeTimeout", "guarded_episode", "plan_episodes", "run_episodes", "summarize", "with_method"]

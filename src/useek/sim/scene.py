@@ -1,0 +1,158 @@
+"""The PyBullet scene: a headless, seeded world with a table, procedural objects built as compound
+bodies of their convex parts, and supports that hold an object in any SE(3) pose.
+
+Units are metres. The table top is the plane z = 0 of the world; the robot stands on it at the
+origin (see :mod:`useek.sim.panda`). Supports are fixed constraints (the paper used wedges and
+holders): they hold the object where it was put and are released once the gripper holds it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from useek.geometry.transforms import make_transform
+
+TIME_STEP = 1.0 / 240.0
+GRAVITY = -9.81
+TABLE_HALF_EXTENTS = (0.8, 0.8, 0.02)
+
+
+def pose_to_pybullet(pose: np.ndarray) -> tuple[list[float], list[float]]:
+    """``(position, quaternion xyzw)`` of a 4x4 pose."""
+    from scipy.spatial.transform import Rotation
+
+    pose = np.asarray(pose, dtype=np.float64)
+    return pose[:3, 3].tolist(), Rotation.from_matrix(pose[:3, :3]).as_quat().tolist()
+
+
+def pose_from_pybullet(position, quaternion) -> np.ndarray:
+    """The 4x4 pose of a PyBullet ``(position, quaternion xyzw)``."""
+    from scipy.spatial.transform import Rotation
+
+    return make_transform(Rotation.from_quat(np.asarray(quaternion, dtype=np.float64)).as_matrix(), np.asarray(position, dtype=np.float64))
+
+
+@dataclass
+class SimObject:
+    """A body in the scene and what the episode needs to know about it.
+
+    Attributes:
+        body: PyBullet body id.
+        keypoints: semantic id -> position in the body frame (the canonical metric frame).
+        support: id of the fixed constraint holding it, or None.
+    """
+
+    body: int
+    keypoints: dict[int, np.ndarray]
+    category: str
+    model_id: str
+    mass: float
+    support: int | None = None
+
+    def pose(self, client) -> np.ndarray:
+        return pose_from_pybullet(*client.getBasePositionAndOrientation(self.body))
+
+    def world_keypoints(self, client) -> dict[int, np.ndarray]:
+        T = self.pose(client)
+        return {k: T[:3, :3] @ v + T[:3, 3] for k, v in self.keypoints.items()}
+
+
+@dataclass
+class Scene:
+    """A PyBullet world in DIRECT mode with a table (``client`` is a private BulletClient)."""
+
+    seed: int = 0
+    client: object = field(init=False)
+    table: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        import pybullet as pb
+        import pybullet_data
+        from pybullet_utils.bullet_client import BulletClient
+
+        self.client = BulletClient(connection_mode=pb.DIRECT)
+        c = self.client
+        c.setAdditionalSearchPath(pybullet_data.getDataPath())
+        c.setTimeStep(TIME_STEP)
+        c.setGravity(0, 0, GRAVITY)
+        c.setPhysicsEngineParameter(deterministicOverlappingPairs=1, numSolverIterations=100)
+        shape = c.createCollisionShape(pb.GEOM_BOX, halfExtents=TABLE_HALF_EXTENTS)
+        visual = c.createVisualShape(pb.GEOM_BOX, halfExtents=TABLE_HALF_EXTENTS, rgbaColor=[0.6, 0.5, 0.4, 1])
+        self.table = c.createMultiBody(0, shape, visual, basePosition=[0.3, 0, -TABLE_HALF_EXTENTS[2]])
+        c.changeDynamics(self.table, -1, lateralFriction=0.8)
+
+    def close(self) -> None:
+        try:
+            self.client.disconnect()
+        except Exception:  # noqa: BLE001 - already gone
+            pass
+
+    def __enter__(self) -> Scene:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def step(self, count: int = 1) -> None:
+        for _ in range(count):
+            self.client.stepSimulation()
+
+    def add_procedural_object(self, root: Path, category: str, model_id: str, pose: np.ndarray, density: float = 400.0) -> SimObject:
+        """Build a generated shape (``useek generate`` meshes) as one rigid body whose collision
+        shape is the compound of its convex parts, at ``pose`` (4x4, world_T_object), held
+        there by a support. Mass = union volume x ``density``; friction is high, like rubber-
+        coated 3D prints."""
+        import pybullet as pb
+
+        from useek.data.categories import get_category
+        from useek.data.synthetic.dataset import load_procedural_parts, mesh_dir
+
+        class_id = get_category(category).class_id
+        parts, meta = load_procedural_parts(root, class_id, model_id)
+        folder = mesh_dir(root, class_id, model_id)
+        files = [str(folder / rel) for rel in meta["parts"]]
+        c = self.client
+        collision = c.createCollisionShapeArray([pb.GEOM_MESH] * len(files), fileNames=files, meshScales=[[1, 1, 1]] * len(files))
+        visual = c.createVisualShape(pb.GEOM_MESH, fileName=str(folder / "mesh.obj"), rgbaColor=[0.3, 0.5, 0.8, 1])
+        volume = float(sum(abs(p.volume) for p in parts))
+        mass = max(0.02, density * volume)
+        pos, quat = pose_to_pybullet(pose)
+        body = c.createMultiBody(mass, collision, visual, basePosition=pos, baseOrientation=quat)
+        c.changeDynamics(body, -1, lateralFriction=1.2, spinningFriction=0.003, rollingFriction=0.0001)
+        keypoints = {int(k): np.asarray(v, dtype=np.float64) for k, v in meta["keypoints"].items()}
+        obj = SimObject(body, keypoints, category, model_id, mass)
+        self.hold(obj)
+        return obj
+
+    def hold(self, obj: SimObject) -> None:
+        """Fix ``obj`` where it is now (a support)."""
+        import pybullet as pb
+
+        if obj.support is not None:
+            return
+        pos, quat = self.client.getBasePositionAndOrientation(obj.body)
+        obj.support = self.client.createConstraint(obj.body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos, childFrameOrientation=quat)
+        self.client.changeConstraint(obj.support, maxForce=500.0)
+
+    def release(self, obj: SimObject) -> None:
+        """Remove the support of ``obj``."""
+        if obj.support is not None:
+            self.client.removeConstraint(obj.support)
+            obj.support = None
+
+
+def lowest_point_lift(root: Path, category: str, model_id: str, rotation: np.ndarray, clearance: float = 0.03) -> float:
+    """The height at which an object with ``rotation`` has its lowest mesh point ``clearance``
+    above the table."""
+    from useek.data.categories import get_category
+    from useek.data.synthetic.dataset import load_procedural_parts
+
+    parts, _ = load_procedural_parts(root, get_category(category).class_id, model_id)
+    verts = np.concatenate([p.vertices for p in parts])
+    return float(clearance - (verts @ np.asarray(rotation).T)[:, 2].min())
+
+
+__all__ = ["Scene", "SimObject", "TIME_STEP", "lowest_point_lift", "pose_from_pybullet", "pose_to_pybullet"]

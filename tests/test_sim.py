@@ -1,0 +1,143 @@
+"""Simulation: the planner on a toy problem, camera unprojection, IK checked by FK, one real
+PyBullet pick-and-place episode (oracle), and the runner's failure handling."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet")
+
+from useek.geometry.transforms import make_transform  # noqa: E402
+from useek.sim.planner import PlannerSettings, PlanningError, densify, edge_is_free, rrt_connect  # noqa: E402
+from useek.sim.tasks import rotation_errors  # noqa: E402
+
+
+def _wall_world(q: np.ndarray) -> bool:
+    """2-D toy: a wall at x in [0.4, 0.6] with a gap at y in [0.8, 1.0]."""
+    x, y = q
+    return not (0.4 <= x <= 0.6 and y < 0.8)
+
+
+def test_rrt_connect_goes_around_a_wall():
+    path = rrt_connect([0.1, 0.1], [0.9, 0.1], _wall_world, [0, 0], [1, 1], PlannerSettings(step=0.1, resolution=0.01, seed=3))
+    np.testing.assert_allclose(path[0], [0.1, 0.1])
+    np.testing.assert_allclose(path[-1], [0.9, 0.1])
+    for a, b in zip(path[:-1], path[1:]):
+        assert edge_is_free(a, b, _wall_world, 0.01)
+    assert max(q[1] for q in path) >= 0.8  # it used the gap
+    dense = densify(path, 0.02)
+    assert all(np.abs(b - a).max() <= 0.02 + 1e-12 for a, b in zip(dense[:-1], dense[1:]))
+
+
+def test_rrt_connect_refuses_blocked_problems():
+    with pytest.raises(PlanningError, match="start"):
+        rrt_connect([0.5, 0.1], [0.9, 0.1], _wall_world, [0, 0], [1, 1])
+    closed = lambda q: not (0.4 <= q[0] <= 0.6)  # noqa: E731 - no gap at all
+    with pytest.raises(PlanningError, match="no path"):
+        rrt_connect([0.1, 0.1], [0.9, 0.1], closed, [0, 0], [1, 1], PlannerSettings(max_iterations=200))
+
+
+def test_rotation_errors_per_axis():
+    from scipy.spatial.transform import Rotation
+
+    target = make_transform(Rotation.from_euler("xyz", [0.3, -0.2, 1.0]).as_matrix())
+    achieved = target @ make_transform(Rotation.from_euler("xyz", [0.1, -0.05, 0.02]).as_matrix())
+    np.testing.assert_allclose(rotation_errors(achieved, target), [0.1, 0.05, 0.02], atol=1e-9)
+
+
+def test_camera_cloud_lies_on_the_object_surface():
+    from useek.sim.cameras import CameraSettings, corner_cameras, observe_body
+    from useek.sim.scene import Scene
+
+    with Scene() as scene:
+        import pybullet as pb
+
+        box = scene.client.createCollisionShape(pb.GEOM_BOX, halfExtents=[0.05, 0.04, 0.03])
+        visual = scene.client.createVisualShape(pb.GEOM_BOX, halfExtents=[0.05, 0.04, 0.03])
+        body = scene.client.createMultiBody(0, box, visual, basePosition=[0.5, 0.0, 0.2])
+        cloud = observe_body(scene.client, body, corner_cameras(), CameraSettings(width=160, height=120))
+        local = np.abs(cloud - [0.5, 0.0, 0.2])
+        # every point is on the box surface: inside it, and on one of its faces
+        assert cloud.shape[0] > 200
+        assert (local <= np.array([0.05, 0.04, 0.03]) + 1e-4).all()
+        assert (np.abs(local - [0.05, 0.04, 0.03]).min(axis=1) < 1e-4).all()
+        noisy = observe_body(scene.client, body, corner_cameras(), CameraSettings(width=160, height=120, dropout=0.5))
+        assert 0.3 * cloud.shape[0] < noisy.shape[0] < 0.7 * cloud.shape[0]
+    with pytest.raises(ValueError, match="dropout"):
+        CameraSettings(dropout=1.5)
+
+
+def test_inverse_kinematics_is_checked_by_forward_kinematics():
+    from useek.sim.panda import IKError, Panda
+    from useek.sim.scene import Scene
+
+    with Scene() as scene:
+        panda = Panda(scene)
+        goal = make_transform(np.diag([1.0, -1.0, -1.0]), [0.5, 0.1, 0.2])
+        q = panda.inverse(goal)
+        reached = panda.forward(q)
+        assert np.linalg.norm(reached[:3, 3] - goal[:3, 3]) < 0.005
+        assert (q >= panda.lower - 1e-9).all() and (q <= panda.upper + 1e-9).all()
+        with pytest.raises(IKError):
+            panda.inverse(make_transform(np.eye(3), [2.0, 0.0, 0.3]))  # out of reach
+
+
+@pytest.fixture(scope="module")
+def sim_data(tmp_path_factory):
+    from useek.data.synthetic.dataset import generate_dataset
+
+    root = tmp_path_factory.mktemp("sim_data")
+    generate_dataset("airplane", 12, root, seed=3, workers=1, progress=False)
+    return root
+
+
+def test_oracle_episode_picks_and_places(sim_data, tmp_path):
+    from useek.sim.runner import plan_episodes, run_episodes
+
+    configs = plan_episodes("airplane", "oracle", sim_data, 3, seed=0)
+    summary = run_episodes(configs, tmp_path, workers=1, progress=False)
+    records = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
+    assert len(records) == 3 and summary["episodes"] == 3
+    assert set(records[0]) >= {"episode", "instance", "grasp_success", "overall_success", "pos_err_m", "rot_err_rad", "inference_s", "failure"}
+    # with ground-truth keypoints most episodes pick and place
+    assert summary["overall_success"] >= 2 / 3, records
+    placed = [r for r in records if r["overall_success"]]
+    assert all(r["pos_err_m"] <= 0.05 and r["grasp_success"] for r in placed)
+
+
+def test_runner_records_crashes_and_timeouts(sim_data, tmp_path, monkeypatch):
+    import time
+
+    from useek.sim import runner
+    from useek.sim.episode import EpisodeResult
+
+    def flaky(cfg):
+        if cfg.episode == 0:
+            raise RuntimeError("simulated crash")
+        if cfg.episode == 1:
+            time.sleep(5)
+        return EpisodeResult(cfg.episode, cfg.instance_model, grasp_success=True, overall_success=True, pos_err_m=0.01, rot_err_rad=0.01)
+
+    monkeypatch.setattr(runner, "run_episode", flaky)
+    configs = runner.plan_episodes("airplane", "oracle", sim_data, 3)
+    summary = runner.run_episodes(configs, tmp_path, workers=1, time_limit=1.0, progress=False)
+    records = {r["episode"]: r for r in map(json.loads, (tmp_path / "episodes.jsonl").read_text().splitlines())}
+    assert "simulated crash" in records[0]["failure"]
+    assert records[1]["failure"].startswith("timeout")
+    assert records[2]["overall_success"] and records[2]["failure"] is None
+    assert summary["overall_success"] == pytest.approx(1 / 3)
+    assert summary["failures"] == {"error": 1, "none": 1, "timeout": 1}
+
+
+def test_unknown_task_and_method(sim_data):
+    from useek.manipulation.frames import frame_rule
+    from useek.sim.methods import build_frame_method
+    from useek.sim.tasks import task_spec
+
+    with pytest.raises(ValueError, match="no manipulation task"):
+        task_spec("teapot")
+    with pytest.raises(ValueError, match="unknown manipulation method"):
+        build_frame_method("magic", frame_rule("airplane"), np.zeros((10, 3)), np.eye(4), {})
