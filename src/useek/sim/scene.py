@@ -100,11 +100,12 @@ class Scene:
         for _ in range(count):
             self.client.stepSimulation()
 
-    def add_procedural_object(self, root: Path, category: str, model_id: str, pose: np.ndarray, density: float = 400.0) -> SimObject:
+    def add_procedural_object(self, root: Path, category: str, model_id: str, pose: np.ndarray, density: float = 150.0) -> SimObject:
         """Build a generated shape (``useek generate`` meshes) as one rigid body whose collision
         shape is the compound of its convex parts, at ``pose`` (4x4, world_T_object), held
-        there by a support. Mass = union volume x ``density``; friction is high, like rubber-
-        coated 3D prints."""
+        there by a support. Mass = union volume x ``density`` (150 kg/m^3: a hollow plastic toy);
+        friction is high, with torsional (spinning) friction, like rubber finger pads: without
+        it, point contacts let a held object pivot about the finger axis."""
         import pybullet as pb
 
         from useek.data.categories import get_category
@@ -121,7 +122,7 @@ class Scene:
         mass = max(0.02, density * volume)
         pos, quat = pose_to_pybullet(pose)
         body = c.createMultiBody(mass, collision, visual, basePosition=pos, baseOrientation=quat)
-        c.changeDynamics(body, -1, lateralFriction=1.2, spinningFriction=0.003, rollingFriction=0.0001)
+        c.changeDynamics(body, -1, lateralFriction=1.2, spinningFriction=0.05, rollingFriction=0.0001)
         keypoints = {int(k): np.asarray(v, dtype=np.float64) for k, v in meta["keypoints"].items()}
         obj = SimObject(body, keypoints, category, model_id, mass)
         self.hold(obj)
