@@ -141,3 +141,17 @@ def test_unknown_task_and_method(sim_data):
         task_spec("teapot")
     with pytest.raises(ValueError, match="unknown manipulation method"):
         build_frame_method("magic", frame_rule("airplane"), np.zeros((10, 3)), np.eye(4), {})
+
+
+def test_manipulation_table_shows_paper_numbers_and_failures():
+    from useek.sim.benchmark import manipulation_table
+    from useek.sim.runner import summarize
+
+    records = [
+        {"episode": 0, "grasp_success": True, "overall_success": True, "pos_err_m": 0.01, "rot_err_rad": 0.02, "inference_s": 0.2, "failure": None, "wall_s": 2.0},
+        {"episode": 1, "grasp_success": False, "overall_success": False, "pos_err_m": None, "rot_err_rad": None, "inference_s": 0.2, "failure": "ik (front: ik)", "wall_s": 1.0},
+    ]
+    s = summarize(records)
+    assert s["grasp_success"] == 0.5 and s["failures"] == {"ik": 1, "none": 1} and s["mean_pos_err_m"] == 0.01
+    text = manipulation_table({"episodes": 2, "seed": 0, "categories": {"airplane": {"useek": s}}})
+    assert "| airplane | useek | 0.50 | 0.50 | 0.90 / 0.81 | 0.010 | 0.020 | 0.100 | 1.50 | ik 1 |" in text

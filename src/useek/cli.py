@@ -427,5 +427,41 @@ def sim_evaluate(
     console.print_json(json.dumps(summary))
 
 
+@sim_app.command("benchmark")
+def sim_benchmark(
+    out: Path = typer.Option(..., help="Report folder: table.md, results.json, per-run episode files."),
+    categories: str = typer.Option("airplane", help="Comma-separated task categories."),
+    methods: str = typer.Option("oracle,useek,icp", help="Comma-separated methods."),
+    episodes: int = typer.Option(100, min=1, help="Episodes per category and method."),
+    data: Path = typer.Option(Path("data/procedural"), help="Procedural data root with meshes."),
+    seed: int = typer.Option(0, help="Seed of poses, sensor noise and planning."),
+    workers: int = typer.Option(2, min=1, help="Worker processes."),
+    time_limit: float = typer.Option(60.0, help="Seconds an episode may run before it is recorded as a timeout."),
+) -> None:
+    """The paper's manipulation table: every method on the same episodes, success rates with the
+    paper's numbers beside ours."""
+    import shlex
+    import sys
+
+    from useek.sim.benchmark import run_manipulation_benchmark
+    from useek.sim.methods import METHODS
+    from useek.sim.tasks import task_spec
+
+    cats = [c.strip() for c in categories.split(",") if c.strip()]
+    chosen = [m.strip() for m in methods.split(",") if m.strip()]
+    try:
+        for c in cats:
+            task_spec(c)
+        unknown = [m for m in chosen if m not in METHODS]
+        if unknown:
+            raise ValueError(f"unknown methods {unknown}; known: {', '.join(METHODS)}")
+        run_manipulation_benchmark(
+            cats, chosen, data, out, episodes, seed, workers, time_limit, command="useek " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        )
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    console.print((out / "table.md").read_text())
+
+
 if __name__ == "__main__":  # pragma: no cover
     app()

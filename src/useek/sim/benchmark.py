@@ -1,0 +1,83 @@
+"""``useek sim benchmark``: the paper's manipulation table (grasp / overall success per category
+and method, the paper's numbers beside ours), every method on the same episodes."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from useek.sim.runner import plan_episodes, run_episodes, with_method
+
+#: The paper's success rates (grasp, overall) per method and task.
+PAPER_SUCCESS: dict[str, dict[str, tuple[float, float]]] = {
+    "useek": {"airplane": (0.90, 0.81), "guitar": (0.89, 0.69), "knife": (0.93, 0.85)},
+    "ndf": {"airplane": (0.25, 0.04), "guitar": (0.22, 0.01), "knife": (0.71, 0.61)},
+    "icp": {"airplane": (0.08, 0.00), "guitar": (0.00, 0.00), "knife": (0.01, 0.00)},
+}
+
+
+def manipulation_table(results: dict[str, Any]) -> str:
+    """Markdown of a benchmark's ``results.json`` contents."""
+    lines = [
+        "# Manipulation benchmark: grasp / overall success",
+        "",
+        f"Command: `{results.get('command', 'useek sim benchmark')}`  ",
+        f"{results['episodes']} episodes per category and method, seed {results['seed']}; procedural instances in random SE(3)",
+        "poses observed by four simulated depth cameras. Paper numbers (ShapeNet objects, their simulator) are for reference.",
+        "",
+        "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | wall s / episode | failures |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for category, per_method in results["categories"].items():
+        for method, s in per_method.items():
+            paper = PAPER_SUCCESS.get(method, {}).get(category)
+            paper_txt = "-" if paper is None else f"{paper[0]:.2f} / {paper[1]:.2f}"
+            pos = "-" if s["mean_pos_err_m"] is None else f"{s['mean_pos_err_m']:.3f}"
+            rot = "-" if s["mean_rot_err_rad"] is None else f"{s['mean_rot_err_rad']:.3f}"
+            fails = ", ".join(f"{k} {v}" for k, v in s["failures"].items() if k != "none")
+            lines.append(
+                f"| {category} | {method} | {s['grasp_success']:.2f} | {s['overall_success']:.2f} | {paper_txt} | {pos} | {rot} | "
+                f"{s['mean_inference_s'] / 2:.3f} | {s['mean_wall_s']:.2f} | {fails} |"
+            )
+    lines += [
+        "",
+        "Inference per execution = keypoint detection (or registration) plus frame computation for one cloud",
+        "(each episode runs it twice: the observed object and the target cloud).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def run_manipulation_benchmark(
+    categories: Sequence[str],
+    methods: Sequence[str],
+    data_root: Path,
+    out: Path,
+    episodes: int = 100,
+    seed: int = 0,
+    workers: int = 2,
+    time_limit: float = 60.0,
+    command: str = "",
+) -> dict[str, Any]:
+    """Run every method on the same episodes of every category; write ``results.json`` and
+    ``table.md`` into ``out`` (per-run episode files under ``out/<category>/<method>/``)."""
+    out = Path(out)
+    results: dict[str, Any] = {"command": command, "episodes": episodes, "seed": seed, "workers": workers, "categories": {}}
+    start = time.perf_counter()
+    for category in categories:
+        base = plan_episodes(category, methods[0], data_root, episodes, seed)
+        results["categories"][category] = {}
+        for method in methods:
+            summary = run_episodes(with_method(base, method), out / category / method, workers, time_limit, progress=True)
+            results["categories"][category][method] = summary
+    results["wall_s"] = time.perf_counter() - start
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "table.md").write_text(manipulation_table(results))
+    return results
+
+
+__all__ = ["PAPER_SUCCESS", "manipulation_table", "run_manipulation_benchmark"]
