@@ -177,14 +177,23 @@ def _mean(keypoints: SemanticKeypoints, ids: Sequence[int]) -> np.ndarray:
     missing = [i for i in ids if i not in keypoints]
     if missing:
         raise FrameError(f"keypoints {missing} are missing (have {sorted(keypoints)})")
-    return np.mean([np.asarray(keypoints[i], dtype=np.float64) for i in ids], axis=0)
+    values = np.array([np.asarray(keypoints[i], dtype=np.float64).reshape(3) for i in ids])
+    if not np.isfinite(values).all():
+        raise FrameError(f"keypoints {list(ids)} contain NaN or infinite coordinates")
+    return values.mean(axis=0)
 
 
 def object_size(keypoints: SemanticKeypoints, points: np.ndarray | None = None) -> float:
     """The length scale of tolerances and radii: twice the largest distance of the cloud's points
     (or of the keypoints) from their centroid (rotation-invariant, unlike a bounding box)."""
     P = np.asarray(points if points is not None else list(keypoints.values()), dtype=np.float64).reshape(-1, 3)
-    return float(2.0 * np.linalg.norm(P - P.mean(axis=0), axis=1).max())
+    P = P[np.isfinite(P).all(axis=1)]
+    if P.shape[0] == 0:
+        raise FrameError("no finite keypoints or points to measure the object size")
+    size = float(2.0 * np.linalg.norm(P - P.mean(axis=0), axis=1).max())
+    if not size > 0.0:
+        raise FrameError("all keypoints (and points) coincide: the object has no size")
+    return size
 
 
 def primary_segment(rule: FrameRule, keypoints: SemanticKeypoints, size: float) -> tuple[np.ndarray, np.ndarray]:
