@@ -37,17 +37,21 @@ def test_generate_then_evaluate_iss(tmp_path):
 
 
 def test_demo_writes_pictures(tmp_path):
-    result = runner.invoke(app, ["demo", "--out", str(tmp_path), "--categories", "guitar", "--count", "3", "--method", "iss"])
+    result = runner.invoke(app, ["demo", "--out", str(tmp_path), "--categories", "guitar", "--count", "3", "--method", "iss", "--sim-episodes", "0"])
     assert result.exit_code == 0, result.output
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary[0]["category"] == "guitar" and summary[0]["n_shapes"] == 3
+    assert "pick_and_place" not in summary
+    assert summary["keypoints"][0]["category"] == "guitar" and summary["keypoints"][0]["n_shapes"] == 3
     assert (tmp_path / "guitar_iss.png").stat().st_size > 10_000
 
 
 def test_demo_auto_uses_the_shipped_student(tmp_path):
-    result = runner.invoke(app, ["demo", "--out", str(tmp_path), "--categories", "airplane", "--count", "2"])
+    result = runner.invoke(app, ["demo", "--out", str(tmp_path), "--categories", "airplane", "--count", "2", "--sim-episodes", "1"])
     assert result.exit_code == 0, result.output
-    assert json.loads((tmp_path / "summary.json").read_text())[0]["method"] == "useek"
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["keypoints"][0]["method"] == "useek"
+    assert summary["pick_and_place"]["episodes"] == 1 and "pick and place" in result.output
+    assert (tmp_path / "pick_and_place_0.png").stat().st_size > 10_000
 
 
 def test_methods_lists_builtin_methods():

@@ -321,9 +321,12 @@ def demo(
     method: str = typer.Option("auto", help="Keypoint method; auto: the shipped student where one exists, else ISS."),
     seed: int = typer.Option(0, help="Seed of shapes and poses."),
     threads: int = typer.Option(2, min=1, help="Torch threads."),
+    sim_episodes: int = typer.Option(4, min=0, help="Airplane pick-and-place episodes after the keypoints (0: none)."),
 ) -> None:
     """The main job: generate unseen procedural shapes, move each by a random SE(3) transform,
-    detect keypoints, print mIoU per category and write one PNG per category."""
+    detect keypoints, print mIoU per category and write one PNG per category; then pick and
+    place unseen airplanes in random poses with a simulated Franka Panda, one demo's grasp
+    transferred through USEEK keypoint frames, and write a picture strip per episode."""
     from useek.demo import run_demo_category
     from useek.detector import shipped_models
 
@@ -343,8 +346,20 @@ def demo(
                       f"{1000 * r.seconds_per_cloud:.1f}", str(res.picture))
         summary.append({**r.metrics(), "picture": str(res.picture)})
     out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     console.print(table)
+    result: dict = {"keypoints": summary}
+    if sim_episodes > 0:
+        from useek.demo import run_manipulation_demo
+
+        sim = run_manipulation_demo(out, sim_episodes, seed)
+        s = sim.summary
+        console.print(
+            f"pick and place, {s['episodes']} unseen airplanes in random SE(3) poses (USEEK frames): "
+            f"grasp {s['grasp_success']:.2f}, placed on target {s['overall_success']:.2f}, "
+            f"{s['mean_wall_s']:.1f} s per episode; pictures: {', '.join(str(p) for p in sim.pictures)}"
+        )
+        result["pick_and_place"] = s
+    (out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
 
 
 @benchmark_app.command("keypoints")

@@ -61,3 +61,31 @@ def run_demo_category(
     )
     return DemoResult(category=category, result=result, picture=picture)
 
+
+
+@dataclass
+class ManipulationDemoResult:
+    """Episodes of the manipulation part of the demo and their pictures."""
+
+    summary: dict
+    pictures: list[Path]
+
+
+def run_manipulation_demo(out_dir: Path, episodes: int = 4, seed: int = 0, method: str = "useek", workers: int = 1) -> ManipulationDemoResult:
+    """One demo airplane, ``episodes`` unseen procedural airplanes in random SE(3) poses, each
+    picked and placed by the Panda with the demo's grasp transferred by ``method``; one picture
+    strip per episode."""
+    from useek.data.synthetic.dataset import generate_dataset
+    from useek.sim.runner import plan_episodes, run_episodes
+
+    out_dir = Path(out_dir)
+    data = out_dir / "sim_data"
+    # 5 shapes per test instance keep at least `episodes` in the 20 % test split
+    generate_dataset("airplane", max(10, 5 * episodes), data, seed=DEMO_SEED_OFFSET + seed, workers=1, progress=False)
+    configs = plan_episodes("airplane", method, data, episodes, seed)
+    pictures = [out_dir / f"pick_and_place_{c.episode}.png" for c in configs]
+    from dataclasses import replace
+
+    configs = [replace(c, record=str(p)) for c, p in zip(configs, pictures)]
+    summary = run_episodes(configs, out_dir / "pick_and_place", workers=workers, progress=False)
+    return ManipulationDemoResult(summary, [p for p in pictures if p.is_file()])

@@ -92,3 +92,23 @@ def keypoints_html(points: np.ndarray, keypoints: np.ndarray, path: Path, title:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.write_html(str(path), include_plotlyjs=True)
     return path
+
+
+def save_image_strip(images: Sequence[np.ndarray], titles: Sequence[str], path: Path, suptitle: str = "") -> Path:
+    """Save RGB images side by side with a title each (episode pictures)."""
+    plt = pyplot()
+    if not images:
+        raise ValueError("no images to save")
+    fig, axes = plt.subplots(1, len(images), figsize=(3.4 * len(images), 2.9), squeeze=False)
+    for ax, img, title in zip(axes[0], images, titles):
+        ax.imshow(img)
+        ax.set_title(title, fontsize=8)
+        ax.set_axis_off()
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

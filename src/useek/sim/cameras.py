@@ -114,4 +114,18 @@ def observe_body(
     return cloud
 
 
-__all__ = ["Camera", "CameraSettings", "corner_cameras", "observe_body", "unproject"]
+#: The viewpoint of episode pictures: the table seen from the front right.
+OVERVIEW = Camera((1.25, -0.75, 0.75), (0.45, 0.0, 0.15))
+
+
+def render_rgb(client, camera: Camera = OVERVIEW, width: int = 320, height: int = 240) -> np.ndarray:
+    """An RGB picture (height, width, 3) uint8 of the scene."""
+    import pybullet as pb
+
+    s = CameraSettings(width=width, height=height)
+    view, proj = _matrices(client, camera, s)
+    _, _, rgb, _, _ = client.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER)
+    return np.asarray(rgb, dtype=np.uint8).reshape(height, width, 4)[..., :3]
+
+
+__all__ = ["OVERVIEW", "Camera", "CameraSettings", "corner_cameras", "observe_body", "render_rgb", "unproject"]

@@ -51,6 +51,7 @@ class EpisodeConfig:
     model: str | None = None
     camera: CameraSettings = field(default_factory=CameraSettings)
     n_points: int = 2048
+    record: str | None = None  # PNG path: a picture strip of the episode
 
 
 @dataclass
@@ -110,107 +111,135 @@ def _gt_frame(keypoints: dict[int, np.ndarray], category: str) -> np.ndarray:
 
 def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
     """Run one episode; failures (IK, planning, a dropped object) are recorded, not raised."""
-    from useek.sim.panda import IKError, Panda
-    from useek.sim.planner import PlanningError, densify
-    from useek.sim.scene import Scene, lowest_point_lift
+    from useek.sim.scene import Scene
 
     start = time.perf_counter()
     task = task_spec(cfg.category)
     rng = np.random.default_rng([cfg.seed, cfg.episode])
     result = EpisodeResult(cfg.episode, cfg.instance_model)
     with Scene(cfg.seed) as scene:
-        panda = Panda(scene)
-        demos = _demos(scene, task, cfg)
-        root = Path(cfg.data_root)
+        try:
+            return _run(cfg, task, rng, result, scene, start)
+        finally:
+            if cfg.record and _SNAPSHOTS:
+                from useek.visualization import save_image_strip
 
-        R = task.initial_rotation(rng)
-        lift = lowest_point_lift(root, cfg.category, cfg.instance_model, R)
-        obj = scene.add_procedural_object(root, cfg.category, cfg.instance_model, make_transform(R, task.initial_position(rng, lift)))
-        cloud = _observe(scene, obj.body, cfg, rng)
+                images, titles = zip(*_SNAPSHOTS)
+                outcome = "placed on target" if result.overall_success else (result.failure or "")
+                save_image_strip(list(images), list(titles), Path(cfg.record), f"{cfg.method}, {cfg.instance_model}: {outcome}")
+            _SNAPSHOTS.clear()
 
-        target_pose = task.target_pose(rng)
-        target = scene.add_procedural_object(root, cfg.category, cfg.target_model, target_pose)
-        target_cloud = _observe(scene, target.body, cfg, rng)
-        target_truth = target.world_keypoints(scene.client)
-        scene.client.removeBody(target.body)
 
-        # transfer every demo, keep the first reachable grasp
-        chosen = None
-        reasons = []
-        for name, method, demo_gripper in demos:
+_SNAPSHOTS: list[tuple[np.ndarray, str]] = []
+
+
+def _snapshot(scene, cfg: EpisodeConfig, title: str) -> None:
+    if cfg.record:
+        from useek.sim.cameras import render_rgb
+
+        _SNAPSHOTS.append((render_rgb(scene.client), title))
+
+
+def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene, start: float) -> EpisodeResult:
+    from useek.sim.panda import IKError, Panda
+    from useek.sim.planner import PlanningError, densify
+    from useek.sim.scene import lowest_point_lift
+
+    panda = Panda(scene)
+    demos = _demos(scene, task, cfg)
+    root = Path(cfg.data_root)
+
+    R = task.initial_rotation(rng)
+    lift = lowest_point_lift(root, cfg.category, cfg.instance_model, R)
+    obj = scene.add_procedural_object(root, cfg.category, cfg.instance_model, make_transform(R, task.initial_position(rng, lift)))
+    cloud = _observe(scene, obj.body, cfg, rng)
+    _snapshot(scene, cfg, "initial pose (held by a support)")
+
+    target_pose = task.target_pose(rng)
+    target = scene.add_procedural_object(root, cfg.category, cfg.target_model, target_pose)
+    target_cloud = _observe(scene, target.body, cfg, rng)
+    target_truth = target.world_keypoints(scene.client)
+    scene.client.removeBody(target.body)
+
+    # transfer every demo, keep the first reachable grasp
+    chosen = None
+    reasons = []
+    for name, method, demo_gripper in demos:
+        try:
+            frame, seconds = method.frame(cloud, obj.world_keypoints(scene.client))
+            target_frame, seconds2 = method.frame(target_cloud, target_truth)
+        except ValueError as exc:
+            reasons.append(f"{name}: no frame ({exc})")
+            continue
+        result.inference_s = max(result.inference_s, seconds + seconds2)
+        for flip in (np.eye(4), HALF_TURN_Z):
+            pick = transfer(method, frame, demo_gripper) @ flip
             try:
-                frame, seconds = method.frame(cloud, obj.world_keypoints(scene.client))
-                target_frame, seconds2 = method.frame(target_cloud, target_truth)
-            except ValueError as exc:
-                reasons.append(f"{name}: no frame ({exc})")
+                q_pre = panda.inverse(approach_pose(pick, 0.10))
+                q_pick = panda.inverse(pick, seed_q=q_pre)
+            except IKError:
+                reasons.append(f"{name}: ik")
                 continue
-            result.inference_s = max(result.inference_s, seconds + seconds2)
-            for flip in (np.eye(4), HALF_TURN_Z):
-                pick = transfer(method, frame, demo_gripper) @ flip
-                try:
-                    q_pre = panda.inverse(approach_pose(pick, 0.10))
-                    q_pick = panda.inverse(pick, seed_q=q_pre)
-                except IKError:
-                    reasons.append(f"{name}: ik")
-                    continue
-                try:
-                    path = panda.plan(q_pre, [scene.table, obj.body])
-                except PlanningError:
-                    reasons.append(f"{name}: planning")
-                    continue
-                chosen = (name, pick, frame, target_frame, q_pre, q_pick, path)
-                break
-            if chosen:
-                break
-        if chosen is None:
-            result.failure = "ik" if all(r.endswith("ik") for r in reasons) else ("planning" if reasons else "no frame")
-            result.failure += f" ({'; '.join(reasons[:4])})"
-            result.wall_s = time.perf_counter() - start
-            return result
-        name, pick, frame, target_frame, q_pre, q_pick, path = chosen
-        result.demo = name
+            try:
+                path = panda.plan(q_pre, [scene.table, obj.body])
+            except PlanningError:
+                reasons.append(f"{name}: planning")
+                continue
+            chosen = (name, pick, frame, target_frame, q_pre, q_pick, path)
+            break
+        if chosen:
+            break
+    if chosen is None:
+        result.failure = "ik" if all(r.endswith("ik") for r in reasons) else ("planning" if reasons else "no frame")
+        result.failure += f" ({'; '.join(reasons[:4])})"
+        result.wall_s = time.perf_counter() - start
+        return result
+    name, pick, frame, target_frame, q_pre, q_pick, path = chosen
+    result.demo = name
 
-        panda.follow(path, 0.04)
-        panda.follow(densify([q_pre, q_pick], 0.02), 0.04, settle_steps=30)
-        panda.set_fingers(0.0, steps=100)
-        scene.release(obj)
-        z0 = obj.pose(scene.client)[2, 3]
-        lifted_pose = make_transform(pick[:3, :3], pick[:3, 3] + [0, 0, task.lift])
-        try:
-            q_lift = panda.inverse(lifted_pose, seed_q=q_pick)
-        except IKError:
-            result.failure = "ik (lift)"
-            result.wall_s = time.perf_counter() - start
-            return result
-        panda.follow(densify([panda.joints(), q_lift], 0.02), 0.0, settle_steps=60)
-        lifted = obj.pose(scene.client)[2, 3] - z0
-        result.grasp_success = bool(lifted >= task.success_lift and panda.finger_contacts(obj.body) >= 1)
-        if not result.grasp_success:
-            result.failure = f"grasp (lifted {lifted:.3f} m)"
-            result.wall_s = time.perf_counter() - start
-            return result
+    panda.follow(path, 0.04)
+    panda.follow(densify([q_pre, q_pick], 0.02), 0.04, settle_steps=30)
+    panda.set_fingers(0.0, steps=100)
+    scene.release(obj)
+    z0 = obj.pose(scene.client)[2, 3]
+    lifted_pose = make_transform(pick[:3, :3], pick[:3, 3] + [0, 0, task.lift])
+    try:
+        q_lift = panda.inverse(lifted_pose, seed_q=q_pick)
+    except IKError:
+        result.failure = "ik (lift)"
+        result.wall_s = time.perf_counter() - start
+        return result
+    panda.follow(densify([panda.joints(), q_lift], 0.02), 0.0, settle_steps=60)
+    lifted = obj.pose(scene.client)[2, 3] - z0
+    _snapshot(scene, cfg, f"grasped and lifted {lifted:.2f} m")
+    result.grasp_success = bool(lifted >= task.success_lift and panda.finger_contacts(obj.body) >= 1)
+    if not result.grasp_success:
+        result.failure = f"grasp (lifted {lifted:.3f} m)"
+        result.wall_s = time.perf_counter() - start
+        return result
 
-        place = target_frame @ np.linalg.inv(frame) @ pick
-        pre_place = make_transform(place[:3, :3], place[:3, 3] + [0, 0, 0.10])
-        try:
-            q_preplace = panda.inverse(pre_place, seed_q=q_lift)
-            q_place = panda.inverse(place, seed_q=q_preplace)
-            path = panda.plan(q_preplace, [scene.table], held=obj.body)
-        except IKError:
-            result.failure = "ik (place)"
-        except PlanningError:
-            result.failure = "planning (place)"
-        else:
-            panda.follow(path, 0.0)
-            panda.follow(densify([q_preplace, q_place], 0.02), 0.0, settle_steps=60)
-            achieved = _gt_frame(obj.world_keypoints(scene.client), cfg.category)
-            wanted = _gt_frame(target_truth, cfg.category)
-            result.pos_err_m = float(np.linalg.norm(achieved[:3, 3] - wanted[:3, 3]))
-            errs = rotation_errors(achieved, wanted)
-            result.rot_err_rad = float(rotation_angle(wanted[:3, :3].T @ achieved[:3, :3]))
-            result.overall_success = bool(result.pos_err_m <= task.position_tolerance and (errs <= task.angle_tolerance).all())
-            if not result.overall_success:
-                result.failure = f"placed off target ({result.pos_err_m:.3f} m, {np.round(errs, 3).tolist()} rad)"
+    place = target_frame @ np.linalg.inv(frame) @ pick
+    pre_place = make_transform(place[:3, :3], place[:3, 3] + [0, 0, 0.10])
+    try:
+        q_preplace = panda.inverse(pre_place, seed_q=q_lift)
+        q_place = panda.inverse(place, seed_q=q_preplace)
+        path = panda.plan(q_preplace, [scene.table], held=obj.body)
+    except IKError:
+        result.failure = "ik (place)"
+    except PlanningError:
+        result.failure = "planning (place)"
+    else:
+        panda.follow(path, 0.0)
+        panda.follow(densify([q_preplace, q_place], 0.02), 0.0, settle_steps=60)
+        _snapshot(scene, cfg, "at the place pose")
+        achieved = _gt_frame(obj.world_keypoints(scene.client), cfg.category)
+        wanted = _gt_frame(target_truth, cfg.category)
+        result.pos_err_m = float(np.linalg.norm(achieved[:3, 3] - wanted[:3, 3]))
+        errs = rotation_errors(achieved, wanted)
+        result.rot_err_rad = float(rotation_angle(wanted[:3, :3].T @ achieved[:3, :3]))
+        result.overall_success = bool(result.pos_err_m <= task.position_tolerance and (errs <= task.angle_tolerance).all())
+        if not result.overall_success:
+            result.failure = f"placed off target ({result.pos_err_m:.3f} m, {np.round(errs, 3).tolist()} rad)"
     result.wall_s = time.perf_counter() - start
     return result
 
