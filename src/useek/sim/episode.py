@@ -119,8 +119,9 @@ def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
     result = EpisodeResult(cfg.episode, cfg.instance_model)
     with Scene(cfg.seed) as scene:
         try:
-            return _run(cfg, task, rng, result, scene, start)
+            return _run(cfg, task, rng, result, scene)
         finally:
+            result.wall_s = time.perf_counter() - start
             if cfg.record and _SNAPSHOTS:
                 from useek.visualization import save_image_strip
 
@@ -140,29 +141,25 @@ def _snapshot(scene, cfg: EpisodeConfig, title: str) -> None:
         _SNAPSHOTS.append((render_rgb(scene.client), title))
 
 
-def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene, start: float) -> EpisodeResult:
-    from useek.sim.panda import IKError, Panda
-    from useek.sim.planner import PlanningError, densify
-    from useek.sim.scene import lowest_point_lift
+@dataclass
+class _Grasp:
+    """The grasp an episode executes: which demo, the poses and the planned approach."""
 
-    panda = Panda(scene)
-    demos = _demos(scene, task, cfg)
-    root = Path(cfg.data_root)
+    demo: str
+    pick: np.ndarray
+    frame: np.ndarray
+    target_frame: np.ndarray
+    q_pre: np.ndarray
+    q_pick: np.ndarray
+    path: list
 
-    R = task.initial_rotation(rng)
-    lift = lowest_point_lift(root, cfg.category, cfg.instance_model, R)
-    obj = scene.add_procedural_object(root, cfg.category, cfg.instance_model, make_transform(R, task.initial_position(rng, lift)))
-    cloud = _observe(scene, obj.body, cfg, rng)
-    _snapshot(scene, cfg, "initial pose (held by a support)")
 
-    target_pose = task.target_pose(rng)
-    target = scene.add_procedural_object(root, cfg.category, cfg.target_model, target_pose)
-    target_cloud = _observe(scene, target.body, cfg, rng)
-    target_truth = target.world_keypoints(scene.client)
-    scene.client.removeBody(target.body)
+def _choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.ndarray, target_truth, result: EpisodeResult) -> _Grasp | None:
+    """Transfer every demo (and its half-turn twin); the first one that IK reaches and the planner
+    connects. None, with ``result.failure`` set, when there is none."""
+    from useek.sim.panda import IKError
+    from useek.sim.planner import PlanningError
 
-    # transfer every demo, keep the first reachable grasp
-    chosen = None
     reasons = []
     for name, method, demo_gripper in demos:
         try:
@@ -185,40 +182,44 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
             except PlanningError:
                 reasons.append(f"{name}: planning")
                 continue
-            chosen = (name, pick, frame, target_frame, q_pre, q_pick, path)
-            break
-        if chosen:
-            break
-    if chosen is None:
-        result.failure = "ik" if all(r.endswith("ik") for r in reasons) else ("planning" if reasons else "no frame")
-        result.failure += f" ({'; '.join(reasons[:4])})"
-        result.wall_s = time.perf_counter() - start
-        return result
-    name, pick, frame, target_frame, q_pre, q_pick, path = chosen
-    result.demo = name
+            return _Grasp(name, pick, frame, target_frame, q_pre, q_pick, path)
+    kind = "ik" if reasons and all(r.endswith("ik") for r in reasons) else ("planning" if any(r.endswith("planning") for r in reasons) else "no frame")
+    result.failure = f"{kind} ({'; '.join(reasons[:4])})"
+    return None
 
-    panda.follow(path, 0.04)
-    panda.follow(densify([q_pre, q_pick], 0.02), 0.04, settle_steps=30)
+
+def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, cfg: EpisodeConfig, result: EpisodeResult) -> np.ndarray | None:
+    """Approach, close, release the support, lift; the lifted joints, or None (failure set)."""
+    from useek.sim.panda import IKError
+    from useek.sim.planner import densify
+
+    panda.follow(grasp.path, 0.04)
+    panda.follow(densify([grasp.q_pre, grasp.q_pick], 0.02), 0.04, settle_steps=30)
     panda.set_fingers(0.0, steps=100)
     scene.release(obj)
     z0 = obj.pose(scene.client)[2, 3]
-    lifted_pose = make_transform(pick[:3, :3], pick[:3, 3] + [0, 0, task.lift])
+    lifted_pose = make_transform(grasp.pick[:3, :3], grasp.pick[:3, 3] + [0, 0, task.lift])
     try:
-        q_lift = panda.inverse(lifted_pose, seed_q=q_pick)
+        q_lift = panda.inverse(lifted_pose, seed_q=grasp.q_pick)
     except IKError:
         result.failure = "ik (lift)"
-        result.wall_s = time.perf_counter() - start
-        return result
+        return None
     panda.follow(densify([panda.joints(), q_lift], 0.02), 0.0, settle_steps=60)
     lifted = obj.pose(scene.client)[2, 3] - z0
     _snapshot(scene, cfg, f"grasped and lifted {lifted:.2f} m")
     result.grasp_success = bool(lifted >= task.success_lift and panda.finger_contacts(obj.body) >= 1)
     if not result.grasp_success:
         result.failure = f"grasp (lifted {lifted:.3f} m)"
-        result.wall_s = time.perf_counter() - start
-        return result
+        return None
+    return q_lift
 
-    place = target_frame @ np.linalg.inv(frame) @ pick
+
+def _place_and_score(panda, scene, obj, grasp: _Grasp, q_lift: np.ndarray, target_truth, task: TaskSpec, cfg: EpisodeConfig, result: EpisodeResult) -> None:
+    """Carry the object to the place pose and score its ground-truth frame against the target's."""
+    from useek.sim.panda import IKError
+    from useek.sim.planner import PlanningError, densify
+
+    place = grasp.target_frame @ np.linalg.inv(grasp.frame) @ grasp.pick
     pre_place = make_transform(place[:3, :3], place[:3, 3] + [0, 0, 0.10])
     try:
         q_preplace = panda.inverse(pre_place, seed_q=q_lift)
@@ -226,21 +227,49 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
         path = panda.plan(q_preplace, [scene.table], held=obj.body)
     except IKError:
         result.failure = "ik (place)"
+        return
     except PlanningError:
         result.failure = "planning (place)"
-    else:
-        panda.follow(path, 0.0)
-        panda.follow(densify([q_preplace, q_place], 0.02), 0.0, settle_steps=60)
-        _snapshot(scene, cfg, "at the place pose")
-        achieved = _gt_frame(obj.world_keypoints(scene.client), cfg.category)
-        wanted = _gt_frame(target_truth, cfg.category)
-        result.pos_err_m = float(np.linalg.norm(achieved[:3, 3] - wanted[:3, 3]))
-        errs = rotation_errors(achieved, wanted)
-        result.rot_err_rad = float(rotation_angle(wanted[:3, :3].T @ achieved[:3, :3]))
-        result.overall_success = bool(result.pos_err_m <= task.position_tolerance and (errs <= task.angle_tolerance).all())
-        if not result.overall_success:
-            result.failure = f"placed off target ({result.pos_err_m:.3f} m, {np.round(errs, 3).tolist()} rad)"
-    result.wall_s = time.perf_counter() - start
+        return
+    panda.follow(path, 0.0)
+    panda.follow(densify([q_preplace, q_place], 0.02), 0.0, settle_steps=60)
+    _snapshot(scene, cfg, "at the place pose")
+    achieved = _gt_frame(obj.world_keypoints(scene.client), cfg.category)
+    wanted = _gt_frame(target_truth, cfg.category)
+    result.pos_err_m = float(np.linalg.norm(achieved[:3, 3] - wanted[:3, 3]))
+    errs = rotation_errors(achieved, wanted)
+    result.rot_err_rad = float(rotation_angle(wanted[:3, :3].T @ achieved[:3, :3]))
+    result.overall_success = bool(result.pos_err_m <= task.position_tolerance and (errs <= task.angle_tolerance).all())
+    if not result.overall_success:
+        result.failure = f"placed off target ({result.pos_err_m:.3f} m, {np.round(errs, 3).tolist()} rad)"
+
+
+def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene) -> EpisodeResult:
+    from useek.sim.panda import Panda
+    from useek.sim.scene import lowest_point_lift
+
+    panda = Panda(scene)
+    demos = _demos(scene, task, cfg)
+    root = Path(cfg.data_root)
+
+    R = task.initial_rotation(rng)
+    lift = lowest_point_lift(root, cfg.category, cfg.instance_model, R)
+    obj = scene.add_procedural_object(root, cfg.category, cfg.instance_model, make_transform(R, task.initial_position(rng, lift)))
+    cloud = _observe(scene, obj.body, cfg, rng)
+    _snapshot(scene, cfg, "initial pose (held by a support)")
+
+    target = scene.add_procedural_object(root, cfg.category, cfg.target_model, task.target_pose(rng))
+    target_cloud = _observe(scene, target.body, cfg, rng)
+    target_truth = target.world_keypoints(scene.client)
+    scene.client.removeBody(target.body)
+
+    grasp = _choose_grasp(panda, scene, demos, obj, cloud, target_cloud, target_truth, result)
+    if grasp is None:
+        return result
+    result.demo = grasp.demo
+    q_lift = _grasp_and_lift(panda, scene, obj, grasp, task, cfg, result)
+    if q_lift is not None:
+        _place_and_score(panda, scene, obj, grasp, q_lift, target_truth, task, cfg, result)
     return result
 
 
