@@ -108,6 +108,35 @@ def test_oracle_episode_picks_and_places(sim_data, tmp_path):
     assert all(r["pos_err_m"] <= 0.05 and r["grasp_success"] for r in placed)
 
 
+@pytest.mark.parametrize("category", ["guitar", "knife"])
+def test_other_tasks_pick_and_place_with_the_oracle(category, tmp_path_factory):
+    from useek.data.synthetic.dataset import generate_dataset
+    from useek.sim.runner import plan_episodes, run_episodes
+
+    root = tmp_path_factory.mktemp(f"sim_{category}")
+    generate_dataset(category, 10, root, seed=3, workers=1, progress=False)
+    summary = run_episodes(plan_episodes(category, "oracle", root, 2, seed=0), tmp_path_factory.mktemp("out"), workers=1, progress=False)
+    assert summary["overall_success"] >= 0.5, summary
+
+
+def test_bodies_with_more_than_16_parts_collide_everywhere(sim_data):
+    from useek.data.synthetic.dataset import load_procedural_parts
+    from useek.sim.scene import Scene
+    from useek.sim.tasks import UPRIGHT
+
+    model = sorted(p.name for p in (sim_data / "meshes" / "02691156").iterdir())[0]
+    parts, _ = load_procedural_parts(sim_data, "02691156", model)
+    assert len(parts) > 16  # airplanes have fuselage sections, wings, engines, fin, tailplanes
+    with Scene() as scene:
+        obj = scene.add_procedural_object(sim_data, "airplane", model, make_transform(UPRIGHT, [0.5, 0.0, 0.3]))
+        c = scene.client
+        boxes = [c.getAABB(obj.body, link) for link in range(-1, c.getNumJoints(obj.body))]
+        lo, hi = np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
+        verts = np.concatenate([p.vertices for p in parts]) @ UPRIGHT.T + [0.5, 0.0, 0.3]
+        np.testing.assert_allclose(lo, verts.min(axis=0), atol=0.01)
+        np.testing.assert_allclose(hi, verts.max(axis=0), atol=0.01)
+
+
 def test_runner_records_crashes_and_timeouts(sim_data, tmp_path, monkeypatch):
     import time
 

@@ -29,7 +29,7 @@ from useek.manipulation.frames import frame_rule, task_frame
 from useek.manipulation.imitation import approach_pose
 from useek.sim.cameras import CameraSettings, corner_cameras, observe_body
 from useek.sim.methods import FrameMethod, build_frame_method, transfer
-from useek.sim.tasks import UPRIGHT, TaskSpec, demo_gripper_pose, rotation_errors, task_spec
+from useek.sim.tasks import TaskSpec, demo_gripper_pose, rotation_errors, task_spec
 
 HALF_TURN_Z = make_transform(np.diag([-1.0, -1.0, 1.0]))
 DEMO_POSITION = (0.5, 0.25, 0.0)
@@ -90,8 +90,8 @@ def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[tuple[str, FrameMe
     key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.model, cfg.camera, cfg.n_points)
     if key in _DEMO_CACHE:
         return _DEMO_CACHE[key]
-    z = lowest_point_lift(Path(cfg.data_root), cfg.category, cfg.demo_model, UPRIGHT, clearance=0.0)
-    pose = make_transform(UPRIGHT, np.asarray(DEMO_POSITION) + [0, 0, z])
+    z = lowest_point_lift(Path(cfg.data_root), cfg.category, cfg.demo_model, task.demo_rotation, clearance=0.0)
+    pose = make_transform(task.demo_rotation, np.asarray(DEMO_POSITION) + [0, 0, z])
     demo = scene.add_procedural_object(Path(cfg.data_root), cfg.category, cfg.demo_model, pose)
     cloud = _observe(scene, demo.body, cfg, np.random.default_rng([cfg.seed, 10**6]))
     truth = demo.world_keypoints(scene.client)
@@ -99,14 +99,15 @@ def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[tuple[str, FrameMe
     rule = frame_rule(cfg.category)
     out = []
     for grasp in task.grasps:
-        gripper = demo_gripper_pose(grasp, truth, UPRIGHT)
+        gripper = demo_gripper_pose(grasp, truth, task.demo_rotation)
         out.append((grasp.name, build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model), gripper))
     _DEMO_CACHE[key] = out
     return out
 
 
-def _gt_frame(keypoints: dict[int, np.ndarray], category: str) -> np.ndarray:
-    return task_frame(frame_rule(category), keypoints, None, EVAL_ORIGIN_FRACTION)
+def _gt_frame(keypoints: dict[int, np.ndarray], surface: np.ndarray, category: str) -> np.ndarray:
+    """The task frame from ground truth: annotated keypoints and mesh surface samples."""
+    return task_frame(frame_rule(category), keypoints, surface, EVAL_ORIGIN_FRACTION)
 
 
 def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
@@ -214,7 +215,7 @@ def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, cfg: Episo
     return q_lift
 
 
-def _place_and_score(panda, scene, obj, grasp: _Grasp, q_lift: np.ndarray, target_truth, task: TaskSpec, cfg: EpisodeConfig, result: EpisodeResult) -> None:
+def _place_and_score(panda, scene, obj, grasp: _Grasp, q_lift: np.ndarray, target, task: TaskSpec, cfg: EpisodeConfig, result: EpisodeResult) -> None:
     """Carry the object to the place pose and score its ground-truth frame against the target's."""
     from useek.sim.panda import IKError
     from useek.sim.planner import PlanningError, densify
@@ -234,8 +235,11 @@ def _place_and_score(panda, scene, obj, grasp: _Grasp, q_lift: np.ndarray, targe
     panda.follow(path, 0.0)
     panda.follow(densify([q_preplace, q_place], 0.02), 0.0, settle_steps=60)
     _snapshot(scene, cfg, "at the place pose")
-    achieved = _gt_frame(obj.world_keypoints(scene.client), cfg.category)
-    wanted = _gt_frame(target_truth, cfg.category)
+    if panda.finger_contacts(obj.body) == 0:
+        result.failure = "dropped on the way"
+        return
+    achieved = _gt_frame(obj.world_keypoints(scene.client), obj.world_surface(scene.client), cfg.category)
+    wanted = _gt_frame(*target, cfg.category)
     result.pos_err_m = float(np.linalg.norm(achieved[:3, 3] - wanted[:3, 3]))
     errs = rotation_errors(achieved, wanted)
     result.rot_err_rad = float(rotation_angle(wanted[:3, :3].T @ achieved[:3, :3]))
@@ -253,7 +257,7 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     root = Path(cfg.data_root)
 
     R = task.initial_rotation(rng)
-    lift = lowest_point_lift(root, cfg.category, cfg.instance_model, R)
+    lift = lowest_point_lift(root, cfg.category, cfg.instance_model, R, clearance=0.0)
     obj = scene.add_procedural_object(root, cfg.category, cfg.instance_model, make_transform(R, task.initial_position(rng, lift)))
     cloud = _observe(scene, obj.body, cfg, rng)
     _snapshot(scene, cfg, "initial pose (held by a support)")
@@ -261,6 +265,7 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     target = scene.add_procedural_object(root, cfg.category, cfg.target_model, task.target_pose(rng))
     target_cloud = _observe(scene, target.body, cfg, rng)
     target_truth = target.world_keypoints(scene.client)
+    target_surface = target.world_surface(scene.client)
     scene.client.removeBody(target.body)
 
     grasp = _choose_grasp(panda, scene, demos, obj, cloud, target_cloud, target_truth, result)
@@ -269,7 +274,7 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     result.demo = grasp.demo
     q_lift = _grasp_and_lift(panda, scene, obj, grasp, task, cfg, result)
     if q_lift is not None:
-        _place_and_score(panda, scene, obj, grasp, q_lift, target_truth, task, cfg, result)
+        _place_and_score(panda, scene, obj, grasp, q_lift, (target_truth, target_surface), task, cfg, result)
     return result
 
 

@@ -51,7 +51,7 @@ class Panda:
         self.lower = np.array([i[8] for i in info])
         self.upper = np.array([i[9] for i in info])
         for j in FINGER_JOINTS:
-            c.changeDynamics(self.body, j, lateralFriction=1.5, spinningFriction=0.05)
+            c.changeDynamics(self.body, j, lateralFriction=1.5, spinningFriction=0.2)
         self.reset(REST_POSE)
 
     @property

@@ -16,6 +16,7 @@ import numpy as np
 from useek.geometry.transforms import make_transform
 
 TIME_STEP = 1.0 / 240.0
+MAX_COMPOUND_PARTS = 16
 GRAVITY = -9.81
 TABLE_HALF_EXTENTS = (0.8, 0.8, 0.02)
 
@@ -50,6 +51,7 @@ class SimObject:
     category: str
     model_id: str
     mass: float
+    surface: np.ndarray | None = None  # (M, 3) surface samples in the body frame (ground truth)
     support: int | None = None
 
     def pose(self, client) -> np.ndarray:
@@ -58,6 +60,13 @@ class SimObject:
     def world_keypoints(self, client) -> dict[int, np.ndarray]:
         T = self.pose(client)
         return {k: T[:3, :3] @ v + T[:3, 3] for k, v in self.keypoints.items()}
+
+    def world_surface(self, client) -> np.ndarray:
+        """The ground-truth surface samples in the world frame (for scoring, never for methods)."""
+        if self.surface is None:
+            raise ValueError(f"body {self.body} has no surface samples")
+        T = self.pose(client)
+        return self.surface @ T[:3, :3].T + T[:3, 3]
 
 
 @dataclass
@@ -116,15 +125,40 @@ class Scene:
         folder = mesh_dir(root, class_id, model_id)
         files = [str(folder / rel) for rel in meta["parts"]]
         c = self.client
-        collision = c.createCollisionShapeArray([pb.GEOM_MESH] * len(files), fileNames=files, meshScales=[[1, 1, 1]] * len(files))
+        # PyBullet keeps at most 16 children per compound shape: bigger part lists become a base
+        # and rigidly fixed links of up to 16 parts each
+        chunks = [files[i : i + MAX_COMPOUND_PARTS] for i in range(0, len(files), MAX_COMPOUND_PARTS)]
+        shapes = [c.createCollisionShapeArray([pb.GEOM_MESH] * len(ch), fileNames=ch, meshScales=[[1, 1, 1]] * len(ch)) for ch in chunks]
         visual = c.createVisualShape(pb.GEOM_MESH, fileName=str(folder / "mesh.obj"), rgbaColor=[0.3, 0.5, 0.8, 1])
         volume = float(sum(abs(p.volume) for p in parts))
         mass = max(0.02, density * volume)
+        share = mass / len(chunks)
         pos, quat = pose_to_pybullet(pose)
-        body = c.createMultiBody(mass, collision, visual, basePosition=pos, baseOrientation=quat)
-        c.changeDynamics(body, -1, lateralFriction=1.2, spinningFriction=0.05, rollingFriction=0.0001)
+        n = len(chunks) - 1
+        body = c.createMultiBody(
+            share,
+            shapes[0],
+            visual,
+            basePosition=pos,
+            baseOrientation=quat,
+            linkMasses=[share] * n,
+            linkCollisionShapeIndices=shapes[1:],
+            linkVisualShapeIndices=[-1] * n,
+            linkPositions=[[0, 0, 0]] * n,
+            linkOrientations=[[0, 0, 0, 1]] * n,
+            linkInertialFramePositions=[[0, 0, 0]] * n,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+            linkParentIndices=[0] * n,
+            linkJointTypes=[pb.JOINT_FIXED] * n,
+            linkJointAxis=[[0, 0, 1]] * n,
+        )
+        for link in range(-1, n):
+            c.changeDynamics(body, link, lateralFriction=1.2, spinningFriction=0.05, rollingFriction=0.0001)
         keypoints = {int(k): np.asarray(v, dtype=np.float64) for k, v in meta["keypoints"].items()}
-        obj = SimObject(body, keypoints, category, model_id, mass)
+        import trimesh
+
+        surface = trimesh.sample.sample_surface(trimesh.util.concatenate(parts), 3000, seed=0)[0]
+        obj = SimObject(body, keypoints, category, model_id, mass, np.asarray(surface, dtype=np.float64))
         self.hold(obj)
         return obj
 
