@@ -115,6 +115,9 @@ def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
         student_epochs=1,
         max_steps=1,
         test_limit=3,
+        training_ablations=["airplane"],
+        training_ablation_variants=["baseline", "threshold 0.05"],
+        training_ablation_epochs=1,
         progress=False,
     )
     first = run_keypoint_benchmark(settings, Console(quiet=True))
@@ -125,6 +128,11 @@ def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
         assert 0.0 <= m["miou"] <= 1.0 and m["seconds_per_cloud"] > 0, row
         assert m["transformed"] == (row != "teacher_canonical")
     assert set(entry["ablations"]["points"]) == {"512", "1024", "2048"}
+    variants = entry["training_ablations"]["variants"]
+    assert set(variants) == {"baseline", "threshold 0.05"} and variants["threshold 0.05"]["threshold"] == 0.05
+    ablation_runs = settings.runs / "airplane" / "ablations"
+    assert (ablation_runs / "labels_t0.05_e1.2").is_dir() and (ablation_runs / "labels_t0.1_e1.2").is_dir()
+    assert "negatives per positive" in (settings.out / "table.md").read_text()
     for name in ("table.md", "results.json", "curves.png", "qualitative.png"):
         assert (settings.out / name).is_file()
     for run in ("teacher", "labels", "student", "teacher_so3", "teacher_sprin", "student_kl"):
@@ -133,7 +141,7 @@ def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
     console = Console(record=True, width=200)
     second = run_keypoint_benchmark(settings, console)
     log = console.export_text()
-    assert log.count("finished earlier") == 5 and "reusing" in log
+    assert log.count("finished earlier") == 7 and log.count("labels: made earlier") == 3
     again = second["categories"]["airplane"]["rows"]
     for row, m in entry["rows"].items():  # deterministic: the same models give the same numbers
         assert again[row]["miou"] == m["miou"] and again[row]["das"] == m["das"], row

@@ -374,6 +374,11 @@ def benchmark_keypoints(
     teacher_epochs: int = typer.Option(15, min=1, help="Teacher epochs."),
     student_epochs: int = typer.Option(12, min=1, help="Student epochs."),
     ablations: bool = typer.Option(True, help="Run USEEK's input-points and NMS-radius ablations."),
+    training_ablations: Optional[str] = typer.Option(
+        None, help="Categories (comma-separated) on which to train USEEK students with other negative factors, label thresholds and expansions."
+    ),
+    ablation_variants: Optional[str] = typer.Option(None, help="Comma-separated training-ablation variants (default: all; see TRAINING_ABLATIONS)."),
+    ablation_epochs: int = typer.Option(6, min=1, help="Epochs of every training-ablation student (the baseline too)."),
     test_limit: Optional[int] = typer.Option(None, min=2, help="Evaluate only the first N test shapes (smoke runs)."),
     max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on training steps per epoch (smoke runs)."),
     threads: int = typer.Option(2, min=1, help="Torch threads."),
@@ -385,7 +390,7 @@ def benchmark_keypoints(
     import shlex
     import sys
 
-    from useek.benchmark.keypoints import ROW_LABELS, KeypointBenchmarkSettings, run_keypoint_benchmark
+    from useek.benchmark.keypoints import ROW_LABELS, TRAINING_ABLATIONS, KeypointBenchmarkSettings, run_keypoint_benchmark
 
     _threads(threads)
     try:
@@ -400,6 +405,9 @@ def benchmark_keypoints(
             student_epochs=student_epochs,
             rows=[r.strip() for r in rows.split(",")] if rows else list(ROW_LABELS),
             ablations=ablations,
+            training_ablations=[c.strip() for c in training_ablations.split(",")] if training_ablations else [],
+            training_ablation_variants=[v.strip() for v in ablation_variants.split(",")] if ablation_variants else list(TRAINING_ABLATIONS),
+            training_ablation_epochs=ablation_epochs,
             test_limit=test_limit,
             max_steps=max_steps,
             progress=progress,

@@ -84,6 +84,38 @@ def train_student_stage(
     return run_dir
 
 
+def labels_stage(
+    teacher_dir: Path,
+    data: Path,
+    labels_dir: Path,
+    channels: list[int] | None,
+    expansion: float,
+    threshold: float,
+    n_points: int,
+    console: Console,
+    progress: bool = True,
+) -> Path:
+    """Make the pseudo-labels, or reuse those in ``labels_dir`` when they were made from this
+    teacher with the same channels, expansion, threshold and cloud size."""
+    from useek.training.labels import LABELS_META, file_fingerprint, make_labels, read_json
+
+    if (labels_dir / LABELS_META).is_file():
+        saved = read_json(labels_dir / LABELS_META, "label description")["settings"]
+        same = (
+            saved.get("teacher_fingerprint") == file_fingerprint(teacher_dir / "model.safetensors")
+            and (channels is None or saved.get("channels") == channels)
+            and saved.get("expansion") == expansion
+            and saved.get("threshold") == threshold
+            and saved.get("n_points") == n_points
+        )
+        if same:
+            console.print(f"[green]labels: made earlier from this teacher, reusing {labels_dir}")
+            return labels_dir
+    console.print(f"[bold]labels[/] -> {labels_dir}")
+    make_labels(teacher_dir, data, channels, expansion, threshold, n_points, progress=progress).save(labels_dir)
+    return labels_dir
+
+
 def kept_channels(teacher_dir: Path, data: Path, category: str, k: int, channels: list[int] | None = None) -> list[int] | None:
     """``channels`` if given; else the category's ``student_keypoints`` best channels on the
     validation split when it keeps fewer than ``k``; else None (all)."""
@@ -97,7 +129,7 @@ def kept_channels(teacher_dir: Path, data: Path, category: str, k: int, channels
 
 def train_pipeline_models(s: PipelineSettings, console: Console | None = None) -> PipelineModels:
     """The teacher, label and student stages of the pipeline (each skipped when finished)."""
-    from useek.training.labels import LABELS_META, file_fingerprint, make_labels, read_json
+    from useek.training.labels import LABELS_META, read_json
 
     console = console or Console()
     k = s.keypoints or get_category(s.category).teacher_keypoints
@@ -109,18 +141,7 @@ def train_pipeline_models(s: PipelineSettings, console: Console | None = None) -
     channels = kept_channels(teacher_dir, s.data, s.category, k, s.channels)
     if channels is not None and channels != s.channels:
         console.print(f"channels kept for the student (best on the validation split): {channels}")
-    fresh = True
-    if (labels_dir / LABELS_META).is_file():
-        saved = read_json(labels_dir / LABELS_META, "label description")["settings"]
-        fresh = saved.get("teacher_fingerprint") != file_fingerprint(teacher_dir / "model.safetensors") or (
-            channels is not None and saved.get("channels") != channels
-        )
-    if fresh:
-        console.print(f"[bold]labels[/] -> {labels_dir}")
-        labels = make_labels(teacher_dir, s.data, channels, s.expansion, s.threshold, s.student_points, progress=s.progress)
-        labels.save(labels_dir)
-    else:
-        console.print(f"[green]labels: made earlier from this teacher, reusing {labels_dir}")
+    labels_stage(teacher_dir, s.data, labels_dir, channels, s.expansion, s.threshold, s.student_points, console, s.progress)
 
     fit_student = FitConfig(s.student_epochs, s.student_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
     train_student_stage(labels_dir, student_dir, s.student_loss, s.negatives, s.student_size, fit_student, console)
@@ -157,4 +178,4 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
     return summary
 
 
-__all__ = ["PipelineModels", "PipelineSettings", "kept_channels", "run_pipeline", "train_pipeline_models", "train_student_stage", "train_teacher_stage"]
+__all__ = ["PipelineModels", "PipelineSettings", "kept_channels", "labels_stage", "run_pipeline", "train_pipeline_models", "train_student_stage", "train_teacher_stage"]

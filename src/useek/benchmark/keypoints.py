@@ -63,6 +63,17 @@ ROW_LABELS: dict[str, str] = {
 POINT_COUNTS = (512, 1024, 2048)
 NMS_RADII = (0.0, 0.075, 0.15, 0.3)
 
+#: Training ablations of USEEK: name -> (negative factor, label threshold, label expansion).
+TRAINING_ABLATIONS: dict[str, tuple[float, float, float]] = {
+    "baseline": (3.0, 0.10, 1.2),
+    "negatives 1": (1.0, 0.10, 1.2),
+    "negatives 10": (10.0, 0.10, 1.2),
+    "threshold 0.05": (3.0, 0.05, 1.2),
+    "threshold 0.20": (3.0, 0.20, 1.2),
+    "expansion 1.0": (3.0, 0.10, 1.0),
+    "expansion 1.4": (3.0, 0.10, 1.4),
+}
+
 #: A category whose real clouds number at least this many train shapes is benchmarked on them.
 MIN_REAL_TRAIN = 100
 
@@ -82,6 +93,9 @@ class KeypointBenchmarkSettings:
     student_epochs: int = 12
     rows: list[str] = field(default_factory=lambda: list(ROW_LABELS))
     ablations: bool = True
+    training_ablations: list[str] = field(default_factory=list)  # categories
+    training_ablation_variants: list[str] = field(default_factory=lambda: list(TRAINING_ABLATIONS))
+    training_ablation_epochs: int = 6
     real_airplanes: bool = True
     test_limit: int | None = None
     max_steps: int | None = None
@@ -93,6 +107,12 @@ class KeypointBenchmarkSettings:
         unknown = [r for r in self.rows if r not in ROW_LABELS]
         if unknown:
             raise ValueError(f"unknown rows {unknown}; known: {', '.join(ROW_LABELS)}")
+        unknown = [v for v in self.training_ablation_variants if v not in TRAINING_ABLATIONS]
+        if unknown:
+            raise ValueError(f"unknown training ablations {unknown}; known: {', '.join(TRAINING_ABLATIONS)}")
+        missing = [c for c in self.training_ablations if c not in self.categories]
+        if missing:
+            raise ValueError(f"training ablations for {missing}, which are not benchmarked categories")
         if not self.categories:
             raise ValueError("no categories to benchmark")
 
@@ -309,6 +329,8 @@ def run_keypoint_benchmark(s: KeypointBenchmarkSettings, console: Console | None
         entry["evaluation_seconds"] = time.perf_counter() - eval_start
         if s.ablations:
             entry["ablations"] = _ablations(category, models, shapes, s, cat_out / "ablations", console)
+        if category in s.training_ablations:
+            entry["training_ablations"] = _training_ablations(category, source, models, shapes, s, cat_out / "training_ablations", console)
         if "useek" in s.rows:
             qualitative[category] = _panels(shapes, cat_out / "useek" / "predictions.npz")
         results["categories"][category] = entry
@@ -356,6 +378,32 @@ def _ablations(category: str, models: CategoryModels, shapes: list, s: KeypointB
     return found
 
 
+def _training_ablations(
+    category: str, source: DataSource, models: CategoryModels, shapes: list, s: KeypointBenchmarkSettings, out: Path, console: Console
+) -> dict[str, Any]:
+    """USEEK students trained with other negative factors, label thresholds and expansions, all
+    for ``training_ablation_epochs`` epochs (the baseline too, so rows compare), from the same
+    teacher and channels, evaluated on the same shapes and transforms."""
+    from useek.pipeline import labels_stage
+
+    root = Path(s.runs) / category / "ablations"
+    epochs = s.training_ablation_epochs
+    fit = FitConfig(epochs, 8, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
+    found: dict[str, Any] = {"epochs": epochs, "variants": {}}
+    for name in s.training_ablation_variants:
+        negatives, threshold, expansion = TRAINING_ABLATIONS[name]
+        start = time.perf_counter()
+        labels = labels_stage(
+            models.teacher, source.root, root / f"labels_t{threshold}_e{expansion}", models.channels, expansion, threshold, 2048, console, s.progress
+        )
+        student = train_student_stage(labels, root / f"student_n{negatives}_t{threshold}_e{expansion}_ep{epochs}", "bce", negatives, "cpu", fit, console, f"student ({name})")
+        metrics = _evaluate(build_method("useek", category, model=str(student)), shapes, category, "test", s, True, out / name.replace(" ", "_"))
+        metrics.update({"negatives": negatives, "threshold": threshold, "expansion": expansion, "seconds": time.perf_counter() - start})
+        found["variants"][name] = metrics
+        console.print(f"  training ablation {name:15s} mIoU {100 * metrics['miou']:5.1f}%  DAS {100 * metrics['das']:5.1f}%")
+    return found
+
+
 def _real_airplanes(s: KeypointBenchmarkSettings, out: Path, console: Console) -> dict[str, Any] | None:
     """Models trained on procedural airplanes, tested on every real airplane the data root
     holds (a real-shape transfer check); None when it holds none."""
@@ -383,6 +431,7 @@ __all__ = [
     "PAPER_MIOU",
     "POINT_COUNTS",
     "ROW_LABELS",
+    "TRAINING_ABLATIONS",
     "CategoryModels",
     "DataSource",
     "KeypointBenchmarkSettings",

@@ -98,6 +98,24 @@ def _ablation_tables(results: Mapping[str, Any]) -> list[str]:
     return out
 
 
+def _training_ablation_tables(results: Mapping[str, Any]) -> list[str]:
+    out: list[str] = []
+    for c, entry in results["categories"].items():
+        found = entry.get("training_ablations")
+        if not found:
+            continue
+        out += [
+            f"USEEK on {c}, students trained {found['epochs']} epochs each (the baseline too):",
+            "",
+            "| variant | negatives per positive | label threshold | expansion | mIoU | DAS |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, m in found["variants"].items():
+            out.append(f"| {name} | {m['negatives']:g} | {m['threshold']:g} | {m['expansion']:g} | {_pct(m['miou'])} | {_pct(m['das'])} |")
+        out.append("")
+    return out
+
+
 def _timings(results: Mapping[str, Any]) -> list[str]:
     lines = ["| category | stage | seconds |", "|---|---|---|"]
     for c, entry in results["categories"].items():
@@ -143,7 +161,7 @@ def keypoint_table_markdown(results: Mapping[str, Any]) -> str:
             *[f"| {results['row_labels'][r]} | {_pct(m['miou'])} | {_pct(m['das'])} |" for r, m in real["rows"].items()],
             "",
         ]
-    ablations = _ablation_tables(results)
+    ablations = _ablation_tables(results) + _training_ablation_tables(results)
     if ablations:
         lines += ["## Ablations (USEEK)", "", *ablations]
     lines += ["## Where the time goes", "", *_timings(results), ""]
