@@ -418,6 +418,44 @@ def benchmark_keypoints(
     console.print(f"report -> {out / 'table.md'}")
 
 
+@benchmark_app.command("robustness")
+def benchmark_robustness(
+    data: Path = typer.Option(..., help="KeypointNet root (real clouds where it holds enough of a category)."),
+    categories: str = typer.Option("bathtub,airplane,chair,guitar,knife", help="Comma-separated categories with a shipped model."),
+    out: Path = typer.Option(..., help="Report folder: table.md, results.json, one PNG per axis."),
+    runs: Path = typer.Option(Path("runs/benchmark"), help="Benchmark runs (the teacher row reads RUNS/<category>/teacher)."),
+    procedural: Path = typer.Option(Path("data/procedural"), help="Procedural data root (meshes for the camera views)."),
+    axes: Optional[str] = typer.Option(None, help="Comma-separated axes: noise, outliers, density, points, slab, views (default: all)."),
+    test_limit: int = typer.Option(50, min=2, help="Test shapes per category."),
+    seed: int = typer.Option(0, help="Seed of transforms and degradations."),
+    threads: int = typer.Option(2, min=1, help="Torch threads."),
+) -> None:
+    """Keypoint mIoU under SE(3) with degraded input (noise, outliers, density, fewer points, a
+    cut-away slab, simulated camera views) for USEEK, USEEK with outlier removal, the teacher and
+    ISS."""
+    import shlex
+    import sys
+
+    from useek.benchmark.robustness import RobustnessSettings, run_robustness_benchmark
+
+    _threads(threads)
+    try:
+        settings = RobustnessSettings(
+            data=data,
+            categories=[c.strip() for c in categories.split(",") if c.strip()],
+            out=out,
+            runs=runs,
+            procedural=procedural,
+            seed=seed,
+            test_limit=test_limit,
+            **({"axes": [a.strip() for a in axes.split(",")]} if axes else {}),
+        )
+        run_robustness_benchmark(settings, console, command="useek " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    console.print(f"report -> {out / 'table.md'}")
+
+
 @sim_app.command("evaluate")
 def sim_evaluate(
     category: str = typer.Option("airplane", help="Task category (see useek.sim.tasks)."),
@@ -429,11 +467,14 @@ def sim_evaluate(
     workers: int = typer.Option(2, min=1, help="Worker processes."),
     model: Optional[str] = typer.Option(None, help="Student model name or run folder for --method useek (default: the shipped one)."),
     time_limit: float = typer.Option(60.0, help="Seconds an episode may run before it is recorded as a timeout."),
+    depth_noise: float = typer.Option(0.0, min=0.0, help="Depth-camera noise: standard deviation along each ray (m)."),
+    dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
 ) -> None:
     """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
     poses observed by four depth cameras, grasps transferred by the method, planned and executed
     by a Franka Panda; writes per-episode results and the success summary."""
     from useek.data.keypointnet import count_shapes
+    from useek.sim.cameras import CameraSettings
     from useek.sim.runner import plan_episodes, run_episodes
     from useek.sim.tasks import task_spec
 
@@ -443,7 +484,7 @@ def sim_evaluate(
             from useek.data.synthetic.dataset import generate_dataset
 
             generate_dataset(category, 1000, data, seed=0)
-        configs = plan_episodes(category, method, data, episodes, seed, model)
+        configs = plan_episodes(category, method, data, episodes, seed, model, camera=CameraSettings(depth_noise=depth_noise, dropout=dropout))
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     summary = run_episodes(configs, out, workers=workers, time_limit=time_limit)
@@ -460,6 +501,8 @@ def sim_benchmark(
     seed: int = typer.Option(0, help="Seed of poses, sensor noise and planning."),
     workers: int = typer.Option(2, min=1, help="Worker processes."),
     time_limit: float = typer.Option(60.0, help="Seconds an episode may run before it is recorded as a timeout."),
+    depth_noise: float = typer.Option(0.0, min=0.0, help="Depth-camera noise: standard deviation along each ray (m)."),
+    dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
 ) -> None:
     """The paper's manipulation table: every method on the same episodes, success rates with the
     paper's numbers beside ours."""
@@ -467,6 +510,7 @@ def sim_benchmark(
     import sys
 
     from useek.sim.benchmark import run_manipulation_benchmark
+    from useek.sim.cameras import CameraSettings
     from useek.sim.methods import METHODS
     from useek.sim.tasks import task_spec
 
@@ -479,7 +523,8 @@ def sim_benchmark(
         if unknown:
             raise ValueError(f"unknown methods {unknown}; known: {', '.join(METHODS)}")
         run_manipulation_benchmark(
-            cats, chosen, data, out, episodes, seed, workers, time_limit, command="useek " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+            cats, chosen, data, out, episodes, seed, workers, time_limit, command="useek " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+            camera=CameraSettings(depth_noise=depth_noise, dropout=dropout),
         )
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))

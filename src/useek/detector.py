@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from useek.geometry.nms import greedy_channel_nms
+from useek.geometry.cleaning import Cleaning
 from useek.geometry.sampling import resample_cloud
 from useek.geometry.validation import as_cloud
 from useek.runs import load_run_model, read_run_config
@@ -86,20 +87,28 @@ def resolve_model(name_or_path: str | Path) -> Path:
 class Detector:
     """A trained student with its detection rule; see the module docstring."""
 
-    def __init__(self, model: torch.nn.Module, config: dict[str, Any], source: Path, nms_radius: float = DEFAULT_NMS_RADIUS) -> None:
+    def __init__(
+        self, model: torch.nn.Module, config: dict[str, Any], source: Path, nms_radius: float = DEFAULT_NMS_RADIUS, cleaning: Cleaning | None = None
+    ) -> None:
         if not np.isfinite(nms_radius) or nms_radius < 0:
             raise ValueError(f"nms_radius must be finite and >= 0, got {nms_radius}")
         self.model = model.eval()
         self.config = config
         self.source = Path(source)
         self.nms_radius = float(nms_radius)
+        self.cleaning = cleaning
 
     @classmethod
-    def load(cls, name_or_path: str | Path, category: str | None = None, nms_radius: float = DEFAULT_NMS_RADIUS) -> "Detector":
+    def load(
+        cls, name_or_path: str | Path, category: str | None = None, nms_radius: float = DEFAULT_NMS_RADIUS, cleaning: Cleaning | None = None
+    ) -> "Detector":
         """Load a shipped model by name (see :func:`shipped_models`) or a student run folder.
 
         Args:
             category: when given, refuse a model trained on another category.
+            cleaning: optional clean-up of every input cloud before detection (see
+                :class:`useek.geometry.cleaning.Cleaning`; off by default: only its outlier
+                removal keeps detection exactly equivariant).
         Raises:
             ValueError: unknown name; :class:`~useek.training.checkpoints.CheckpointError` (a
                 ``ValueError``) for a missing, corrupted or mismatched model.
@@ -112,7 +121,7 @@ class Detector:
             model = student_model_from_config(config)
         except (KeyError, TypeError, ValueError) as exc:
             raise CheckpointError(f"{run}: the model config is malformed: {exc}") from exc
-        return cls(load_run_model(run, model), config, run, nms_radius)
+        return cls(load_run_model(run, model), config, run, nms_radius, cleaning)
 
     @property
     def category(self) -> str:
@@ -127,10 +136,16 @@ class Detector:
         return int(self.config["n_points"])
 
     def _prepare(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The checked cloud and the indices of the points the network sees (after the optional
+        clean-up and the FPS reduction to the trained size)."""
         P = as_cloud(points, min_points=MIN_POINTS)
-        if np.ptp(P, axis=0).max() <= 1e-9 * max(1.0, float(np.abs(P).max())):
+        base = self.cleaning.indices(P) if self.cleaning is not None else np.arange(P.shape[0])
+        if base.size < MIN_POINTS:
+            raise ValueError(f"points: only {base.size} points survive the clean-up, need at least {MIN_POINTS}")
+        Q = P[base]
+        if np.ptp(Q, axis=0).max() <= 1e-9 * max(1.0, float(np.abs(Q).max())):
             raise ValueError("points: all points coincide; there is no shape to find keypoints on")
-        idx = resample_cloud(P, self.n_points) if P.shape[0] > self.n_points else np.arange(P.shape[0])
+        idx = base[resample_cloud(Q, self.n_points)] if Q.shape[0] > self.n_points else base
         return P, idx
 
     def _scores(self, logits: torch.Tensor) -> np.ndarray:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,6 +19,9 @@ from useek.data.records import KeypointShape
 from useek.evaluation.metrics import dual_alignment_score, pooled_miou, threshold_curve
 from useek.evaluation.registry import KeypointMethod
 from useek.geometry.transforms import apply_transform, random_transform
+
+#: ``perturb(moved_points, shape, transform, rng) -> points``: a degradation of the moved cloud.
+Perturbation = Callable[[np.ndarray, KeypointShape, np.ndarray, np.random.Generator], np.ndarray]
 
 #: The paper's threshold: 0.2 in units where the longest canonical span is 2.
 THRESHOLD_FACTOR = 0.1
@@ -100,9 +104,12 @@ def evaluate_method(
     seed: int = 0,
     transform: bool = True,
     progress: bool = False,
+    perturb: Perturbation | None = None,
 ) -> EvaluationResult:
     """Run ``method`` on every shape (moved by its seeded SE(3) transform unless ``transform`` is
-    False) and score it against the moved ground truth.
+    False) and score it against the moved ground truth. ``perturb(moved_points, shape, transform,
+    rng)`` degrades each moved cloud first (rng seeded per shape from ``seed``); the ground
+    truth is not degraded.
 
     Raises:
         ValueError: no shapes, or the method returned keypoints of the wrong shape or non-finite.
@@ -115,6 +122,8 @@ def evaluate_method(
     for i, shape in enumerate(iterator):
         T = shape_transform(seed, i) if transform else np.eye(4)
         moved = apply_transform(T, shape.points).astype(np.float32)
+        if perturb is not None:
+            moved = np.asarray(perturb(moved, shape, T, np.random.default_rng([seed, i, 1])), dtype=np.float32)
         start = time.perf_counter()
         pred = np.asarray(method.detect(moved), dtype=np.float64)
         elapsed += time.perf_counter() - start

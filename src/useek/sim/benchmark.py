@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from useek.sim.cameras import CameraSettings
 from useek.sim.runner import plan_episodes, run_episodes, with_method
 
 #: The paper's success rates (grasp, overall) per method and task.
@@ -25,8 +26,9 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "# Manipulation benchmark: grasp / overall success",
         "",
         f"Command: `{results.get('command', 'useek sim benchmark')}`  ",
-        f"{results['episodes']} episodes per category and method, seed {results['seed']}; procedural instances in random SE(3)",
-        "poses observed by four simulated depth cameras. Paper numbers (ShapeNet objects, their simulator) are for reference.",
+        f"{results['episodes']} episodes per category and method, seed {results['seed']}; procedural instances observed by four",
+        f"simulated depth cameras (depth noise {results.get('camera', {}).get('depth_noise', 0.0)} m, pixel dropout "
+        f"{results.get('camera', {}).get('dropout', 0.0)}). Paper numbers (ShapeNet objects, their simulator) are for reference.",
         "",
         "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | wall s / episode | failures |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -61,14 +63,23 @@ def run_manipulation_benchmark(
     workers: int = 2,
     time_limit: float = 60.0,
     command: str = "",
+    camera: CameraSettings | None = None,
 ) -> dict[str, Any]:
     """Run every method on the same episodes of every category; write ``results.json`` and
     ``table.md`` into ``out`` (per-run episode files under ``out/<category>/<method>/``)."""
     out = Path(out)
-    results: dict[str, Any] = {"command": command, "episodes": episodes, "seed": seed, "workers": workers, "categories": {}}
+    cam = camera or CameraSettings()
+    results: dict[str, Any] = {
+        "command": command,
+        "episodes": episodes,
+        "seed": seed,
+        "workers": workers,
+        "camera": {"depth_noise": cam.depth_noise, "dropout": cam.dropout, "width": cam.width, "height": cam.height},
+        "categories": {},
+    }
     start = time.perf_counter()
     for category in categories:
-        base = plan_episodes(category, methods[0], data_root, episodes, seed)
+        base = plan_episodes(category, methods[0], data_root, episodes, seed, camera=cam)
         results["categories"][category] = {}
         for method in methods:
             summary = run_episodes(with_method(base, method), out / category / method, workers, time_limit, progress=True)

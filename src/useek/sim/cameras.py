@@ -114,6 +114,41 @@ def observe_body(
     return cloud
 
 
+def view_directions(count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` unit directions: one random direction, or the corners of a randomly rotated
+    tetrahedron (4), or random ones."""
+    from useek.geometry.transforms import random_rotation
+
+    if count == 4:
+        corners = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=np.float64) / np.sqrt(3.0)
+        return corners @ random_rotation(rng).T
+    v = rng.normal(size=(count, 3))
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def render_mesh_views(vertices: np.ndarray, faces: np.ndarray, directions: np.ndarray, settings: CameraSettings | None = None, rng: np.random.Generator | None = None) -> np.ndarray:
+    """The fused cloud of a mesh seen by cameras looking at its centre from ``directions``
+    (unit vectors, from the object to the camera) at 2.5 times its radius; mesh units."""
+    import pybullet as pb
+    from pybullet_utils.bullet_client import BulletClient
+
+    V = np.asarray(vertices, dtype=np.float64)
+    centre = (V.max(axis=0) + V.min(axis=0)) / 2
+    radius = float(np.linalg.norm(V - centre, axis=1).max())
+    s = settings or CameraSettings()
+    s = CameraSettings(s.width, s.height, s.fov, max(1e-3, 0.2 * radius), 6.0 * radius, s.depth_noise, s.dropout)
+    client = BulletClient(connection_mode=pb.DIRECT)
+    try:
+        visual = client.createVisualShape(pb.GEOM_MESH, vertices=(V - centre).tolist(), indices=np.asarray(faces, dtype=np.int64).reshape(-1).tolist())
+        body = client.createMultiBody(0, -1, visual)
+        cams = [Camera(tuple((2.5 * radius * d).tolist()), (0.0, 0.0, 0.0)) for d in np.asarray(directions, dtype=np.float64)]
+        # a camera looking straight down its up vector is degenerate: nudge those directions
+        cams = [c if abs(np.asarray(c.eye)[2]) < 0.999 * 2.5 * radius else Camera((c.eye[0] + 1e-3 * radius, c.eye[1], c.eye[2]), c.target) for c in cams]
+        return observe_body(client, body, cams, s, rng) + centre
+    finally:
+        client.disconnect()
+
+
 #: The viewpoint of episode pictures: the table seen from the front right.
 OVERVIEW = Camera((1.25, -0.75, 0.75), (0.45, 0.0, 0.15))
 
@@ -128,4 +163,14 @@ def render_rgb(client, camera: Camera = OVERVIEW, width: int = 320, height: int 
     return np.asarray(rgb, dtype=np.uint8).reshape(height, width, 4)[..., :3]
 
 
-__all__ = ["OVERVIEW", "Camera", "CameraSettings", "corner_cameras", "observe_body", "render_rgb", "unproject"]
+__all__ = [
+    "OVERVIEW",
+    "Camera",
+    "CameraSettings",
+    "corner_cameras",
+    "observe_body",
+    "render_mesh_views",
+    "render_rgb",
+    "unproject",
+    "view_directions",
+]

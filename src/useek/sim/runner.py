@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from useek.sim.cameras import CameraSettings
 from useek.sim.episode import EpisodeConfig, EpisodeResult, run_episode
 
 
@@ -70,7 +71,14 @@ def _isolated(cfg: EpisodeConfig, time_limit: float) -> dict[str, Any]:
 
 
 def plan_episodes(
-    category: str, method: str, data_root: Path, episodes: int, seed: int = 0, model: str | None = None, split: str = "test"
+    category: str,
+    method: str,
+    data_root: Path,
+    episodes: int,
+    seed: int = 0,
+    model: str | None = None,
+    split: str = "test",
+    camera: CameraSettings | None = None,
 ) -> list[EpisodeConfig]:
     """Episode ``i`` uses test instance ``i`` (cycling when there are fewer), the first
     training shape as the demo, and the same instance as the target (its cloud at the target
@@ -81,8 +89,9 @@ def plan_episodes(
     demos = sorted(s.model_id for s in load_category(data_root, category, split="train", semantic_ids=None).shapes)
     if not instances or not demos:
         raise ValueError(f"{data_root} has no {category} {split}/train shapes to run episodes on")
+    cam = camera or CameraSettings()
     return [
-        EpisodeConfig(category, method, str(data_root), demos[0], instances[i % len(instances)], instances[i % len(instances)], i, seed, model)
+        EpisodeConfig(category, method, str(data_root), demos[0], instances[i % len(instances)], instances[i % len(instances)], i, seed, model, cam)
         for i in range(episodes)
     ]
 
