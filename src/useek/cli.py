@@ -23,6 +23,8 @@ benchmark_app = typer.Typer(help="Long measurements that train what is missing, 
 app.add_typer(benchmark_app, name="benchmark")
 sim_app = typer.Typer(help="One-shot pick-and-place in PyBullet (headless).", no_args_is_help=True)
 app.add_typer(sim_app, name="sim")
+ndf_app = typer.Typer(help="Neural Descriptor Fields baseline.", no_args_is_help=True)
+app.add_typer(ndf_app, name="ndf")
 
 
 def _threads(threads: int) -> None:
@@ -456,16 +458,44 @@ def benchmark_robustness(
     console.print(f"report -> {out / 'table.md'}")
 
 
+@ndf_app.command("train")
+def ndf_train(
+    data: Path = typer.Option(..., help="Procedural data root (meshes give the occupancy labels)."),
+    category: str = typer.Option(..., help="Category."),
+    out: Path = typer.Option(..., help="Run folder (config.json, model.safetensors, last.ckpt, log.csv, occupancy.npz)."),
+    epochs: int = typer.Option(10, min=1, help="Epochs."),
+    batch_size: int = typer.Option(8, min=1, help="Clouds per batch."),
+    lr: float = typer.Option(1e-3, help="Adam learning rate."),
+    seed: int = typer.Option(0, help="Seed."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last epoch."),
+    threads: int = typer.Option(2, min=1, help="Torch threads."),
+    max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on steps per epoch (smoke tests)."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
+    occupancy labels are computed from the meshes once and cached in the run folder."""
+    from useek.baselines.ndf.training import NDFSettings, NDFTask
+    from useek.training.loop import FitConfig
+
+    _threads(threads)
+    try:
+        task = NDFTask(data, NDFSettings(category), cache_dir=out)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
+    _fit_and_report(task, out, cfg, resume, f"ndf {category}")
+
+
 @sim_app.command("evaluate")
 def sim_evaluate(
     category: str = typer.Option("airplane", help="Task category (see useek.sim.tasks)."),
-    method: str = typer.Option("useek", help="useek (shipped student), oracle (ground-truth keypoints) or icp."),
+    method: str = typer.Option("useek", help="useek (shipped student), oracle (ground-truth keypoints), icp, or ndf (needs --model NDF_RUN)."),
     episodes: int = typer.Option(100, min=1, help="Episodes (test instances, cycled)."),
     out: Path = typer.Option(..., help="Folder for episodes.jsonl and summary.json."),
     data: Path = typer.Option(Path("data/procedural"), help="Procedural data root with meshes (generated when the category is absent)."),
     seed: int = typer.Option(0, help="Seed of poses, sensor noise and planning."),
     workers: int = typer.Option(2, min=1, help="Worker processes."),
-    model: Optional[str] = typer.Option(None, help="Student model name or run folder for --method useek (default: the shipped one)."),
+    model: Optional[str] = typer.Option(None, help="--method useek: student name or run folder (default: the shipped one); --method ndf: the NDF run folder."),
     time_limit: float = typer.Option(60.0, help="Seconds an episode may run before it is recorded as a timeout."),
     depth_noise: float = typer.Option(0.0, min=0.0, help="Depth-camera noise: standard deviation along each ray (m)."),
     dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),

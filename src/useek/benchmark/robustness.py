@@ -50,15 +50,10 @@ class RobustnessSettings:
 
 @lru_cache(maxsize=64)
 def _mesh_in_keypointnet_frame(root: str, class_id: str, model_id: str) -> tuple[np.ndarray, np.ndarray]:
-    import trimesh
+    from useek.data.synthetic.dataset import procedural_mesh
 
-    from useek.data.synthetic.dataset import load_procedural_parts
-
-    parts, meta = load_procedural_parts(root, class_id, model_id)
-    mesh = trimesh.util.concatenate(parts)
-    norm = meta["normalization"]
-    vertices = (np.asarray(mesh.vertices) - np.asarray(norm["center"])) / float(norm["scale"])
-    return vertices, np.asarray(mesh.faces)
+    mesh = procedural_mesh(root, class_id, model_id)
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
 
 
 def view_perturbation(root: Path, class_id: str, views: int) -> Callable:

@@ -19,7 +19,7 @@ from useek.geometry.transforms import invert_transform
 from useek.manipulation.frames import FrameRule
 from useek.manipulation.imitation import Demo, DetectorKeypoints, FixedKeypoints, OneShotImitation
 
-METHODS = ("useek", "oracle", "icp")
+METHODS = ("useek", "oracle", "icp", "ndf")
 
 
 class FrameMethod(Protocol):
@@ -71,6 +71,23 @@ class RegistrationFrameMethod:
         return T, time.perf_counter() - start
 
 
+@dataclass
+class NDFFrameMethod:
+    """Neural Descriptor Fields: the demo grasp is found on the new cloud by descriptor
+    matching; its "frame" is ``found_gripper @ inv(demo_gripper)`` (demo frame = identity)."""
+
+    finder: object
+    demo_gripper: np.ndarray
+    name: str = "ndf"
+
+    def demo_frame(self) -> np.ndarray:
+        return np.eye(4)
+
+    def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
+        pose, _, seconds = self.finder.find(cloud)  # type: ignore[attr-defined]
+        return pose @ invert_transform(self.demo_gripper), seconds
+
+
 def build_frame_method(
     name: str, rule: FrameRule, demo_cloud: np.ndarray, demo_gripper: np.ndarray, demo_truth: dict[int, np.ndarray], model: str | None = None
 ) -> FrameMethod:
@@ -81,6 +98,16 @@ def build_frame_method(
     """
     if name == "icp":
         return RegistrationFrameMethod(np.asarray(demo_cloud, dtype=np.float64))
+    if name == "ndf":
+        from useek.baselines.ndf.pose import NDFPoseFinder
+        from useek.baselines.ndf.training import load_ndf
+
+        if model is None:
+            raise ValueError("method 'ndf' needs --model NDF_RUN (train one with `useek ndf train`)")
+        net, _ = load_ndf(model, rule.category)
+        finder = NDFPoseFinder(net)
+        finder.encode_demo(np.asarray(demo_cloud, dtype=np.float64), demo_gripper)
+        return NDFFrameMethod(finder, np.asarray(demo_gripper, dtype=np.float64))
     if name == "oracle":
         return KeypointFrameMethod("oracle", OneShotImitation(rule, Demo(demo_cloud, demo_gripper), FixedKeypoints(demo_truth)))
     if name == "useek":
@@ -97,4 +124,4 @@ def transfer(method: FrameMethod, frame: np.ndarray, demo_gripper: np.ndarray) -
     return frame @ invert_transform(method.demo_frame()) @ demo_gripper
 
 
-__all__ = ["METHODS", "FrameMethod", "KeypointFrameMethod", "RegistrationFrameMethod", "build_frame_method", "transfer"]
+__all__ = ["METHODS", "FrameMethod", "KeypointFrameMethod", "NDFFrameMethod", "RegistrationFrameMethod", "build_frame_method", "transfer"]

@@ -173,6 +173,26 @@ def load_procedural_parts(root: str | os.PathLike[str], class_id: str, model_id:
     return parts, meta
 
 
+def procedural_mesh(root: str | os.PathLike[str], class_id: str, model_id: str, frame: str = "keypointnet") -> trimesh.Trimesh:
+    """The watertight union mesh (``mesh.obj``) of a generated shape, in metres
+    (``frame="metric"``) or in the KeypointNet frame of its cloud and annotations
+    (``"keypointnet"``: bounding-box centre 0, diagonal 1).
+
+    Raises:
+        FileNotFoundError: the shape was not written under ``root``.
+        ValueError: unknown frame.
+    """
+    if frame not in ("keypointnet", "metric"):
+        raise ValueError(f"frame must be 'keypointnet' or 'metric', got {frame!r}")
+    _, meta = load_procedural_parts(root, class_id, model_id)
+    mesh = read_obj(mesh_dir(root, class_id, model_id) / "mesh.obj")
+    if frame == "metric":
+        return mesh
+    norm = meta["normalization"]
+    vertices = (np.asarray(mesh.vertices) - np.asarray(norm["center"])) / float(norm["scale"])
+    return trimesh.Trimesh(vertices, np.asarray(mesh.faces), process=False)
+
+
 def _init_worker() -> None:
     """Pool initializer: one thread per worker process."""
     for var in THREAD_VARIABLES:

@@ -1,0 +1,1 @@
+"""Neural Descriptor Fields baseline: model, occupancy training, pose optimisation."""

@@ -1,0 +1,132 @@
+"""Neural Descriptor Fields (Simeonov et al. 2022): a Vector-Neuron PointNet encoder and an
+occupancy decoder whose hidden activations are the descriptor of a 3D point.
+
+Tensors of vector features are (B, C, 3, N). The encoder is SO(3)-equivariant: rotating the
+input rotates every latent vector; translation and scale are removed by centring on the cloud's
+centroid and dividing by its largest point norm. The decoder reads only rotation-invariant
+quantities of (query, latent): the dot products of the query with every latent vector, its
+squared norm and the Gram matrix of the latent, so descriptors of ``R q`` on the rotated cloud
+equal those of ``q`` on the original cloud.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import Tensor, nn
+
+EPS = 1e-6
+
+
+class VNLinear(nn.Module):
+    """Channel mixing of vector features: ``(B, C_in, 3, N) -> (B, C_out, 3, N)``."""
+
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.randn(c_out, c_in) / c_in**0.5)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.einsum("oc,bcdn->bodn", self.weight, x)
+
+
+class VNLeakyReLU(nn.Module):
+    """Vector-neuron ReLU: the component of each feature along a learned direction ``k = U x``
+    is clipped where it points against ``k`` (``slope`` of it is kept)."""
+
+    def __init__(self, channels: int, slope: float = 0.2) -> None:
+        super().__init__()
+        self.direction = VNLinear(channels, channels)
+        self.slope = slope
+
+    def forward(self, x: Tensor) -> Tensor:
+        k = self.direction(x)
+        dot = (x * k).sum(dim=2, keepdim=True)
+        k_sq = (k * k).sum(dim=2, keepdim=True)
+        clipped = x - (dot / (k_sq + EPS)) * k
+        return self.slope * x + (1 - self.slope) * torch.where(dot >= 0, x, clipped)
+
+
+class VNBlock(nn.Module):
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__()
+        self.linear = VNLinear(c_in, c_out)
+        self.act = VNLeakyReLU(c_out)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.act(self.linear(x))
+
+
+@dataclass(frozen=True)
+class NDFConfig:
+    """Sizes of the NDF network."""
+
+    hidden: int = 64
+    latent: int = 32
+    decoder: tuple[int, ...] = (128, 128, 128)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["decoder"] = list(self.decoder)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> NDFConfig:
+        return cls(int(d["hidden"]), int(d["latent"]), tuple(int(v) for v in d["decoder"]))
+
+
+def normalize(points: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """``(normalised points, centre (B, 1, 3), scale (B, 1, 1))`` of clouds (B, N, 3)."""
+    centre = points.mean(dim=1, keepdim=True)
+    scale = (points - centre).norm(dim=-1, keepdim=True).amax(dim=1, keepdim=True).clamp_min(EPS)
+    return (points - centre) / scale, centre, scale
+
+
+class NDFNet(nn.Module):
+    """``encode(points) -> latent (B, C, 3)``; ``descriptors(latent, queries)`` and
+    ``occupancy_logits(latent, queries)`` on queries in the normalised frame."""
+
+    def __init__(self, config: NDFConfig | None = None) -> None:
+        super().__init__()
+        self.config = config or NDFConfig()
+        h, c = self.config.hidden, self.config.latent
+        self.point_blocks = nn.ModuleList([VNBlock(1, h), VNBlock(h, h)])
+        self.global_block = VNBlock(2 * h, h)
+        self.to_latent = VNLinear(h, c)
+        widths = [c + 1 + c * c, *self.config.decoder]
+        self.decoder = nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:]))
+        self.occupancy = nn.Linear(widths[-1], 1)
+
+    def encode(self, points: Tensor) -> Tensor:
+        """Latent vectors (B, C, 3) of normalised clouds (B, N, 3)."""
+        x = points.transpose(1, 2).unsqueeze(1)  # (B, 1, 3, N)
+        for block in self.point_blocks:
+            x = block(x)
+        pooled = x.mean(dim=-1, keepdim=True).expand_as(x)
+        x = self.global_block(torch.cat([x, pooled], dim=1))
+        return self.to_latent(x.mean(dim=-1, keepdim=True)).squeeze(-1)
+
+    def _invariants(self, latent: Tensor, queries: Tensor) -> Tensor:
+        dots = torch.einsum("bcd,bmd->bmc", latent, queries)
+        sq = (queries * queries).sum(-1, keepdim=True)
+        gram = torch.einsum("bcd,bed->bce", latent, latent).flatten(1)
+        return torch.cat([dots, sq, gram.unsqueeze(1).expand(-1, queries.shape[1], -1)], dim=-1)
+
+    def _hidden(self, latent: Tensor, queries: Tensor) -> list[Tensor]:
+        h = self._invariants(latent, queries)
+        out = []
+        for layer in self.decoder:
+            h = torch.relu(layer(h))
+            out.append(h)
+        return out
+
+    def descriptors(self, latent: Tensor, queries: Tensor) -> Tensor:
+        """The descriptor (B, M, sum(decoder widths)) of queries (B, M, 3): all hidden activations."""
+        return torch.cat(self._hidden(latent, queries), dim=-1)
+
+    def occupancy_logits(self, latent: Tensor, queries: Tensor) -> Tensor:
+        """Occupancy logits (B, M) of queries (B, M, 3)."""
+        return self.occupancy(self._hidden(latent, queries)[-1]).squeeze(-1)
+
+
+__all__ = ["NDFConfig", "NDFNet", "VNLeakyReLU", "VNLinear", "normalize"]

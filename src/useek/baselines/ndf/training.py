@@ -1,0 +1,149 @@
+"""NDF training: occupancy of query points near and away from each procedural mesh.
+
+Labels are computed once per data set from the generated union meshes (inside/outside with
+trimesh) and cached in the run folder (``occupancy.npz``, keyed by the data fingerprint). Each
+shape's cloud and queries are normalised together (centroid, largest point norm), so the network
+learns in the frame it is used in. Plugs into :func:`useek.training.loop.fit`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from useek.baselines.ndf.model import NDFConfig, NDFNet
+from useek.data.categories import get_category
+from useek.data.keypointnet import load_category
+from useek.geometry.normalization import normalize_unit_sphere
+from useek.training.checkpoints import array_fingerprint
+
+OCCUPANCY_FILE = "occupancy.npz"
+
+
+def occupancy_samples(mesh, count: int, rng: np.random.Generator, near_std: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """``(queries (count, 3), inside (count,) bool)``: half near the surface (Gaussian offsets of
+    ``near_std`` x the bounding-box diagonal), half uniform in the box enlarged by 20 %."""
+    import trimesh
+
+    lo, hi = mesh.bounds
+    diag = float(np.linalg.norm(hi - lo))
+    half = count // 2
+    surface, _ = trimesh.sample.sample_surface(mesh, half, seed=int(rng.integers(2**31)))
+    near = surface + rng.normal(0.0, near_std * diag, size=surface.shape)
+    pad = 0.1 * (hi - lo)
+    far = rng.uniform(lo - pad, hi + pad, size=(count - half, 3))
+    queries = np.concatenate([near, far])
+    return queries, mesh.contains(queries)
+
+
+@dataclass
+class NDFSettings:
+    """What defines an NDF run besides the optimiser."""
+
+    category: str
+    n_points: int = 512
+    queries: int = 512
+    samples_per_shape: int = 4096
+    model: NDFConfig = field(default_factory=NDFConfig)
+
+    def __post_init__(self) -> None:
+        if not get_category(self.category).procedural:
+            raise ValueError(f"NDF needs meshes for occupancy labels; {self.category!r} has no procedural generator")
+
+
+class NDFTask:
+    """A :class:`~useek.training.loop.TrainingTask` for the NDF occupancy network."""
+
+    kind = "ndf"
+
+    def __init__(self, data_root: Path, settings: NDFSettings, cache_dir: Path | None = None) -> None:
+        from useek.data.synthetic.dataset import procedural_mesh
+        from useek.geometry.sampling import resample_cloud
+
+        self.data_root = Path(data_root)
+        self.settings = settings
+        class_id = get_category(settings.category).class_id
+        splits = {s: list(load_category(self.data_root, settings.category, split=s, semantic_ids=None).shapes) for s in ("train", "val")}
+        self.n_train, self.n_val = len(splits["train"]), len(splits["val"])
+        if self.n_train == 0:
+            raise ValueError(f"no training shapes of {settings.category!r} under {self.data_root}")
+        ids = [sh.model_id for s in ("train", "val") for sh in splits[s]]
+        self.fingerprint = array_fingerprint("|".join(ids), str(settings.samples_per_shape))
+        cache = Path(cache_dir) / OCCUPANCY_FILE if cache_dir is not None else None
+        if cache is not None and cache.is_file() and str(np.load(cache)["fingerprint"]) == self.fingerprint:
+            saved = np.load(cache)
+            queries, inside = saved["queries"], saved["inside"]
+        else:
+            rng = np.random.default_rng(0)
+            qs, ins = [], []
+            for sh in splits["train"] + splits["val"]:
+                q, i = occupancy_samples(procedural_mesh(self.data_root, class_id, sh.model_id), settings.samples_per_shape, rng)
+                qs.append(q)
+                ins.append(i)
+            queries, inside = np.stack(qs).astype(np.float32), np.stack(ins)
+            if cache is not None:
+                cache.parent.mkdir(parents=True, exist_ok=True)
+                np.savez_compressed(cache, queries=queries, inside=inside, fingerprint=self.fingerprint)
+        clouds, normed_queries = [], []
+        for j, sh in enumerate(splits["train"] + splits["val"]):
+            P = sh.points[resample_cloud(sh.points, settings.n_points)] if sh.points.shape[0] > settings.n_points else sh.points
+            Pn, norm = normalize_unit_sphere(P)
+            clouds.append(Pn)
+            normed_queries.append(norm.apply(queries[j]))
+        clouds_t = torch.tensor(np.stack(clouds), dtype=torch.float32)
+        q_t = torch.tensor(np.stack(normed_queries), dtype=torch.float32)
+        occ_t = torch.from_numpy(inside.astype(np.float32))
+        n = self.n_train
+        self.data = {
+            "train": (clouds_t[:n], q_t[:n], occ_t[:n]),
+            "val": (clouds_t[n:], q_t[n:], occ_t[n:]),
+        }
+
+    def build_model(self) -> NDFNet:
+        return NDFNet(self.settings.model)
+
+    def batch(self, split: str, indices: torch.Tensor, generator: torch.Generator) -> dict[str, Any]:
+        clouds, queries, occ = self.data[split]
+        pick = torch.randint(0, queries.shape[1], (len(indices), self.settings.queries), generator=generator)
+        rows = indices[:, None]
+        return {"points": clouds[indices], "queries": queries[rows, pick], "occupancy": occ[rows, pick]}
+
+    def loss(self, model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        latent = model.encode(batch["points"])
+        logits = model.occupancy_logits(latent, batch["queries"])
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, batch["occupancy"])
+        accuracy = ((logits > 0).float() == batch["occupancy"]).float().mean()
+        return loss, {"accuracy": float(accuracy)}
+
+    def run_config(self) -> dict[str, Any]:
+        s = self.settings
+        return {
+            "kind": self.kind,
+            "category": s.category,
+            "n_points": s.n_points,
+            "queries": s.queries,
+            "samples_per_shape": s.samples_per_shape,
+            "normalization": "unit_sphere",
+            "model": s.model.to_dict(),
+            "data": {"root": str(self.data_root), "fingerprint": self.fingerprint, "n_train": self.n_train, "n_val": self.n_val},
+        }
+
+
+def load_ndf(run: Path, category: str | None = None) -> tuple[NDFNet, dict]:
+    """``(NDFNet in eval mode, config)`` of an NDF run."""
+    from useek.runs import load_run_model, read_run_config
+    from useek.training.checkpoints import CheckpointError
+
+    config = read_run_config(run, "ndf", category)
+    try:
+        model = NDFNet(NDFConfig.from_dict(config["model"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{run}: the NDF config is malformed: {exc}") from exc
+    return load_run_model(run, model).eval(), config
+
+
+__all__ = ["NDFSettings", "NDFTask", "load_ndf", "occupancy_samples"]

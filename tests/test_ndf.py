@@ -1,0 +1,88 @@
+"""Neural Descriptor Fields: exact SO(3) equivariance of the encoder, invariance of descriptors
+under a joint rotation of cloud and queries, occupancy labels, training through the shared loop,
+and the pose optimisation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from useek.baselines.ndf.model import NDFNet, normalize
+from useek.baselines.ndf.pose import NDFPoseFinder, NDFPoseSettings, _so3_exp
+from useek.geometry import random_transform
+
+
+def _net():
+    torch.manual_seed(0)
+    return NDFNet().double().eval()
+
+
+def test_descriptors_of_rotated_queries_on_the_rotated_cloud_are_equal():
+    net = _net()
+    P = torch.randn(2, 300, 3, dtype=torch.float64) * torch.tensor([0.3, 0.1, 0.2], dtype=torch.float64)
+    q = torch.randn(2, 50, 3, dtype=torch.float64) * 0.4
+    for seed in range(5):
+        T = torch.from_numpy(random_transform(seed))
+        R, t = T[:3, :3], T[:3, 3]
+        Pn, c, s = normalize(P)
+        moved, c2, s2 = normalize(P @ R.T + t)
+        z, z2 = net.encode(Pn), net.encode(moved)
+        assert torch.allclose(z @ R.T, z2, atol=1e-10)  # equivariant latent
+        # the same physical query, expressed in each normalised frame
+        q_world = q * s + c
+        q2 = ((q_world @ R.T + t) - c2) / s2
+        assert torch.allclose(net.descriptors(z, q), net.descriptors(z2, q2), atol=1e-10)
+
+
+def test_so3_exp_is_a_rotation():
+    R = _so3_exp(torch.tensor([[0.3, -1.2, 0.5], [0.0, 0.0, 1e-12]], dtype=torch.float64))
+    assert torch.allclose(R @ R.transpose(1, 2), torch.eye(3, dtype=torch.float64).expand(2, 3, 3), atol=1e-12)
+    assert torch.allclose(torch.det(R), torch.ones(2, dtype=torch.float64))
+
+
+@pytest.fixture(scope="module")
+def ndf_data(tmp_path_factory):
+    from useek.data.synthetic.dataset import generate_dataset
+
+    root = tmp_path_factory.mktemp("ndf_data")
+    generate_dataset("knife", 12, root, seed=9, workers=1, progress=False)
+    return root
+
+
+def test_occupancy_labels_and_training(ndf_data, tmp_path):
+    from useek.baselines.ndf.training import OCCUPANCY_FILE, NDFSettings, NDFTask, load_ndf
+    from useek.training.loop import FitConfig, fit
+
+    task = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=1024), cache_dir=tmp_path)
+    clouds, queries, occ = task.data["train"]
+    assert clouds.shape[1:] == (512, 3) and queries.shape[1:] == (1024, 3)
+    assert 0.02 < float(occ.mean()) < 0.5  # near-surface and free-space samples, some inside
+    assert (tmp_path / OCCUPANCY_FILE).is_file()
+    again = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=1024), cache_dir=tmp_path)  # from the cache
+    assert torch.equal(again.data["train"][2], occ)
+    result = fit(task, tmp_path / "run", FitConfig(epochs=4, batch_size=4, lr=3e-3, seed=0, progress=False))
+    assert result.best_val_loss < 0.69  # below chance (log 2)
+    net, config = load_ndf(tmp_path / "run", "knife")
+    assert config["kind"] == "ndf"
+    with pytest.raises(ValueError, match="procedural"):
+        NDFSettings("bathtub")
+
+
+def test_pose_finder_returns_rigid_poses_and_lowers_the_distance():
+    net = _net().float()
+    rng = np.random.default_rng(0)
+    cloud = rng.normal(size=(400, 3)) * [0.2, 0.05, 0.1] + [0.5, 0.0, 0.2]
+    grip = random_transform(3)
+    grip[:3, 3] = [0.55, 0.0, 0.22]
+    settings = NDFPoseSettings(starts=3, queries=64, iterations=40)
+    finder = NDFPoseFinder(net, settings)
+    with pytest.raises(ValueError, match="encode_demo"):
+        finder.find(cloud)
+    finder.encode_demo(cloud, grip)
+    pose, dist, seconds = finder.find(cloud)
+    np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5)
+    assert seconds > 0 and np.isfinite(dist)
+    no_steps = NDFPoseFinder(net, NDFPoseSettings(starts=3, queries=64, iterations=1, noise=0.0))
+    no_steps.encode_demo(cloud, grip)
+    assert dist <= no_steps.find(cloud)[1] + 1e-6
