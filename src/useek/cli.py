@@ -499,6 +499,7 @@ def sim_evaluate(
     time_limit: float = typer.Option(60.0, help="Seconds an episode may run before it is recorded as a timeout."),
     depth_noise: float = typer.Option(0.0, min=0.0, help="Depth-camera noise: standard deviation along each ray (m)."),
     dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
+    ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150; the paper's 10,500,500)."),
 ) -> None:
     """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
     poses observed by four depth cameras, grasps transferred by the method, planned and executed
@@ -514,7 +515,12 @@ def sim_evaluate(
             from useek.data.synthetic.dataset import generate_dataset
 
             generate_dataset(category, 1000, data, seed=0)
-        configs = plan_episodes(category, method, data, episodes, seed, model, camera=CameraSettings(depth_noise=depth_noise, dropout=dropout))
+        ndf_settings = tuple(int(v) for v in ndf.split(",")) if ndf else None
+        if ndf_settings is not None and len(ndf_settings) != 3:
+            raise ValueError("--ndf takes STARTS,QUERIES,ITERATIONS")
+        configs = plan_episodes(
+            category, method, data, episodes, seed, model, camera=CameraSettings(depth_noise=depth_noise, dropout=dropout), ndf_settings=ndf_settings
+        )
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     summary = run_episodes(configs, out, workers=workers, time_limit=time_limit)
@@ -533,6 +539,8 @@ def sim_benchmark(
     time_limit: float = typer.Option(60.0, help="Seconds an episode may run before it is recorded as a timeout."),
     depth_noise: float = typer.Option(0.0, min=0.0, help="Depth-camera noise: standard deviation along each ray (m)."),
     dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
+    ndf_runs: Optional[Path] = typer.Option(None, help="For --methods ...,ndf: a folder with one `useek ndf train` run per category."),
+    ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150)."),
 ) -> None:
     """The paper's manipulation table: every method on the same episodes, success rates with the
     paper's numbers beside ours."""
@@ -555,6 +563,8 @@ def sim_benchmark(
         run_manipulation_benchmark(
             cats, chosen, data, out, episodes, seed, workers, time_limit, command="useek " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
             camera=CameraSettings(depth_noise=depth_noise, dropout=dropout),
+            ndf_runs=ndf_runs,
+            ndf_settings=tuple(int(v) for v in ndf.split(",")) if ndf else None,
         )
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -64,9 +65,12 @@ def run_manipulation_benchmark(
     time_limit: float = 60.0,
     command: str = "",
     camera: CameraSettings | None = None,
+    ndf_runs: Path | None = None,
+    ndf_settings: tuple[int, int, int] | None = None,
 ) -> dict[str, Any]:
     """Run every method on the same episodes of every category; write ``results.json`` and
-    ``table.md`` into ``out`` (per-run episode files under ``out/<category>/<method>/``)."""
+    ``table.md`` into ``out`` (per-run episode files under ``out/<category>/<method>/``). The
+    ``ndf`` method reads its trained run from ``ndf_runs/<category>``."""
     out = Path(out)
     cam = camera or CameraSettings()
     results: dict[str, Any] = {
@@ -79,10 +83,15 @@ def run_manipulation_benchmark(
     }
     start = time.perf_counter()
     for category in categories:
-        base = plan_episodes(category, methods[0], data_root, episodes, seed, camera=cam)
+        base = plan_episodes(category, methods[0], data_root, episodes, seed, camera=cam, ndf_settings=ndf_settings)
         results["categories"][category] = {}
         for method in methods:
-            summary = run_episodes(with_method(base, method), out / category / method, workers, time_limit, progress=True)
+            configs = with_method(base, method)
+            if method == "ndf":
+                if ndf_runs is None:
+                    raise ValueError("the ndf method needs ndf_runs (a folder with one NDF run per category)")
+                configs = [replace(c, model=str(Path(ndf_runs) / category)) for c in configs]
+            summary = run_episodes(configs, out / category / method, workers, time_limit, progress=True)
             results["categories"][category][method] = summary
     results["wall_s"] = time.perf_counter() - start
     out.mkdir(parents=True, exist_ok=True)

@@ -52,6 +52,7 @@ class EpisodeConfig:
     camera: CameraSettings = field(default_factory=CameraSettings)
     n_points: int = 2048
     record: str | None = None  # PNG path: a picture strip of the episode
+    ndf_settings: tuple[int, int, int] | None = None  # NDF (starts, queries, iterations)
 
 
 @dataclass
@@ -87,7 +88,7 @@ def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[tuple[str, FrameMe
     """``(demo name, method, demo gripper pose)`` per scripted demo grasp (cached)."""
     from useek.sim.scene import lowest_point_lift
 
-    key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.model, cfg.camera, cfg.n_points)
+    key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings)
     if key in _DEMO_CACHE:
         return _DEMO_CACHE[key]
     z = lowest_point_lift(Path(cfg.data_root), cfg.category, cfg.demo_model, task.demo_rotation, clearance=0.0)
@@ -100,7 +101,7 @@ def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[tuple[str, FrameMe
     out = []
     for grasp in task.grasps:
         gripper = demo_gripper_pose(grasp, truth, task.demo_rotation)
-        out.append((grasp.name, build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model), gripper))
+        out.append((grasp.name, build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings), gripper))
     _DEMO_CACHE[key] = out
     return out
 

@@ -89,9 +89,16 @@ class NDFFrameMethod:
 
 
 def build_frame_method(
-    name: str, rule: FrameRule, demo_cloud: np.ndarray, demo_gripper: np.ndarray, demo_truth: dict[int, np.ndarray], model: str | None = None
+    name: str,
+    rule: FrameRule,
+    demo_cloud: np.ndarray,
+    demo_gripper: np.ndarray,
+    demo_truth: dict[int, np.ndarray],
+    model: str | None = None,
+    ndf_settings: tuple[int, int, int] | None = None,
 ) -> FrameMethod:
-    """The method called ``name`` for one demo.
+    """The method called ``name`` for one demo (``ndf_settings``: NDF starts, query points and
+    iterations; default :class:`~useek.baselines.ndf.pose.NDFPoseSettings`).
 
     Raises:
         ValueError: unknown method name.
@@ -99,13 +106,14 @@ def build_frame_method(
     if name == "icp":
         return RegistrationFrameMethod(np.asarray(demo_cloud, dtype=np.float64))
     if name == "ndf":
-        from useek.baselines.ndf.pose import NDFPoseFinder
+        from useek.baselines.ndf.pose import NDFPoseFinder, NDFPoseSettings
         from useek.baselines.ndf.training import load_ndf
 
         if model is None:
             raise ValueError("method 'ndf' needs --model NDF_RUN (train one with `useek ndf train`)")
         net, _ = load_ndf(model, rule.category)
-        finder = NDFPoseFinder(net)
+        settings = NDFPoseSettings() if ndf_settings is None else NDFPoseSettings(*[int(v) for v in ndf_settings])
+        finder = NDFPoseFinder(net, settings)
         finder.encode_demo(np.asarray(demo_cloud, dtype=np.float64), demo_gripper)
         return NDFFrameMethod(finder, np.asarray(demo_gripper, dtype=np.float64))
     if name == "oracle":

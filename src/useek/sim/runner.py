@@ -79,6 +79,7 @@ def plan_episodes(
     model: str | None = None,
     split: str = "test",
     camera: CameraSettings | None = None,
+    ndf_settings: tuple[int, int, int] | None = None,
 ) -> list[EpisodeConfig]:
     """Episode ``i`` uses test instance ``i`` (cycling when there are fewer), the first
     training shape as the demo, and the same instance as the target (its cloud at the target
@@ -91,7 +92,10 @@ def plan_episodes(
         raise ValueError(f"{data_root} has no {category} {split}/train shapes to run episodes on")
     cam = camera or CameraSettings()
     return [
-        EpisodeConfig(category, method, str(data_root), demos[0], instances[i % len(instances)], instances[i % len(instances)], i, seed, model, cam)
+        EpisodeConfig(
+            category, method, str(data_root), demos[0], instances[i % len(instances)], instances[i % len(instances)], i, seed, model, cam,
+            ndf_settings=ndf_settings,
+        )
         for i in range(episodes)
     ]
 
