@@ -106,16 +106,19 @@ class NDFNet(nn.Module):
         x = self.global_block(torch.cat([x, pooled], dim=1))
         return self.to_latent(x.mean(dim=-1, keepdim=True)).squeeze(-1)
 
-    def _invariants(self, latent: Tensor, queries: Tensor) -> Tensor:
+    def _hidden(self, latent: Tensor, queries: Tensor) -> list[Tensor]:
+        """Hidden activations of the decoder on ``[<z_c, q>, |q|^2, vec(z z^T)]``. The Gram part
+        is the same for every query of a cloud, so its share of the first layer is computed once
+        per cloud (identical to feeding the concatenation, 8x less work per query)."""
+        c = self.config.latent
         dots = torch.einsum("bcd,bmd->bmc", latent, queries)
         sq = (queries * queries).sum(-1, keepdim=True)
         gram = torch.einsum("bcd,bed->bce", latent, latent).flatten(1)
-        return torch.cat([dots, sq, gram.unsqueeze(1).expand(-1, queries.shape[1], -1)], dim=-1)
-
-    def _hidden(self, latent: Tensor, queries: Tensor) -> list[Tensor]:
-        h = self._invariants(latent, queries)
-        out = []
-        for layer in self.decoder:
+        first = self.decoder[0]
+        per_cloud = gram @ first.weight[:, c + 1 :].T + first.bias  # (B, H)
+        h = torch.relu(torch.cat([dots, sq], dim=-1) @ first.weight[:, : c + 1].T + per_cloud[:, None, :])
+        out = [h]
+        for layer in self.decoder[1:]:
             h = torch.relu(layer(h))
             out.append(h)
         return out
