@@ -184,3 +184,15 @@ def test_manipulation_table_shows_paper_numbers_and_failures():
     assert s["grasp_success"] == 0.5 and s["failures"] == {"ik": 1, "none": 1} and s["mean_pos_err_m"] == 0.01
     text = manipulation_table({"episodes": 2, "seed": 0, "categories": {"airplane": {"useek": s}}})
     assert "| airplane | useek | 0.50 | 0.50 | 0.90 / 0.81 | 0.010 | 0.020 | 0.100 | 1.50 | ik 1 |" in text
+
+
+def test_sim_cli_refuses_bad_methods(tmp_path):
+    from typer.testing import CliRunner
+
+    from useek.cli import app
+
+    runner = CliRunner()
+    bad = runner.invoke(app, ["sim", "evaluate", "--method", "magic", "--out", str(tmp_path), "--episodes", "1"])
+    assert bad.exit_code == 2 and "unknown method" in bad.output
+    ndf = runner.invoke(app, ["sim", "evaluate", "--method", "ndf", "--out", str(tmp_path), "--episodes", "1"])
+    assert ndf.exit_code == 2 and "--model" in ndf.output

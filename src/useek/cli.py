@@ -509,8 +509,14 @@ def sim_evaluate(
     from useek.sim.runner import plan_episodes, run_episodes
     from useek.sim.tasks import task_spec
 
+    from useek.sim.methods import METHODS
+
     try:
         task_spec(category)
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+        if method == "ndf" and model is None:
+            raise ValueError("--method ndf needs --model NDF_RUN (train one with `useek ndf train`)")
         if count_shapes(data, category, "test") == 0:
             from useek.data.synthetic.dataset import generate_dataset
 
