@@ -174,3 +174,16 @@ def test_fps_backends_agree(cloud):
 
     first = int(np.argmax(np.linalg.norm(cloud - cloud.mean(0), axis=1)))
     assert np.array_equal(sampling._fps_numpy(cloud, 100, first), g.farthest_point_sampling(cloud, 100))
+
+
+def test_extend_fps_continues_from_seeds():
+    from useek.geometry.sampling import extend_farthest_point_sampling, farthest_point_sampling
+
+    P = np.random.default_rng(4).normal(size=(200, 3))
+    full = farthest_point_sampling(P, 10)
+    np.testing.assert_array_equal(extend_farthest_point_sampling(P, full[:3], 10), full)
+    np.testing.assert_array_equal(extend_farthest_point_sampling(P, np.zeros(0, dtype=int), 10), full)
+    out = extend_farthest_point_sampling(P, [5, 17], 6)
+    assert out[:2].tolist() == [5, 17] and len(set(out.tolist())) == 6
+    with pytest.raises(ValueError, match="seeds"):
+        extend_farthest_point_sampling(P, [5, 500], 6)

@@ -9,7 +9,7 @@ import numpy as np
 from useek.data.categories import get_category
 from useek.evaluation.registry import register_method
 from useek.geometry.neighbors import knn
-from useek.geometry.sampling import farthest_point_sampling
+from useek.geometry.sampling import extend_farthest_point_sampling, farthest_point_sampling
 from useek.geometry.validation import as_cloud
 
 
@@ -69,21 +69,8 @@ class ISSDetector:
         if idx.size >= self.k:
             chosen = idx[farthest_point_sampling(P[idx], self.k)]
         else:
-            chosen = _fill_by_fps(P, idx, self.k)
+            chosen = extend_farthest_point_sampling(P, idx, self.k)
         return P[chosen]
-
-
-def _fill_by_fps(points: np.ndarray, seeds: np.ndarray, k: int) -> np.ndarray:
-    """Extend ``seeds`` to ``k`` indices by farthest-point sampling from them."""
-    if seeds.size == 0:
-        return farthest_point_sampling(points, k)
-    chosen = list(seeds)
-    d = np.min(np.linalg.norm(points[:, None, :] - points[seeds][None], axis=-1), axis=1)
-    while len(chosen) < k:
-        nxt = int(np.argmax(d))
-        chosen.append(nxt)
-        d = np.minimum(d, np.linalg.norm(points - points[nxt], axis=1))
-    return np.asarray(chosen, dtype=np.int64)
 
 
 @register_method("iss")

@@ -38,6 +38,29 @@ def farthest_point_sampling(points: np.ndarray, k: int) -> np.ndarray:
     return _fps_numpy(P, k, first)
 
 
+def extend_farthest_point_sampling(points: np.ndarray, seeds: np.ndarray, k: int) -> np.ndarray:
+    """``k`` indices: the ``seeds`` (in their order) followed by farthest-point samples from
+    them (ties to the lowest index). With no seeds it is :func:`farthest_point_sampling`.
+
+    Raises:
+        ValueError: invalid cloud, ``k`` not in ``len(seeds)..N``, or seeds out of range.
+    """
+    P = as_cloud(points)
+    seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+    if seeds.size == 0:
+        return farthest_point_sampling(P, k)
+    check_count(k, P.shape[0], "FPS samples")
+    if k < seeds.size or seeds.min() < 0 or seeds.max() >= P.shape[0]:
+        raise ValueError(f"seeds must be {k} or fewer indices into the {P.shape[0]} points, got {seeds.tolist()}")
+    nearest = np.min(np.linalg.norm(P[:, None, :] - P[seeds][None], axis=-1), axis=1) ** 2
+    chosen = list(seeds)
+    while len(chosen) < k:
+        nxt = int(np.argmax(nearest))
+        chosen.append(nxt)
+        np.minimum(nearest, np.einsum("ij,ij->i", P - P[nxt], P - P[nxt]), out=nearest)
+    return np.asarray(chosen, dtype=np.int64)
+
+
 def _fps_numpy(P: np.ndarray, k: int, first: int) -> np.ndarray:
     """The FPS loop on separate coordinate arrays with in-place updates (no temporaries)."""
     X, Y, Z = (np.ascontiguousarray(P[:, i]) for i in range(3))
