@@ -107,3 +107,14 @@ def test_icp_wrapper_maps_template_keypoints_back_to_the_moved_cloud():
     found = detector.detect(apply_transform(T, template))
     np.testing.assert_allclose(found, apply_transform(T, fixed), atol=1e-2)
     np.testing.assert_allclose(apply_transform(invert_transform(T), found), fixed, atol=1e-2)
+
+
+def test_iss_fills_up_with_fps_when_it_finds_too_few_points():
+    from useek.baselines.iss import ISSDetector, iss_keypoint_indices
+
+    P = _cloud(512)
+    found = iss_keypoint_indices(P)
+    k = len(found) + 5
+    kp = ISSDetector(k).detect(P)
+    assert kp.shape == (k, 3) and len(np.unique(kp, axis=0)) == k
+    assert all(np.isclose(P, row).all(axis=1).any() for row in kp)  # input points
