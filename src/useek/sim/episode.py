@@ -119,28 +119,35 @@ def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
     task = task_spec(cfg.category)
     rng = np.random.default_rng([cfg.seed, cfg.episode])
     result = EpisodeResult(cfg.episode, cfg.instance_model)
+    recorder = _Recorder(cfg.record)
     with Scene(cfg.seed) as scene:
         try:
-            return _run(cfg, task, rng, result, scene)
+            return _run(cfg, task, rng, result, scene, recorder)
         finally:
             result.wall_s = time.perf_counter() - start
-            if cfg.record and _SNAPSHOTS:
-                from useek.visualization import save_image_strip
-
-                images, titles = zip(*_SNAPSHOTS)
-                outcome = "placed on target" if result.overall_success else (result.failure or "")
-                save_image_strip(list(images), list(titles), Path(cfg.record), f"{cfg.method}, {cfg.instance_model}: {outcome}")
-            _SNAPSHOTS.clear()
+            outcome = "placed on target" if result.overall_success else (result.failure or "")
+            recorder.save(f"{cfg.method}, {cfg.instance_model}: {outcome}")
 
 
-_SNAPSHOTS: list[tuple[np.ndarray, str]] = []
+class _Recorder:
+    """Pictures of an episode's key moments, saved as one strip (only when ``path`` is set)."""
 
+    def __init__(self, path: str | None) -> None:
+        self.path = path
+        self.frames: list[tuple[np.ndarray, str]] = []
 
-def _snapshot(scene, cfg: EpisodeConfig, title: str) -> None:
-    if cfg.record:
-        from useek.sim.cameras import render_rgb
+    def snap(self, scene, title: str) -> None:
+        if self.path:
+            from useek.sim.cameras import render_rgb
 
-        _SNAPSHOTS.append((render_rgb(scene.client), title))
+            self.frames.append((render_rgb(scene.client), title))
+
+    def save(self, title: str) -> None:
+        if self.path and self.frames:
+            from useek.visualization import save_image_strip
+
+            images, titles = zip(*self.frames)
+            save_image_strip(list(images), list(titles), Path(self.path), title)
 
 
 @dataclass
@@ -190,7 +197,7 @@ def _choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.
     return None
 
 
-def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, cfg: EpisodeConfig, result: EpisodeResult) -> np.ndarray | None:
+def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, recorder: _Recorder, result: EpisodeResult) -> np.ndarray | None:
     """Approach, close, release the support, lift; the lifted joints, or None (failure set)."""
     from useek.sim.panda import IKError
     from useek.sim.planner import densify
@@ -208,7 +215,7 @@ def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, cfg: Episo
         return None
     panda.follow(densify([panda.joints(), q_lift], 0.02), 0.0, settle_steps=60)
     lifted = obj.pose(scene.client)[2, 3] - z0
-    _snapshot(scene, cfg, f"grasped and lifted {lifted:.2f} m")
+    recorder.snap(scene, f"grasped and lifted {lifted:.2f} m")
     result.grasp_success = bool(lifted >= task.success_lift and panda.finger_contacts(obj.body) >= 1)
     if not result.grasp_success:
         result.failure = f"grasp (lifted {lifted:.3f} m)"
@@ -216,7 +223,9 @@ def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, cfg: Episo
     return q_lift
 
 
-def _place_and_score(panda, scene, obj, grasp: _Grasp, q_lift: np.ndarray, target, task: TaskSpec, cfg: EpisodeConfig, result: EpisodeResult) -> None:
+def _place_and_score(
+    panda, scene, obj, grasp: _Grasp, q_lift: np.ndarray, target, task: TaskSpec, category: str, recorder: _Recorder, result: EpisodeResult
+) -> None:
     """Carry the object to the place pose and score its ground-truth frame against the target's."""
     from useek.sim.panda import IKError
     from useek.sim.planner import PlanningError, densify
@@ -235,12 +244,12 @@ def _place_and_score(panda, scene, obj, grasp: _Grasp, q_lift: np.ndarray, targe
         return
     panda.follow(path, 0.0)
     panda.follow(densify([q_preplace, q_place], 0.02), 0.0, settle_steps=60)
-    _snapshot(scene, cfg, "at the place pose")
+    recorder.snap(scene, "at the place pose")
     if panda.finger_contacts(obj.body) == 0:
         result.failure = "dropped on the way"
         return
-    achieved = _gt_frame(obj.world_keypoints(scene.client), obj.world_surface(scene.client), cfg.category)
-    wanted = _gt_frame(*target, cfg.category)
+    achieved = _gt_frame(obj.world_keypoints(scene.client), obj.world_surface(scene.client), category)
+    wanted = _gt_frame(*target, category)
     result.pos_err_m = float(np.linalg.norm(achieved[:3, 3] - wanted[:3, 3]))
     errs = rotation_errors(achieved, wanted)
     result.rot_err_rad = float(rotation_angle(wanted[:3, :3].T @ achieved[:3, :3]))
@@ -249,7 +258,7 @@ def _place_and_score(panda, scene, obj, grasp: _Grasp, q_lift: np.ndarray, targe
         result.failure = f"placed off target ({result.pos_err_m:.3f} m, {np.round(errs, 3).tolist()} rad)"
 
 
-def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene) -> EpisodeResult:
+def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene, recorder: _Recorder) -> EpisodeResult:
     from useek.sim.panda import Panda
     from useek.sim.scene import lowest_point_lift
 
@@ -261,7 +270,7 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     lift = lowest_point_lift(root, cfg.category, cfg.instance_model, R, clearance=0.0)
     obj = scene.add_procedural_object(root, cfg.category, cfg.instance_model, make_transform(R, task.initial_position(rng, lift)))
     cloud = _observe(scene, obj.body, cfg, rng)
-    _snapshot(scene, cfg, "initial pose (held by a support)")
+    recorder.snap(scene, "initial pose (held by a support)")
 
     target = scene.add_procedural_object(root, cfg.category, cfg.target_model, task.target_pose(rng))
     target_cloud = _observe(scene, target.body, cfg, rng)
@@ -273,9 +282,9 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     if grasp is None:
         return result
     result.demo = grasp.demo
-    q_lift = _grasp_and_lift(panda, scene, obj, grasp, task, cfg, result)
+    q_lift = _grasp_and_lift(panda, scene, obj, grasp, task, recorder, result)
     if q_lift is not None:
-        _place_and_score(panda, scene, obj, grasp, q_lift, (target_truth, target_surface), task, cfg, result)
+        _place_and_score(panda, scene, obj, grasp, q_lift, (target_truth, target_surface), task, cfg.category, recorder, result)
     return result
 
 
