@@ -131,7 +131,8 @@ def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
     variants = entry["training_ablations"]["variants"]
     assert set(variants) == {"baseline", "threshold 0.05"} and variants["threshold 0.05"]["threshold"] == 0.05
     ablation_runs = settings.runs / "airplane" / "ablations"
-    assert (ablation_runs / "labels_t0.05_e1.2").is_dir() and (ablation_runs / "labels_t0.1_e1.2").is_dir()
+    assert (ablation_runs / "labels_t0.05_e1.2").is_dir()
+    assert not (ablation_runs / "labels_t0.1_e1.2").exists()  # the baseline reuses the pipeline's labels
     assert "negatives per positive" in (settings.out / "table.md").read_text()
     for name in ("table.md", "results.json", "curves.png", "qualitative.png"):
         assert (settings.out / name).is_file()

@@ -160,6 +160,7 @@ class CategoryModels:
     teacher: Path
     student: Path
     channels: list[int]
+    labels: Path | None = None
     teacher_so3: Path | None = None
     channels_so3: list[int] | None = None
     teacher_sprin: Path | None = None
@@ -197,7 +198,7 @@ def train_category(s: KeypointBenchmarkSettings, category: str, source: DataSour
     start = time.perf_counter()
     base = train_pipeline_models(pipe, console)
     timings["teacher + labels + student (this run)"] = time.perf_counter() - start
-    models = CategoryModels(base.teacher, base.student, base.channels, stage_seconds=timings)
+    models = CategoryModels(base.teacher, base.student, base.channels, base.labels, stage_seconds=timings)
     k = get_category(category).teacher_keypoints
     fit_teacher = FitConfig(s.teacher_epochs, pipe.teacher_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
     fit_student = FitConfig(s.student_epochs, pipe.student_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
@@ -393,9 +394,9 @@ def _training_ablations(
     for name in s.training_ablation_variants:
         negatives, threshold, expansion = TRAINING_ABLATIONS[name]
         start = time.perf_counter()
-        labels = labels_stage(
-            models.teacher, source.root, root / f"labels_t{threshold}_e{expansion}", models.channels, expansion, threshold, 2048, console, s.progress
-        )
+        default_labels = models.labels is not None and (threshold, expansion) == TRAINING_ABLATIONS["baseline"][1:]
+        labels_dir = models.labels if default_labels else root / f"labels_t{threshold}_e{expansion}"
+        labels = labels_stage(models.teacher, source.root, labels_dir, models.channels, expansion, threshold, 2048, console, s.progress)
         student = train_student_stage(labels, root / f"student_n{negatives}_t{threshold}_e{expansion}_ep{epochs}", "bce", negatives, "cpu", fit, console, f"student ({name})")
         metrics = _evaluate(build_method("useek", category, model=str(student)), shapes, category, "test", s, True, out / name.replace(" ", "_"))
         metrics.update({"negatives": negatives, "threshold": threshold, "expansion": expansion, "seconds": time.perf_counter() - start})
