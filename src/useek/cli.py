@@ -34,6 +34,29 @@ def _threads(threads: int) -> None:
     torch.set_num_threads(max(1, threads))
 
 
+def _csv(text: str | None) -> list[str]:
+    """The non-empty, stripped items of a comma-separated option."""
+    return [item.strip() for item in (text or "").split(",") if item.strip()]
+
+
+def _command_line() -> str:
+    """This invocation, as a shell command (recorded in reports)."""
+    import shlex
+    import sys
+
+    return "useek " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def _ndf_settings(text: str | None) -> tuple[int, int, int] | None:
+    """``--ndf STARTS,QUERIES,ITERATIONS`` as a tuple (None when not given)."""
+    if not text:
+        return None
+    values = tuple(int(v) for v in _csv(text))
+    if len(values) != 3:
+        raise ValueError("--ndf takes STARTS,QUERIES,ITERATIONS")
+    return values  # type: ignore[return-value]
+
+
 def _fail(message: str) -> None:
     console.print(f"[bold red]error:[/] {message}")
     raise typer.Exit(code=2)
@@ -337,7 +360,7 @@ def demo(
     for col in ("category", "method", "shapes", "mIoU %", "DAS %", "ms / cloud", "picture"):
         table.add_column(col)
     summary = []
-    for category in [c.strip() for c in categories.split(",") if c.strip()]:
+    for category in _csv(categories):
         chosen = method if method != "auto" else ("useek" if category in shipped_models() else "iss")
         try:
             res = run_demo_category(category, chosen, count, out, seed=seed)
@@ -389,32 +412,29 @@ def benchmark_keypoints(
     """Reproduce the paper's keypoint table: train what is missing (resumable), evaluate ISS,
     Skeleton Merger (plain, augmented, ICP, SPRIN encoder), USEEK w/ KL, USEEK and the teacher on
     canonical clouds with the same seeded SE(3) transforms, and write the report."""
-    import shlex
-    import sys
-
     from useek.benchmark.keypoints import ROW_LABELS, TRAINING_ABLATIONS, KeypointBenchmarkSettings, run_keypoint_benchmark
 
     _threads(threads)
     try:
         settings = KeypointBenchmarkSettings(
             data=data,
-            categories=[c.strip() for c in categories.split(",") if c.strip()],
+            categories=_csv(categories),
             out=out,
             runs=runs,
             procedural=procedural,
             seed=seed,
             teacher_epochs=teacher_epochs,
             student_epochs=student_epochs,
-            rows=[r.strip() for r in rows.split(",")] if rows else list(ROW_LABELS),
+            rows=_csv(rows) or list(ROW_LABELS),
             ablations=ablations,
-            training_ablations=[c.strip() for c in training_ablations.split(",")] if training_ablations else [],
-            training_ablation_variants=[v.strip() for v in ablation_variants.split(",")] if ablation_variants else list(TRAINING_ABLATIONS),
+            training_ablations=_csv(training_ablations),
+            training_ablation_variants=_csv(ablation_variants) or list(TRAINING_ABLATIONS),
             training_ablation_epochs=ablation_epochs,
             test_limit=test_limit,
             max_steps=max_steps,
             progress=progress,
         )
-        run_keypoint_benchmark(settings, console, command="useek " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+        run_keypoint_benchmark(settings, console, command=_command_line())
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     console.print(f"report -> {out / 'table.md'}")
@@ -435,24 +455,21 @@ def benchmark_robustness(
     """Keypoint mIoU under SE(3) with degraded input (noise, outliers, density, fewer points, a
     cut-away slab, simulated camera views) for USEEK, USEEK with outlier removal, the teacher and
     ISS."""
-    import shlex
-    import sys
-
     from useek.benchmark.robustness import RobustnessSettings, run_robustness_benchmark
 
     _threads(threads)
     try:
         settings = RobustnessSettings(
             data=data,
-            categories=[c.strip() for c in categories.split(",") if c.strip()],
+            categories=_csv(categories),
             out=out,
             runs=runs,
             procedural=procedural,
             seed=seed,
             test_limit=test_limit,
-            **({"axes": [a.strip() for a in axes.split(",")]} if axes else {}),
+            **({"axes": _csv(axes)} if axes else {}),
         )
-        run_robustness_benchmark(settings, console, command="useek " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+        run_robustness_benchmark(settings, console, command=_command_line())
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     console.print(f"report -> {out / 'table.md'}")
@@ -521,9 +538,7 @@ def sim_evaluate(
             from useek.data.synthetic.dataset import generate_dataset
 
             generate_dataset(category, 1000, data, seed=0)
-        ndf_settings = tuple(int(v) for v in ndf.split(",")) if ndf else None
-        if ndf_settings is not None and len(ndf_settings) != 3:
-            raise ValueError("--ndf takes STARTS,QUERIES,ITERATIONS")
+        ndf_settings = _ndf_settings(ndf)
         configs = plan_episodes(
             category, method, data, episodes, seed, model, camera=CameraSettings(depth_noise=depth_noise, dropout=dropout), ndf_settings=ndf_settings
         )
@@ -550,16 +565,13 @@ def sim_benchmark(
 ) -> None:
     """The paper's manipulation table: every method on the same episodes, success rates with the
     paper's numbers beside ours."""
-    import shlex
-    import sys
-
     from useek.sim.benchmark import run_manipulation_benchmark
     from useek.sim.cameras import CameraSettings
     from useek.sim.methods import METHODS
     from useek.sim.tasks import task_spec
 
-    cats = [c.strip() for c in categories.split(",") if c.strip()]
-    chosen = [m.strip() for m in methods.split(",") if m.strip()]
+    cats = _csv(categories)
+    chosen = _csv(methods)
     try:
         for c in cats:
             task_spec(c)
@@ -567,10 +579,10 @@ def sim_benchmark(
         if unknown:
             raise ValueError(f"unknown methods {unknown}; known: {', '.join(METHODS)}")
         run_manipulation_benchmark(
-            cats, chosen, data, out, episodes, seed, workers, time_limit, command="useek " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+            cats, chosen, data, out, episodes, seed, workers, time_limit, command=_command_line(),
             camera=CameraSettings(depth_noise=depth_noise, dropout=dropout),
             ndf_runs=ndf_runs,
-            ndf_settings=tuple(int(v) for v in ndf.split(",")) if ndf else None,
+            ndf_settings=_ndf_settings(ndf),
         )
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
