@@ -122,6 +122,41 @@ def test_student_trains_and_refuses_other_labels(trained, tmp_path):
             FitConfig(epochs=3, batch_size=7, progress=False), resume=True)
 
 
+def test_partial_views_are_labelled_and_mixed_into_student_training(trained, tmp_path):
+    from useek.training.views import ViewSet, make_views, ring_directions, view_masks
+
+    d = ring_directions(np.random.default_rng(0))
+    assert d.shape == (4, 3) and np.allclose(np.linalg.norm(d, axis=1), 1.0)
+    labels_dir = trained["runs"] / "labels"
+    views = make_views(labels_dir, trained["root"], views=2, kinds=("ring", "single"), seed=3, progress=False)
+    labels = trained["labels"]
+    S, N, K = labels.masks.shape
+    assert views.points.shape == (S, 2, N, 3) and views.masks.shape == (S, 2, N, K)
+    assert views.masks.any(axis=2).all()  # every channel of every view has a positive
+    # a view's points lie on the shape: each is near a complete-cloud point
+    gap = np.linalg.norm(views.points[0, 0][:, None] - labels.points[0][None], axis=-1).min(axis=1)
+    assert np.median(gap) < 0.05
+    # the complete cloud seen as a "view" gets exactly its own labels
+    assert np.array_equal(view_masks(labels.points[0], labels.points[0], labels.teacher_keypoints[0], labels.settings.expansion, labels.settings.threshold), labels.masks[0])
+    views.save(tmp_path / "views")
+    loaded = ViewSet.load(tmp_path / "views")
+    assert np.array_equal(loaded.masks, views.masks)
+    task = StudentTask(labels_dir, StudentSettings(size="tiny", loss="kl"), tmp_path / "views")
+    assert task.variants == 3 and task.points["train"].shape[0] == 3 * task.n_train
+    g = torch.Generator().manual_seed(0)
+    batch = task.batch("train", torch.arange(4), g)
+    assert batch["points"].shape == (4, N, 3)
+    assert torch.allclose(batch["weights"].sum(dim=2), torch.ones(4, K))  # each target is a distribution
+    result = fit(task, tmp_path / "student", FitConfig(epochs=1, batch_size=7, lr=3e-3, seed=0, progress=False))
+    assert np.isfinite(result.best_val_loss)
+    other = make_labels(trained["runs"] / "teacher", trained["root"], channels=[0, 1], n_points=N_POINTS, progress=False)
+    other.save(tmp_path / "other_labels")
+    with pytest.raises(CheckpointError, match="do not match"):
+        StudentTask(tmp_path / "other_labels", StudentSettings(size="tiny"), tmp_path / "views")
+    with pytest.raises(ValueError, match="views must be"):
+        make_views(labels_dir, trained["root"], views=0)
+
+
 def _equivariance_check(detector: Detector, cloud: np.ndarray, transforms: int) -> None:
     base = detector.detect(cloud)
     for seed in range(transforms):

@@ -69,6 +69,21 @@ def test_occupancy_labels_and_training(ndf_data, tmp_path):
         NDFSettings("bathtub")
 
 
+def test_convex_part_occupancy_equals_the_union_mesh_inside_test(ndf_data):
+    from useek.baselines.ndf.training import convex_parts_contain, occupancy_samples, procedural_occupancy_input
+    from useek.data.keypointnet import load_category
+
+    shapes = list(load_category(ndf_data, "knife", split="train", semantic_ids=None).shapes)[:2]
+    for sh in shapes:
+        mesh, parts = procedural_occupancy_input(ndf_data, "03624134", sh.model_id)
+        queries, inside = occupancy_samples(mesh, 2000, np.random.default_rng(1), parts=parts)
+        assert 0.02 < inside.mean() < 0.6
+        assert (inside == mesh.contains(queries)).mean() > 0.999  # ray parity on the watertight union
+    cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=float)
+    q = np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5], [1.9, 0.1, 0.1], [-0.1, 0.0, 0.0]])
+    assert convex_parts_contain([cube, cube + [1.0, 0, 0]], q).tolist() == [True, True, True, False]
+
+
 def test_pose_finder_returns_rigid_poses_and_lowers_the_distance():
     net = _net().float()
     rng = np.random.default_rng(0)

@@ -210,9 +210,32 @@ def label(
     console.print(f"{describe(labels)} -> {out}")
 
 
+@app.command("label-views")
+def label_views(
+    labels: Path = typer.Option(..., help="Label folder written by `useek label`."),
+    data: Path = typer.Option(..., help="The procedural data root (its meshes are rendered)."),
+    out: Path = typer.Option(..., help="Output folder (views.npz, views.json)."),
+    views: int = typer.Option(3, min=1, help="Partial views per shape."),
+    kinds: str = typer.Option("ring,ring,single", help="View kinds, cycled: ring (four table-corner-like cameras) or single (one camera)."),
+    seed: int = typer.Option(0, help="Seed of the view directions."),
+) -> None:
+    """Render partial views of every labelled shape (what depth cameras see of it) and label
+    them from the same teacher keypoints; `useek train-student --views OUT` trains on them too."""
+    from useek.training.checkpoints import CheckpointError
+    from useek.training.views import make_views
+
+    try:
+        view_set = make_views(labels, data, views, tuple(_csv(kinds)), seed)
+    except (ValueError, FileNotFoundError, CheckpointError) as exc:
+        _fail(str(exc))
+    view_set.save(out)
+    console.print(f"{len(view_set.model_ids)} shapes x {views} views -> {out}")
+
+
 @app.command("train-student")
 def train_student(
     labels: Path = typer.Option(..., help="Label folder written by `useek label`."),
+    views: Optional[Path] = typer.Option(None, help="Partial-view folder written by `useek label-views` (mixed with the complete clouds)."),
     out: Path = typer.Option(..., help="Run folder (config.json, model.safetensors, last.ckpt, log.csv)."),
     loss: str = typer.Option("bce", help="bce (masks, sampled negatives) or kl (teacher weight distributions)."),
     negatives: float = typer.Option(3.0, help="Sampled negatives per positive, per channel (bce)."),
@@ -228,13 +251,14 @@ def train_student(
 ) -> None:
     """Train the SE(3)-invariant student on pseudo-labels (no rotation augmentation: the network
     is invariant by construction); the checkpoint is selected on the validation split."""
+    from useek.training.checkpoints import CheckpointError
     from useek.training.loop import FitConfig
     from useek.training.student import StudentSettings, StudentTask
 
     _threads(threads)
     try:
-        task = StudentTask(labels, StudentSettings(loss=loss, negative_factor=negatives, size=size))
-    except (ValueError, FileNotFoundError) as exc:
+        task = StudentTask(labels, StudentSettings(loss=loss, negative_factor=negatives, size=size), views)
+    except (ValueError, FileNotFoundError, CheckpointError) as exc:
         _fail(str(exc))
     cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
     _fit_and_report(task, out, cfg, resume, f"student ({loss})")

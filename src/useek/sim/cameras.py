@@ -130,14 +130,15 @@ def render_mesh_views(vertices: np.ndarray, faces: np.ndarray, directions: np.nd
     """The fused cloud of a mesh seen by cameras looking at its centre from ``directions``
     (unit vectors, from the object to the camera) at 2.5 times its radius; mesh units."""
     import pybullet as pb
-    from pybullet_utils.bullet_client import BulletClient
+
+    from useek.sim.scene import direct_client
 
     V = np.asarray(vertices, dtype=np.float64)
     centre = (V.max(axis=0) + V.min(axis=0)) / 2
     radius = float(np.linalg.norm(V - centre, axis=1).max())
     s = settings or CameraSettings()
     s = CameraSettings(s.width, s.height, s.fov, max(1e-3, 0.2 * radius), 6.0 * radius, s.depth_noise, s.dropout)
-    client = BulletClient(connection_mode=pb.DIRECT)
+    client = direct_client()
     try:
         visual = client.createVisualShape(pb.GEOM_MESH, vertices=(V - centre).tolist(), indices=np.asarray(faces, dtype=np.int64).reshape(-1).tolist())
         body = client.createMultiBody(0, -1, visual)

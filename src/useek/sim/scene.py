@@ -21,6 +21,26 @@ GRAVITY = -9.81
 TABLE_HALF_EXTENTS = (0.8, 0.8, 0.02)
 
 
+def direct_client():
+    """A headless PyBullet client (DIRECT mode). PyBullet's C code prints a line
+    (``argv[0]=``) on every connection; it is kept off the process's stdout."""
+    import os
+    import sys
+
+    import pybullet as pb
+    from pybullet_utils.bullet_client import BulletClient
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+            return BulletClient(connection_mode=pb.DIRECT)
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def pose_to_pybullet(pose: np.ndarray) -> tuple[list[float], list[float]]:
     """``(position, quaternion xyzw)`` of a 4x4 pose."""
     from scipy.spatial.transform import Rotation
@@ -80,9 +100,8 @@ class Scene:
     def __post_init__(self) -> None:
         import pybullet as pb
         import pybullet_data
-        from pybullet_utils.bullet_client import BulletClient
 
-        self.client = BulletClient(connection_mode=pb.DIRECT)
+        self.client = direct_client()
         c = self.client
         c.setAdditionalSearchPath(pybullet_data.getDataPath())
         c.setTimeStep(TIME_STEP)

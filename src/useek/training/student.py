@@ -1,7 +1,12 @@
 """Student training: the SE(3)-invariant network learns the teacher's pseudo-label masks.
 
 No rotation augmentation: the network is invariant by construction, so canonical clouds
-suffice. Neighbour indices are computed once per shape and cached (pose-independent).
+suffice. Neighbour indices are computed once per cloud and cached (pose-independent).
+
+With a partial-view set (:mod:`useek.training.views`), every shape has ``1 + V`` variants (its
+complete cloud and ``V`` rendered views); each time a shape is drawn, one variant is drawn
+uniformly from the epoch's generator. For the ``kl`` loss the target of a view is uniform over
+its positives (the teacher's weights live on the complete cloud's points).
 """
 
 from __future__ import annotations
@@ -10,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from useek.models.invariant import InvariantIndices, InvariantNet, InvariantNetConfig
@@ -57,7 +63,7 @@ class StudentTask:
 
     kind = "student"
 
-    def __init__(self, labels_dir: Path, settings: StudentSettings) -> None:
+    def __init__(self, labels_dir: Path, settings: StudentSettings, views_dir: Path | None = None) -> None:
         self.labels_dir = Path(labels_dir)
         self.labels = LabelSet.load(self.labels_dir)
         self.settings = settings
@@ -65,10 +71,30 @@ class StudentTask:
         self.num_keypoints = len(ls.channels)
         self.model_config = student_config(settings.size, self.num_keypoints, ls.n_points)
         self.arrays = {s: self.labels.subset(s) for s in ("train", "val")}
-        self.points = {s: torch.from_numpy(a["points"]).float() for s, a in self.arrays.items()}
-        self.masks = {s: torch.from_numpy(a["masks"]) for s, a in self.arrays.items()}
-        self.weights = {s: torch.from_numpy(a["teacher_weights"]).float() for s, a in self.arrays.items()}
-        self.n_train, self.n_val = len(self.points["train"]), len(self.points["val"])
+        self.views_dir = Path(views_dir) if views_dir is not None else None
+        self.views = None
+        if self.views_dir is not None:
+            from useek.training.views import ViewSet
+
+            self.views = ViewSet.load(self.views_dir)
+            self.views.check_matches(self.labels)
+        self.variants = 1 + (self.views.settings.views if self.views is not None else 0)
+        self.points, self.masks, self.weights = {}, {}, {}
+        for s, a in self.arrays.items():
+            points, masks, weights = a["points"][:, None], a["masks"][:, None], a["teacher_weights"][:, None]
+            if self.views is not None:
+                keep = self.labels.split == s
+                vm = self.views.masks[keep]
+                vw = np.swapaxes(vm, 2, 3).astype(np.float32)
+                vw /= np.maximum(vw.sum(axis=3, keepdims=True), 1.0)
+                points = np.concatenate([points, self.views.points[keep]], axis=1)
+                masks = np.concatenate([masks, vm], axis=1)
+                weights = np.concatenate([weights, vw], axis=1)
+            # flattened: row shape * variants + variant
+            self.points[s] = torch.from_numpy(points.reshape(-1, *points.shape[2:])).float()
+            self.masks[s] = torch.from_numpy(masks.reshape(-1, *masks.shape[2:]))
+            self.weights[s] = torch.from_numpy(np.ascontiguousarray(weights.reshape(-1, *weights.shape[2:]))).float()
+        self.n_train, self.n_val = len(self.arrays["train"]["points"]), len(self.arrays["val"]["points"])
         probe = InvariantNet(self.model_config)
         self.indices = {s: _indices_for(probe, p) if len(p) else None for s, p in self.points.items()}
 
@@ -76,12 +102,15 @@ class StudentTask:
         return InvariantNet(self.model_config)
 
     def batch(self, split: str, indices: torch.Tensor, generator: torch.Generator) -> dict[str, Any]:
-        masks = self.masks[split][indices]
+        rows = indices * self.variants
+        if self.variants > 1:
+            rows = rows + torch.randint(0, self.variants, (len(indices),), generator=generator)
+        masks = self.masks[split][rows]
         return {
-            "points": self.points[split][indices],
-            "indices": self.indices[split].select(indices),
+            "points": self.points[split][rows],
+            "indices": self.indices[split].select(rows),
             "masks": masks,
-            "weights": self.weights[split][indices],
+            "weights": self.weights[split][rows],
             "noise": torch.rand(masks.shape, generator=generator),
         }
 
@@ -116,6 +145,7 @@ class StudentTask:
                 "n_train": self.n_train,
                 "n_val": self.n_val,
             },
+            "views": None if self.views is None else {"dir": str(self.views_dir), "views": self.views.settings.views, "kinds": self.views.settings.kinds, "seed": self.views.settings.seed},
             "teacher_run": ls.teacher_run,
             "data_root": ls.data_root,
         }

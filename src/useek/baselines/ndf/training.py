@@ -1,7 +1,10 @@
 """NDF training: occupancy of query points near and away from each procedural mesh.
 
-Labels are computed once per data set from the generated union meshes (inside/outside with
-trimesh) and cached in the run folder (``occupancy.npz``, keyed by the data fingerprint). Each
+Labels are computed once per data set and cached in the run folder (``occupancy.npz``, keyed by
+the data fingerprint). Procedural shapes are unions of convex parts (the simulator's collision
+bodies are exactly these parts), so a query is inside when it is inside any part's half-spaces:
+an exact test, about two orders of magnitude faster than ray-parity ``trimesh.contains`` on the
+union mesh (which stays the path for any other watertight mesh). Each
 shape's cloud and queries are normalised together (centroid, largest point norm), so the network
 learns in the frame it is used in. Plugs into :func:`useek.training.loop.fit`.
 """
@@ -24,9 +27,26 @@ from useek.training.checkpoints import array_fingerprint
 OCCUPANCY_FILE = "occupancy.npz"
 
 
-def occupancy_samples(mesh, count: int, rng: np.random.Generator, near_std: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+def convex_parts_contain(parts: list[np.ndarray], queries: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
+    """``(M,) bool``: which queries lie inside the union of the convex hulls of ``parts`` (each
+    an (n, 3) vertex array)."""
+    from scipy.spatial import ConvexHull
+
+    Q = np.asarray(queries, dtype=np.float64)
+    inside = np.zeros(len(Q), dtype=bool)
+    for vertices in parts:
+        eq = ConvexHull(np.asarray(vertices, dtype=np.float64)).equations  # normal . x + offset <= 0 inside
+        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+        todo = ~inside & np.all((Q >= lo - tolerance) & (Q <= hi + tolerance), axis=1)
+        if todo.any():
+            inside[todo] = np.all(Q[todo] @ eq[:, :3].T + eq[:, 3] <= tolerance, axis=1)
+    return inside
+
+
+def occupancy_samples(mesh, count: int, rng: np.random.Generator, near_std: float = 0.02, parts: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(queries (count, 3), inside (count,) bool)``: half near the surface (Gaussian offsets of
-    ``near_std`` x the bounding-box diagonal), half uniform in the box enlarged by 20 %."""
+    ``near_std`` x the bounding-box diagonal), half uniform in the box enlarged by 20 %. Inside
+    is the union of the convex ``parts`` (vertex arrays) when given, else ``mesh.contains``."""
     import trimesh
 
     lo, hi = mesh.bounds
@@ -37,7 +57,18 @@ def occupancy_samples(mesh, count: int, rng: np.random.Generator, near_std: floa
     pad = 0.1 * (hi - lo)
     far = rng.uniform(lo - pad, hi + pad, size=(count - half, 3))
     queries = np.concatenate([near, far])
-    return queries, mesh.contains(queries)
+    return queries, convex_parts_contain(parts, queries) if parts is not None else mesh.contains(queries)
+
+
+def procedural_occupancy_input(data_root: Path, class_id: str, model_id: str) -> tuple[object, list[np.ndarray]]:
+    """The union mesh and the convex parts' vertices of a procedural shape, both in the
+    KeypointNet frame of its cloud."""
+    from useek.data.synthetic.dataset import load_procedural_parts, procedural_mesh
+
+    parts, meta = load_procedural_parts(data_root, class_id, model_id)
+    norm = meta["normalization"]
+    centre, scale = np.asarray(norm["center"], dtype=np.float64), float(norm["scale"])
+    return procedural_mesh(data_root, class_id, model_id), [(np.asarray(p.vertices) - centre) / scale for p in parts]
 
 
 @dataclass
@@ -61,7 +92,6 @@ class NDFTask:
     kind = "ndf"
 
     def __init__(self, data_root: Path, settings: NDFSettings, cache_dir: Path | None = None) -> None:
-        from useek.data.synthetic.dataset import procedural_mesh
         from useek.geometry.sampling import resample_cloud
 
         self.data_root = Path(data_root)
@@ -72,7 +102,7 @@ class NDFTask:
         if self.n_train == 0:
             raise ValueError(f"no training shapes of {settings.category!r} under {self.data_root}")
         ids = [sh.model_id for s in ("train", "val") for sh in splits[s]]
-        self.fingerprint = array_fingerprint("|".join(ids), str(settings.samples_per_shape))
+        self.fingerprint = array_fingerprint("|".join(ids), str(settings.samples_per_shape), "convex-parts occupancy")
         cache = Path(cache_dir) / OCCUPANCY_FILE if cache_dir is not None else None
         if cache is not None and cache.is_file() and str(np.load(cache)["fingerprint"]) == self.fingerprint:
             saved = np.load(cache)
@@ -81,7 +111,8 @@ class NDFTask:
             rng = np.random.default_rng(0)
             qs, ins = [], []
             for sh in splits["train"] + splits["val"]:
-                q, i = occupancy_samples(procedural_mesh(self.data_root, class_id, sh.model_id), settings.samples_per_shape, rng)
+                mesh, parts = procedural_occupancy_input(self.data_root, class_id, sh.model_id)
+                q, i = occupancy_samples(mesh, settings.samples_per_shape, rng, parts=parts)
                 qs.append(q)
                 ins.append(i)
             queries, inside = np.stack(qs).astype(np.float32), np.stack(ins)
@@ -146,4 +177,4 @@ def load_ndf(run: Path, category: str | None = None) -> tuple[NDFNet, dict]:
     return load_run_model(run, model).eval(), config
 
 
-__all__ = ["NDFSettings", "NDFTask", "load_ndf", "occupancy_samples"]
+__all__ = ["NDFSettings", "NDFTask", "convex_parts_contain", "load_ndf", "occupancy_samples", "procedural_occupancy_input"]
