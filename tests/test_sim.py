@@ -3,6 +3,7 @@ PyBullet pick-and-place episode (oracle), and the runner's failure handling."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -98,6 +99,8 @@ def test_oracle_episode_picks_and_places(sim_data, tmp_path):
     from useek.sim.runner import plan_episodes, run_episodes
 
     configs = plan_episodes("airplane", "oracle", sim_data, 3, seed=0)
+    configs[0] = dataclasses.replace(configs[0], record=str(tmp_path / "episode_0.gif"))
+    configs[1] = dataclasses.replace(configs[1], record=str(tmp_path / "episode_1.png"))
     summary = run_episodes(configs, tmp_path, workers=1, progress=False)
     records = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
     assert len(records) == 3 and summary["episodes"] == 3
@@ -106,6 +109,11 @@ def test_oracle_episode_picks_and_places(sim_data, tmp_path):
     assert summary["overall_success"] >= 2 / 3, records
     placed = [r for r in records if r["overall_success"]]
     assert all(r["pos_err_m"] <= 0.05 and r["grasp_success"] for r in placed)
+    from PIL import Image
+
+    with Image.open(tmp_path / "episode_0.gif") as gif:  # an animation of the whole episode
+        assert gif.n_frames > 20 and gif.size == (320, 240)
+    assert (tmp_path / "episode_1.png").stat().st_size > 10_000
 
 
 @pytest.mark.parametrize("category", ["guitar", "knife"])

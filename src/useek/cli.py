@@ -541,10 +541,14 @@ def sim_evaluate(
     depth_noise: float = typer.Option(0.0, min=0.0, help="Depth-camera noise: standard deviation along each ray (m)."),
     dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
     ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150; the paper's 10,500,500)."),
+    record: int = typer.Option(0, min=0, help="Record the first N episodes as OUT/episode_XXXX.gif (or .png strips, see --record-as)."),
+    record_as: str = typer.Option("gif", help="gif (an animation) or png (a strip of the key moments)."),
 ) -> None:
     """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
     poses observed by four depth cameras, grasps transferred by the method, planned and executed
     by a Franka Panda; writes per-episode results and the success summary."""
+    from dataclasses import replace
+
     from useek.data.keypointnet import count_shapes
     from useek.sim.cameras import CameraSettings
     from useek.sim.runner import plan_episodes, run_episodes
@@ -563,9 +567,12 @@ def sim_evaluate(
 
             generate_dataset(category, 1000, data, seed=0)
         ndf_settings = _ndf_settings(ndf)
+        if record_as not in ("gif", "png"):
+            raise ValueError(f"--record-as must be gif or png, got {record_as!r}")
         configs = plan_episodes(
             category, method, data, episodes, seed, model, camera=CameraSettings(depth_noise=depth_noise, dropout=dropout), ndf_settings=ndf_settings
         )
+        configs = [replace(c, record=str(out / f"episode_{c.episode:04d}.{record_as}")) if c.episode < record else c for c in configs]
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     summary = run_episodes(configs, out, workers=workers, time_limit=time_limit)

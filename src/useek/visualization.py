@@ -94,6 +94,27 @@ def keypoints_html(points: np.ndarray, keypoints: np.ndarray, path: Path, title:
     return path
 
 
+def save_gif(images: Sequence[np.ndarray], captions: Sequence[str], path: Path, frame_ms: int = 100) -> Path:
+    """Save RGB frames (H, W, 3 uint8) as a looping animated GIF, each with its caption drawn at
+    the top left."""
+    from PIL import Image, ImageDraw
+
+    if not images:
+        raise ValueError("no images to save")
+    frames = []
+    for img, caption in zip(images, captions):
+        frame = Image.fromarray(np.asarray(img, dtype=np.uint8)).convert("RGB")
+        if caption:
+            draw = ImageDraw.Draw(frame)
+            draw.rectangle((0, 0, frame.width, 14), fill=(255, 255, 255))
+            draw.text((3, 2), caption, fill=(0, 0, 0))
+        frames.append(frame.convert("P", palette=Image.Palette.ADAPTIVE))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=frame_ms, loop=0, optimize=True)
+    return path
+
+
 def save_image_strip(images: Sequence[np.ndarray], titles: Sequence[str], path: Path, suptitle: str = "") -> Path:
     """Save RGB images side by side with a title each (episode pictures)."""
     plt = pyplot()

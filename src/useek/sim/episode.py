@@ -51,7 +51,7 @@ class EpisodeConfig:
     model: str | None = None
     camera: CameraSettings = field(default_factory=CameraSettings)
     n_points: int = 2048
-    record: str | None = None  # PNG path: a picture strip of the episode
+    record: str | None = None  # a picture strip of the episode (.png) or an animation (.gif)
     ndf_settings: tuple[int, int, int] | None = None  # NDF (starts, queries, iterations)
 
 
@@ -121,6 +121,7 @@ def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
     result = EpisodeResult(cfg.episode, cfg.instance_model)
     recorder = _Recorder(cfg.record)
     with Scene(cfg.seed) as scene:
+        recorder.attach(scene)
         try:
             return _run(cfg, task, rng, result, scene, recorder)
         finally:
@@ -130,24 +131,50 @@ def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
 
 
 class _Recorder:
-    """Pictures of an episode's key moments, saved as one strip (only when ``path`` is set)."""
+    """Pictures of an episode (only when ``path`` is set): its key moments as one strip
+    (``.png``), or an animation (``.gif``) with a frame every ``every`` simulation steps and one
+    at each key moment, captioned with the latest moment."""
 
-    def __init__(self, path: str | None) -> None:
+    def __init__(self, path: str | None, every: int = 24) -> None:
         self.path = path
+        self.gif = bool(path) and str(path).lower().endswith(".gif")
+        self.every = every
+        self.caption = "observing"
         self.frames: list[tuple[np.ndarray, str]] = []
+        self._scene = None
+
+    def attach(self, scene) -> None:
+        self._scene = scene
+        if self.gif:
+            scene.step_hooks.append(self._tick)
+
+    def _frame(self) -> np.ndarray:
+        from useek.sim.cameras import render_rgb
+
+        return render_rgb(self._scene.client)
+
+    def _tick(self, steps: int) -> None:
+        if steps % self.every == 0:
+            self.frames.append((self._frame(), self.caption))
+
+    def phase(self, title: str) -> None:
+        """Caption the animation frames that follow."""
+        self.caption = title
 
     def snap(self, scene, title: str) -> None:
         if self.path:
-            from useek.sim.cameras import render_rgb
-
-            self.frames.append((render_rgb(scene.client), title))
+            self.caption = title
+            self.frames.append((self._frame(), title))
 
     def save(self, title: str) -> None:
         if self.path and self.frames:
-            from useek.visualization import save_image_strip
+            from useek.visualization import save_gif, save_image_strip
 
             images, titles = zip(*self.frames)
-            save_image_strip(list(images), list(titles), Path(self.path), title)
+            if self.gif:
+                save_gif(list(images) + [images[-1]] * 10, list(titles) + [title] * 10, Path(self.path))
+            else:
+                save_image_strip(list(images), list(titles), Path(self.path), title)
 
 
 @dataclass
@@ -202,8 +229,10 @@ def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, recorder: 
     from useek.sim.panda import IKError
     from useek.sim.planner import densify
 
+    recorder.phase(f"approaching the {grasp.demo} grasp")
     panda.follow(grasp.path, 0.04)
     panda.follow(densify([grasp.q_pre, grasp.q_pick], 0.02), 0.04, settle_steps=30)
+    recorder.phase("closing the fingers, lifting")
     panda.set_fingers(0.0, steps=100)
     scene.release(obj)
     z0 = obj.pose(scene.client)[2, 3]
@@ -242,6 +271,7 @@ def _place_and_score(
     except PlanningError:
         result.failure = "planning (place)"
         return
+    recorder.phase("carrying to the place pose")
     panda.follow(path, 0.0)
     panda.follow(densify([q_preplace, q_place], 0.02), 0.0, settle_steps=60)
     recorder.snap(scene, "at the place pose")

@@ -96,6 +96,9 @@ class Scene:
     seed: int = 0
     client: object = field(init=False)
     table: int = field(init=False)
+    #: callables ``hook(steps_so_far)`` run after every simulation step (episode recording)
+    step_hooks: list = field(init=False, default_factory=list)
+    steps: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         import pybullet as pb
@@ -127,6 +130,9 @@ class Scene:
     def step(self, count: int = 1) -> None:
         for _ in range(count):
             self.client.stepSimulation()
+            self.steps += 1
+            for hook in self.step_hooks:
+                hook(self.steps)
 
     def add_procedural_object(self, root: Path, category: str, model_id: str, pose: np.ndarray, density: float = 150.0) -> SimObject:
         """Build a generated shape (``useek generate`` meshes) as one rigid body whose collision
