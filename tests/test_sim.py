@@ -204,3 +204,35 @@ def test_sim_cli_refuses_bad_methods(tmp_path):
     assert bad.exit_code == 2 and "unknown method" in bad.output
     ndf = runner.invoke(app, ["sim", "evaluate", "--method", "ndf", "--out", str(tmp_path), "--episodes", "1"])
     assert ndf.exit_code == 2 and "--model" in ndf.output
+
+
+def test_scanned_mugs_are_annotated_in_the_mug_frame(scanned_objects_root):
+    from useek.sim.scanned import SCANNED_MUGS, canonical_rotation, load_scanned
+
+    for sign in (-1.0, 1.0):
+        R = canonical_rotation(sign)
+        assert np.allclose(R @ R.T, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
+    for name in SCANNED_MUGS:
+        obj = load_scanned(scanned_objects_root, name)
+        kp = obj.keypoints
+        assert set(kp) == set(range(11))
+        assert min(kp[i][1] for i in range(4)) > max(kp[i][1] for i in range(4, 8))  # rim above base (y up)
+        assert kp[9][2] < min(kp[i][2] for i in range(8))  # the handle is at -z
+        half = load_scanned(scanned_objects_root, name, scale=0.5)
+        assert np.allclose(half.keypoints[9], 0.5 * kp[9], atol=0.004)
+    with pytest.raises(ValueError, match="unknown scanned"):
+        load_scanned(scanned_objects_root, "teapot")
+
+
+def test_scanned_mug_episode_runs(scanned_objects_root, tmp_path_factory):
+    from useek.data.synthetic.dataset import generate_dataset
+    from useek.sim.runner import plan_episodes, run_episodes
+
+    root = tmp_path_factory.mktemp("sim_mug")
+    generate_dataset("mug", 6, root, seed=3, workers=1, progress=False)
+    configs = plan_episodes("mug", "oracle", root, 3, seed=0, scanned_root=scanned_objects_root)
+    assert [c.instance_model for c in configs] == ["blue_cup", "green_cup", "mug"]
+    summary = run_episodes(configs, tmp_path_factory.mktemp("out"), workers=1, progress=False)
+    assert summary["episodes"] == 3 and summary["grasp_success"] >= 1 / 3, summary
+    with pytest.raises(ValueError, match="mug task"):
+        plan_episodes("airplane", "oracle", root, 1, scanned_root=scanned_objects_root)

@@ -542,6 +542,10 @@ def sim_evaluate(
     dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
     ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150; the paper's 10,500,500)."),
     record: int = typer.Option(0, min=0, help="Record the first N episodes as OUT/episode_XXXX.gif (or .png strips, see --record-as)."),
+    scanned: Optional[Path] = typer.Option(
+        None, help="Mug task: run on the real scanned mug and cups in this folder (e.g. ../shared/data/scanned_objects) instead of procedural instances."
+    ),
+    scanned_scale: float = typer.Option(1.0, min=0.1, max=2.0, help="Uniform scale of the scanned objects (the Panda's fingers open 8 cm)."),
     record_as: str = typer.Option("gif", help="gif (an animation) or png (a strip of the key moments)."),
 ) -> None:
     """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
@@ -567,10 +571,11 @@ def sim_evaluate(
 
             generate_dataset(category, 1000, data, seed=0)
         ndf_settings = _ndf_settings(ndf)
+        camera = CameraSettings(depth_noise=depth_noise, dropout=dropout)
         if record_as not in ("gif", "png"):
             raise ValueError(f"--record-as must be gif or png, got {record_as!r}")
         configs = plan_episodes(
-            category, method, data, episodes, seed, model, camera=CameraSettings(depth_noise=depth_noise, dropout=dropout), ndf_settings=ndf_settings
+            category, method, data, episodes, seed, model, camera=camera, ndf_settings=ndf_settings, scanned_root=scanned, scanned_scale=scanned_scale
         )
         configs = [replace(c, record=str(out / f"episode_{c.episode:04d}.{record_as}")) if c.episode < record else c for c in configs]
     except (ValueError, FileNotFoundError) as exc:

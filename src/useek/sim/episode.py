@@ -53,6 +53,8 @@ class EpisodeConfig:
     n_points: int = 2048
     record: str | None = None  # a picture strip of the episode (.png) or an animation (.gif)
     ndf_settings: tuple[int, int, int] | None = None  # NDF (starts, queries, iterations)
+    scanned_root: str | None = None  # instance and target are scanned objects under it (mug task)
+    scanned_scale: float = 1.0
 
 
 @dataclass
@@ -288,21 +290,44 @@ def _place_and_score(
         result.failure = f"placed off target ({result.pos_err_m:.3f} m, {np.round(errs, 3).tolist()} rad)"
 
 
+def _add_instance(scene, cfg: EpisodeConfig, model_id: str, rotation: np.ndarray, position_for_lift):
+    """Put a test instance (procedural, or scanned when ``cfg.scanned_root`` is set) with
+    ``rotation`` at ``position_for_lift(lift)``, where ``lift`` puts its lowest point on the table."""
+    from useek.sim.scene import lift_for, lowest_point_lift
+
+    if cfg.scanned_root is not None:
+        scanned = _scanned(cfg.scanned_root, model_id, cfg.scanned_scale)
+        position = position_for_lift(lift_for(scanned.vertices, rotation, clearance=0.0))
+        return scene.add_scanned_object(scanned, make_transform(rotation, position))
+    position = position_for_lift(lowest_point_lift(Path(cfg.data_root), cfg.category, model_id, rotation, clearance=0.0))
+    return scene.add_procedural_object(Path(cfg.data_root), cfg.category, model_id, make_transform(rotation, position))
+
+
+_SCANNED_CACHE: dict[tuple[str, str, float], object] = {}
+
+
+def _scanned(root: str, name: str, scale: float):
+    from useek.sim.scanned import load_scanned
+
+    key = (root, name, scale)
+    if key not in _SCANNED_CACHE:
+        _SCANNED_CACHE[key] = load_scanned(root, name, scale)
+    return _SCANNED_CACHE[key]
+
+
 def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene, recorder: _Recorder) -> EpisodeResult:
     from useek.sim.panda import Panda
-    from useek.sim.scene import lowest_point_lift
 
     panda = Panda(scene)
     demos = _demos(scene, task, cfg)
-    root = Path(cfg.data_root)
 
     R = task.initial_rotation(rng)
-    lift = lowest_point_lift(root, cfg.category, cfg.instance_model, R, clearance=0.0)
-    obj = scene.add_procedural_object(root, cfg.category, cfg.instance_model, make_transform(R, task.initial_position(rng, lift)))
+    obj = _add_instance(scene, cfg, cfg.instance_model, R, lambda lift: task.initial_position(rng, lift))
     cloud = _observe(scene, obj.body, cfg, rng)
     recorder.snap(scene, "initial pose (held by a support)")
 
-    target = scene.add_procedural_object(root, cfg.category, cfg.target_model, task.target_pose(rng))
+    target_pose = task.target_pose(rng)
+    target = _add_instance(scene, cfg, cfg.target_model, target_pose[:3, :3], lambda lift: target_pose[:3, 3])
     target_cloud = _observe(scene, target.body, cfg, rng)
     target_truth = target.world_keypoints(scene.client)
     target_surface = target.world_surface(scene.client)

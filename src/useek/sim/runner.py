@@ -80,13 +80,29 @@ def plan_episodes(
     split: str = "test",
     camera: CameraSettings | None = None,
     ndf_settings: tuple[int, int, int] | None = None,
+    scanned_root: Path | None = None,
+    scanned_scale: float = 1.0,
 ) -> list[EpisodeConfig]:
     """Episode ``i`` uses test instance ``i`` (cycling when there are fewer), the first
     training shape as the demo, and the same instance as the target (its cloud at the target
-    pose gives the place frame)."""
-    from useek.data.keypointnet import load_category
+    pose gives the place frame). With ``scanned_root`` (mug task only) the instances are the
+    scanned mugs and cups there, scaled by ``scanned_scale``; the demo stays procedural.
 
-    instances = sorted(s.model_id for s in load_category(data_root, category, split=split, semantic_ids=None).shapes)
+    Raises:
+        ValueError: no shapes to run on, or scanned objects asked for another task than mug.
+    """
+    from useek.data.keypointnet import load_category
+    from useek.sim.scanned import SCANNED_MUGS
+
+    if scanned_root is not None:
+        if category != "mug":
+            raise ValueError(f"scanned objects are mugs and cups: they run on the mug task, not {category!r}")
+        missing = [n for n in SCANNED_MUGS if not (Path(scanned_root) / n).is_dir()]
+        if missing:
+            raise ValueError(f"{scanned_root} lacks the scanned objects {missing}")
+        instances = sorted(SCANNED_MUGS)
+    else:
+        instances = sorted(s.model_id for s in load_category(data_root, category, split=split, semantic_ids=None).shapes)
     demos = sorted(s.model_id for s in load_category(data_root, category, split="train", semantic_ids=None).shapes)
     if not instances or not demos:
         raise ValueError(f"{data_root} has no {category} {split}/train shapes to run episodes on")
@@ -94,7 +110,7 @@ def plan_episodes(
     return [
         EpisodeConfig(
             category, method, str(data_root), demos[0], instances[i % len(instances)], instances[i % len(instances)], i, seed, model, cam,
-            ndf_settings=ndf_settings,
+            ndf_settings=ndf_settings, scanned_root=None if scanned_root is None else str(scanned_root), scanned_scale=float(scanned_scale),
         )
         for i in range(episodes)
     ]

@@ -177,13 +177,38 @@ class Scene:
             linkJointTypes=[pb.JOINT_FIXED] * n,
             linkJointAxis=[[0, 0, 1]] * n,
         )
-        for link in range(-1, n):
-            c.changeDynamics(body, link, lateralFriction=1.2, spinningFriction=0.05, rollingFriction=0.0001)
         keypoints = {int(k): np.asarray(v, dtype=np.float64) for k, v in meta["keypoints"].items()}
         import trimesh
 
         surface = trimesh.sample.sample_surface(trimesh.util.concatenate(parts), 3000, seed=0)[0]
-        obj = SimObject(body, keypoints, category, model_id, mass, np.asarray(surface, dtype=np.float64))
+        return self._held_object(SimObject(body, keypoints, category, model_id, mass, np.asarray(surface, dtype=np.float64)), n)
+
+    def add_scanned_object(self, scanned, pose: np.ndarray) -> SimObject:
+        """Build a scanned mesh (:class:`useek.sim.scanned.ScannedObject`) as one rigid body at
+        ``pose`` (world_T_object, the object in its category frame), held by a support. The
+        collision file's parts (a convex decomposition) become the children of a compound."""
+        import pybullet as pb
+
+        from useek.geometry.transforms import make_transform
+
+        c = self.client
+        _, quat = pose_to_pybullet(make_transform(np.asarray(scanned.canonical_from_file)))
+        scale = [float(scanned.scale)] * 3
+        shape = c.createCollisionShape(pb.GEOM_MESH, fileName=str(scanned.collision_file), meshScale=scale, collisionFrameOrientation=quat)
+        # the visual mesh from its arrays (already in the category frame): the scans' material
+        # files name texture images that are not shipped, and PyBullet warns about each
+        visual = c.createVisualShape(
+            pb.GEOM_MESH, vertices=np.asarray(scanned.vertices).tolist(), indices=np.asarray(scanned.faces).reshape(-1).tolist(), rgbaColor=[0.85, 0.85, 0.8, 1]
+        )
+        pos, base_quat = pose_to_pybullet(pose)
+        body = c.createMultiBody(scanned.mass, shape, visual, basePosition=pos, baseOrientation=base_quat)
+        obj = SimObject(body, dict(scanned.keypoints), "mug", scanned.name, scanned.mass, np.asarray(scanned.surface))
+        return self._held_object(obj, 0)
+
+    def _held_object(self, obj: SimObject, links: int) -> SimObject:
+        """Give ``obj``'s base and ``links`` links the shared contact model, and hold it."""
+        for link in range(-1, links):
+            self.client.changeDynamics(obj.body, link, lateralFriction=1.2, spinningFriction=0.05, rollingFriction=0.0001)
         self.hold(obj)
         return obj
 
@@ -211,8 +236,13 @@ def lowest_point_lift(root: Path, category: str, model_id: str, rotation: np.nda
     from useek.data.synthetic.dataset import load_procedural_parts
 
     parts, _ = load_procedural_parts(root, get_category(category).class_id, model_id)
-    verts = np.concatenate([p.vertices for p in parts])
-    return float(clearance - (verts @ np.asarray(rotation).T)[:, 2].min())
+    return lift_for(np.concatenate([p.vertices for p in parts]), rotation, clearance)
+
+
+def lift_for(vertices: np.ndarray, rotation: np.ndarray, clearance: float = 0.03) -> float:
+    """The height at which ``vertices`` (object frame) rotated by ``rotation`` have their lowest
+    point ``clearance`` above the table."""
+    return float(clearance - (np.asarray(vertices) @ np.asarray(rotation).T)[:, 2].min())
 
 
 __all__ = ["Scene", "SimObject", "TIME_STEP", "lowest_point_lift", "pose_from_pybullet", "pose_to_pybullet"]
