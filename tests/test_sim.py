@@ -236,3 +236,20 @@ def test_scanned_mug_episode_runs(scanned_objects_root, tmp_path_factory):
     assert summary["episodes"] == 3 and summary["grasp_success"] >= 1 / 3, summary
     with pytest.raises(ValueError, match="mug task"):
         plan_episodes("airplane", "oracle", root, 1, scanned_root=scanned_objects_root)
+
+
+def test_perception_study_compares_methods_with_the_oracle(sim_data, tmp_path):
+    from useek.sim.perception import PerceptionSettings, pose_error, run_perception_study, transfer_errors
+
+    T = make_transform(np.eye(3), [0.0, 0.0, 0.0])
+    U = make_transform(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]), [0.03, 0.0, 0.04])
+    assert np.allclose(pose_error(U, T), (0.05, np.pi / 2))
+    results = run_perception_study(["airplane"], ["useek"], sim_data, tmp_path, PerceptionSettings(instances=2))
+    rows = [json.loads(line) for line in (tmp_path / "rows.jsonl").read_text().splitlines()]
+    assert len(rows) == 4 and {r["observation"] for r in rows} == {"camera", "complete"}
+    assert all(r["failure"] is not None or (r["pos_err_m"] >= 0 and 0 <= r["rot_err_rad"] <= np.pi + 1e-9) for r in rows)
+    summary = results["categories"]["airplane"]
+    assert {s["observation"] for s in summary} == {"camera", "complete"} and all(0 <= s["close_fraction"] <= 1 for s in summary)
+    assert "| airplane | useek | camera |" in (tmp_path / "table.md").read_text()
+    with pytest.raises(ValueError, match="oracle"):
+        transfer_errors("airplane", ["oracle"], sim_data)

@@ -584,6 +584,47 @@ def sim_evaluate(
     console.print_json(json.dumps(summary))
 
 
+@sim_app.command("perception")
+def sim_perception(
+    out: Path = typer.Option(..., help="Report folder: table.md, results.json, rows.jsonl."),
+    categories: str = typer.Option("airplane,guitar,knife,mug", help="Comma-separated task categories."),
+    methods: str = typer.Option("useek,icp", help="Comma-separated methods compared with the oracle."),
+    instances: int = typer.Option(50, min=1, help="Test instances per category."),
+    data: Path = typer.Option(Path("data/procedural"), help="Procedural data root with meshes."),
+    seed: int = typer.Option(0, help="Seed of the poses and the sensor noise."),
+    useek_model: Optional[str] = typer.Option(None, help="Student run folder for --methods useek, with {category} standing for the category (default: the shipped students)."),
+    ndf_runs: Optional[Path] = typer.Option(None, help="For --methods ...,ndf: a folder with one `useek ndf train` run per category."),
+    depth_noise: float = typer.Option(0.0, min=0.0, help="Depth-camera noise: standard deviation along each ray (m)."),
+    dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
+    threads: int = typer.Option(1, min=1, help="Torch threads."),
+) -> None:
+    """Grasp transfer without physics: each method's pick pose against the oracle's, on the
+    cameras' partial clouds and on complete clouds of the same objects."""
+    from useek.sim.cameras import CameraSettings
+    from useek.sim.perception import PerceptionSettings, run_perception_study
+    from useek.sim.tasks import task_spec
+
+    _threads(threads)
+    cats, chosen = _csv(categories), _csv(methods)
+    models: dict[str, dict[str, str]] = {c: {} for c in cats}
+    try:
+        for c in cats:
+            task_spec(c)
+            if useek_model:
+                models[c]["useek"] = useek_model.replace("{category}", c)
+            if "ndf" in chosen:
+                if ndf_runs is None:
+                    raise ValueError("--methods ndf needs --ndf-runs DIR")
+                models[c]["ndf"] = str(ndf_runs / c)
+        settings = PerceptionSettings(instances, seed, CameraSettings(depth_noise=depth_noise, dropout=dropout))
+        results = run_perception_study(cats, chosen, data, out, settings, models, _command_line())
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    from useek.sim.perception import perception_table
+
+    typer.echo(perception_table(results))
+
+
 @sim_app.command("benchmark")
 def sim_benchmark(
     out: Path = typer.Option(..., help="Report folder: table.md, results.json, per-run episode files."),

@@ -114,6 +114,19 @@ def observe_body(
     return cloud
 
 
+def observe_cloud(client, body: int, settings: CameraSettings | None, rng: np.random.Generator, n_points: int = 2048) -> np.ndarray:
+    """What a method sees of ``body``: the four corner cameras' fused cloud, reduced to
+    ``n_points`` by farthest point sampling when larger.
+
+    Raises:
+        ValueError: no camera sees the body.
+    """
+    from useek.geometry.sampling import resample_cloud
+
+    cloud = observe_body(client, body, corner_cameras(), settings, rng)
+    return cloud[resample_cloud(cloud, n_points)] if cloud.shape[0] > n_points else cloud
+
+
 def view_directions(count: int, rng: np.random.Generator) -> np.ndarray:
     """``count`` unit directions: one random direction, or the corners of a randomly rotated
     tetrahedron (4), or random ones."""

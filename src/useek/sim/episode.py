@@ -27,7 +27,7 @@ import numpy as np
 from useek.geometry.transforms import make_transform, rotation_angle
 from useek.manipulation.frames import frame_rule, task_frame
 from useek.manipulation.imitation import approach_pose
-from useek.sim.cameras import CameraSettings, corner_cameras, observe_body
+from useek.sim.cameras import CameraSettings, observe_cloud
 from useek.sim.methods import FrameMethod, build_frame_method, transfer
 from useek.sim.tasks import TaskSpec, demo_gripper_pose, rotation_errors, task_spec
 
@@ -80,10 +80,7 @@ _DEMO_CACHE: dict[tuple, list[tuple[str, FrameMethod, np.ndarray]]] = {}
 
 
 def _observe(scene, body: int, cfg: EpisodeConfig, rng: np.random.Generator) -> np.ndarray:
-    from useek.geometry.sampling import resample_cloud
-
-    cloud = observe_body(scene.client, body, corner_cameras(), cfg.camera, rng)
-    return cloud[resample_cloud(cloud, cfg.n_points)] if cloud.shape[0] > cfg.n_points else cloud
+    return observe_cloud(scene.client, body, cfg.camera, rng, cfg.n_points)
 
 
 def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[tuple[str, FrameMethod, np.ndarray]]:
