@@ -73,8 +73,8 @@ class ManipulationDemoResult:
 
 def run_manipulation_demo(out_dir: Path, episodes: int = 4, seed: int = 0, method: str = "useek", workers: int = 1) -> ManipulationDemoResult:
     """One demo airplane, ``episodes`` unseen procedural airplanes in random SE(3) poses, each
-    picked and placed by the Panda with the demo's grasp transferred by ``method``; one picture
-    strip per episode."""
+    picked and placed by the Panda with the demo's grasp transferred by ``method``; an animation
+    (GIF) of the first episode and a picture strip of each other one."""
     from useek.data.synthetic.dataset import generate_dataset
     from useek.sim.runner import plan_episodes, run_episodes
 
@@ -83,7 +83,7 @@ def run_manipulation_demo(out_dir: Path, episodes: int = 4, seed: int = 0, metho
     # 5 shapes per test instance keep at least `episodes` in the 20 % test split
     generate_dataset("airplane", max(10, 5 * episodes), data, seed=DEMO_SEED_OFFSET + seed, workers=1, progress=False)
     configs = plan_episodes("airplane", method, data, episodes, seed)
-    pictures = [out_dir / f"pick_and_place_{c.episode}.png" for c in configs]
+    pictures = [out_dir / f"pick_and_place_{c.episode}.{'gif' if c.episode == 0 else 'png'}" for c in configs]
     from dataclasses import replace
 
     configs = [replace(c, record=str(p)) for c, p in zip(configs, pictures)]
