@@ -187,3 +187,27 @@ def test_extend_fps_continues_from_seeds():
     assert out[:2].tolist() == [5, 17] and len(set(out.tolist())) == 6
     with pytest.raises(ValueError, match="seeds"):
         extend_farthest_point_sampling(P, [5, 500], 6)
+
+
+def test_rigid_fit_recovers_a_transform_and_survives_wrong_correspondences():
+    from useek.geometry import rigid_fit, robust_rigid_fit
+
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(7, 3))
+    for seed in range(5):
+        T = g.random_transform(seed, translation_range=2.0)
+        B = A @ T[:3, :3].T + T[:3, 3]
+        assert np.allclose(rigid_fit(A, B), T, atol=1e-9)
+        wrong = B.copy()
+        wrong[[1, 4]] = wrong[[4, 1]]  # two swapped channels
+        wrong[6] += 3.0  # and one far off
+        fit, inliers = robust_rigid_fit(A, wrong, inlier_distance=0.05)
+        assert np.allclose(fit, T, atol=1e-9) and inliers.tolist() == [True, False, True, True, False, True, False]
+    mirrored = A * [1.0, 1.0, -1.0]
+    assert np.isclose(np.linalg.det(rigid_fit(A, mirrored)[:3, :3]), 1.0)  # never a reflection
+    with pytest.raises(ValueError, match="at least 3"):
+        rigid_fit(A[:2], A[:2])
+    with pytest.raises(ValueError, match="NaN"):
+        rigid_fit(np.full((3, 3), np.nan), A[:3])
+    with pytest.raises(ValueError, match="same shape"):
+        rigid_fit(A, A[:4])

@@ -530,7 +530,10 @@ def ndf_train(
 @sim_app.command("evaluate")
 def sim_evaluate(
     category: str = typer.Option("airplane", help="Task category (see useek.sim.tasks)."),
-    method: str = typer.Option("useek", help="useek (shipped student), oracle (ground-truth keypoints), icp, or ndf (needs --model NDF_RUN)."),
+    method: str = typer.Option(
+        "useek",
+        help="useek (shipped student, task-frame rule), useek-fit (its keypoints fitted rigidly to the demo's), oracle (ground-truth keypoints), icp, or ndf (needs --model NDF_RUN).",
+    ),
     episodes: int = typer.Option(100, min=1, help="Episodes (test instances, cycled)."),
     out: Path = typer.Option(..., help="Folder for episodes.jsonl and summary.json."),
     data: Path = typer.Option(Path("data/procedural"), help="Procedural data root with meshes (generated when the category is absent)."),
@@ -592,7 +595,9 @@ def sim_perception(
     instances: int = typer.Option(50, min=1, help="Test instances per category."),
     data: Path = typer.Option(Path("data/procedural"), help="Procedural data root with meshes."),
     seed: int = typer.Option(0, help="Seed of the poses and the sensor noise."),
-    useek_model: Optional[str] = typer.Option(None, help="Student run folder for --methods useek, with {category} standing for the category (default: the shipped students)."),
+    useek_model: Optional[str] = typer.Option(
+        None, help="Student run folder for --methods useek and useek-fit, with {category} standing for the category (default: the shipped students)."
+    ),
     ndf_runs: Optional[Path] = typer.Option(None, help="For --methods ...,ndf: a folder with one `useek ndf train` run per category."),
     depth_noise: float = typer.Option(0.0, min=0.0, help="Depth-camera noise: standard deviation along each ray (m)."),
     dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
@@ -611,7 +616,7 @@ def sim_perception(
         for c in cats:
             task_spec(c)
             if useek_model:
-                models[c]["useek"] = useek_model.replace("{category}", c)
+                models[c]["useek"] = models[c]["useek-fit"] = useek_model.replace("{category}", c)
             if "ndf" in chosen:
                 if ndf_runs is None:
                     raise ValueError("--methods ndf needs --ndf-runs DIR")

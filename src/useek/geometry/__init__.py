@@ -12,6 +12,8 @@ from useek.geometry.transforms import (
     random_rotation,
     random_rotations,
     random_transform,
+    rigid_fit,
+    robust_rigid_fit,
     rotation_angle,
     transform_frames,
 )
@@ -38,6 +40,8 @@ __all__ = [
     "random_rotations",
     "random_transform",
     "resample_cloud",
+    "rigid_fit",
+    "robust_rigid_fit",
     "rotation_angle",
     "transform_frames",
 ]

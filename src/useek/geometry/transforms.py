@@ -109,3 +109,64 @@ def transform_frames(transform: np.ndarray, frames: np.ndarray) -> np.ndarray:
     if F.shape[-2:] != (4, 4):
         raise ValueError(f"frames: expected shape (4, 4) or (M, 4, 4), got {tuple(F.shape)}")
     return T @ F
+
+
+def rigid_fit(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The rigid transform (4x4, no scale) that best maps ``source`` (K, 3) onto ``target``
+    (K, 3) in least squares, point ``k`` to point ``k`` (Kabsch with a proper rotation).
+
+    Raises:
+        ValueError: mismatched shapes, fewer than 3 points, or non-finite values.
+    """
+    A, B = np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64)
+    if A.shape != B.shape or A.ndim != 2 or A.shape[1] != 3:
+        raise ValueError(f"rigid_fit needs two (K, 3) arrays of the same shape, got {A.shape} and {B.shape}")
+    if A.shape[0] < 3:
+        raise ValueError(f"rigid_fit needs at least 3 corresponding points, got {A.shape[0]}")
+    if not (np.isfinite(A).all() and np.isfinite(B).all()):
+        raise ValueError("rigid_fit: the points contain NaN or inf")
+    ca, cb = A.mean(axis=0), B.mean(axis=0)
+    U, _, Vt = np.linalg.svd((A - ca).T @ (B - cb))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
+    R = Vt.T @ D @ U.T
+    return make_transform(R, cb - R @ ca)
+
+
+def robust_rigid_fit(source: np.ndarray, target: np.ndarray, inlier_distance: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rigid_fit` that tolerates wrong correspondences: every triple of points (all of
+    them for K <= 10) proposes a fit, the proposal with the most points within
+    ``inlier_distance`` (ties: the lower residual) wins, and its inliers are refitted.
+
+    Returns:
+        ``(transform 4x4, inlier mask (K,))``.
+
+    Raises:
+        ValueError: as :func:`rigid_fit`, or a non-positive ``inlier_distance``.
+    """
+    from itertools import combinations
+
+    A, B = np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64)
+    best = rigid_fit(A, B)  # validates
+    if not inlier_distance > 0:
+        raise ValueError(f"inlier_distance must be positive, got {inlier_distance}")
+    K = A.shape[0]
+    triples = list(combinations(range(K), 3))
+    if len(triples) > 120:
+        rng = np.random.default_rng(0)
+        triples = [tuple(rng.choice(K, 3, replace=False)) for _ in range(120)]
+    best_key = (-1, np.inf)
+    for tri in triples:
+        idx = list(tri)
+        if np.linalg.matrix_rank(A[idx] - A[idx].mean(axis=0), tol=1e-9) < 2:
+            continue
+        T = rigid_fit(A[idx], B[idx])
+        err = np.linalg.norm(A @ T[:3, :3].T + T[:3, 3] - B, axis=1)
+        inliers = err <= inlier_distance
+        key = (int(inliers.sum()), float(err[inliers].sum()))
+        if key[0] > best_key[0] or (key[0] == best_key[0] and key[1] < best_key[1]):
+            best_key, best = key, T
+    err = np.linalg.norm(A @ best[:3, :3].T + best[:3, 3] - B, axis=1)
+    inliers = err <= inlier_distance
+    if inliers.sum() >= 3:
+        best = rigid_fit(A[inliers], B[inliers])
+    return best, inliers

@@ -19,7 +19,9 @@ from useek.geometry.transforms import invert_transform
 from useek.manipulation.frames import FrameRule
 from useek.manipulation.imitation import Demo, DetectorKeypoints, FixedKeypoints, OneShotImitation
 
-METHODS = ("useek", "oracle", "icp", "ndf")
+METHODS = ("useek", "useek-fit", "oracle", "icp", "ndf")
+#: useek-fit: inlier distance of the keypoint fit, as a fraction of the demo cloud's diagonal
+FIT_INLIER_FRACTION = 0.1
 
 
 class FrameMethod(Protocol):
@@ -51,6 +53,31 @@ class KeypointFrameMethod:
         start = time.perf_counter()
         frame = self.imitation.object_frame(cloud, source)
         return frame, time.perf_counter() - start
+
+
+@dataclass
+class KeypointFitFrameMethod:
+    """USEEK keypoints registered rigidly (``useek-fit``): the object's "frame" is the robust
+    rigid fit (:func:`~useek.geometry.transforms.robust_rigid_fit`) of the demo's detected
+    keypoints onto the new cloud's, channel to channel, over all channels; demo frame =
+    identity. Unlike a frame rule it needs no semantic naming and averages over every channel;
+    it needs at least three channels that are not collinear (not the knife's)."""
+
+    detector: object
+    demo_keypoints: np.ndarray
+    inlier_distance: float
+    name: str = "useek-fit"
+
+    def demo_frame(self) -> np.ndarray:
+        return np.eye(4)
+
+    def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
+        from useek.geometry.transforms import robust_rigid_fit
+
+        start = time.perf_counter()
+        keypoints = np.asarray(self.detector.detect(cloud).xyz, dtype=np.float64)  # type: ignore[attr-defined]
+        T, _ = robust_rigid_fit(self.demo_keypoints, keypoints, self.inlier_distance)
+        return T, time.perf_counter() - start
 
 
 @dataclass
@@ -118,6 +145,13 @@ def build_frame_method(
         return NDFFrameMethod(finder, np.asarray(demo_gripper, dtype=np.float64))
     if name == "oracle":
         return KeypointFrameMethod("oracle", OneShotImitation(rule, Demo(demo_cloud, demo_gripper), FixedKeypoints(demo_truth)))
+    if name == "useek-fit":
+        from useek.detector import Detector
+
+        detector = Detector.load(model or rule.category, category=rule.category)
+        demo = np.asarray(demo_cloud, dtype=np.float64)
+        diagonal = float(np.linalg.norm(demo.max(axis=0) - demo.min(axis=0)))
+        return KeypointFitFrameMethod(detector, np.asarray(detector.detect(demo).xyz, dtype=np.float64), FIT_INLIER_FRACTION * diagonal)
     if name == "useek":
         from useek.detector import Detector
 
@@ -132,4 +166,4 @@ def transfer(method: FrameMethod, frame: np.ndarray, demo_gripper: np.ndarray) -
     return frame @ invert_transform(method.demo_frame()) @ demo_gripper
 
 
-__all__ = ["METHODS", "FrameMethod", "KeypointFrameMethod", "NDFFrameMethod", "RegistrationFrameMethod", "build_frame_method", "transfer"]
+__all__ = ["METHODS", "FrameMethod", "KeypointFitFrameMethod", "KeypointFrameMethod", "NDFFrameMethod", "RegistrationFrameMethod", "build_frame_method", "transfer"]
