@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from useek.evaluation.degradations import AXES, add_outliers, cut_slab, fewer_points, gaussian_noise, nonuniform_density
+from useek.evaluation.degradations import AXES, add_outliers, add_table_plane, cut_slab, fewer_points, gaussian_noise, nonuniform_density
 from useek.geometry.cleaning import Cleaning, remove_dominant_plane, statistical_outliers, voxel_downsample
 
 
@@ -27,6 +27,14 @@ def test_degradations_do_what_they_say():
     assert fewer_points(P, 256, rng()).shape == (256, 3) and fewer_points(P, 5000, rng()).shape == P.shape
     cut = cut_slab(P, 0.3, rng())
     assert cut.shape[0] < P.shape[0] and np.isin(cut, P).all()
+    table = add_table_plane(P, 0.5, rng())
+    assert table.shape[0] == 1500 and np.isin(P, table).all()
+    from useek.geometry.cleaning import remove_dominant_plane
+
+    extra = table[~np.isin(table, P).all(axis=1)]
+    centred = extra - extra.mean(axis=0)
+    assert np.linalg.svd(centred, compute_uv=False)[-1] < 1e-9  # the added points are one plane
+    assert remove_dominant_plane(table, 0.01 * diag).size <= 1000 + 5  # which the clean-up removes
     for axis, (fn, levels, label) in AXES.items():
         assert len(levels) >= 3 and label, axis
         assert np.isfinite(fn(P, levels[-1], rng())).all()
@@ -80,7 +88,7 @@ def test_robustness_benchmark_small_run(tmp_path):
     results = run_robustness_benchmark(s)
     axes = results["categories"]["knife"]["axes"]
     assert set(axes) == {"noise", "views"}
-    assert set(axes["noise"]) == {"useek", "useek + outlier removal", "iss"}  # no teacher run here
+    assert set(axes["noise"]) == {"useek", "useek + outlier removal", "useek + voxel grid", "useek + table removal", "iss"}  # no teacher run
     assert set(axes["views"]["useek"]) == {"single view", "4 fused views"}
     assert all(0 <= m["miou"] <= 1 for per in axes["noise"].values() for m in per.values())
     for name in ("table.md", "results.json", "noise.png", "views.png"):

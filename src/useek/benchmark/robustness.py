@@ -23,7 +23,13 @@ from useek.evaluation.protocol import evaluate_method
 from useek.evaluation.registry import KeypointMethod, build_method
 
 VIEW_LEVELS = ("single view", "4 fused views")
-METHODS = ("useek", "useek + outlier removal", "teacher", "iss")
+METHODS = ("useek", "useek + outlier removal", "useek + voxel grid", "useek + table removal", "teacher", "iss")
+#: The clean-up variants: the Cleaning each applies (fractions of the cloud's diagonal).
+CLEANUPS = {
+    "useek + outlier removal": ("useek_clean", {"outliers": True}),
+    "useek + voxel grid": ("useek_voxel", {"voxel": 0.02}),
+    "useek + table removal": ("useek_table", {"plane": 0.01}),
+}
 
 
 @dataclass
@@ -89,7 +95,8 @@ def category_methods(category: str, runs: Path) -> dict[str, Callable[[], Keypoi
         return out
     channels = Detector.load(category).config["channels"]
     out["useek"] = lambda: DetectorMethod(Detector.load(category))
-    out["useek + outlier removal"] = lambda: DetectorMethod(Detector.load(category, cleaning=Cleaning(outliers=True)), "useek_clean")
+    for label, (name, options) in CLEANUPS.items():
+        out[label] = lambda name=name, options=options: DetectorMethod(Detector.load(category, cleaning=Cleaning(**options)), name)
     teacher = Path(runs) / category / "teacher"
     if (teacher / "model.safetensors").is_file():
         out["teacher"] = lambda: build_method("teacher", category, model=str(teacher), channels=channels)
@@ -149,8 +156,10 @@ def robustness_markdown(results: dict[str, Any]) -> str:
         "",
         f"Command: `{results.get('command') or 'useek benchmark robustness'}`  ",
         "Same shapes, transforms and degradations for every method (seeded per shape). Ground truth is never",
-        "degraded. *useek + outlier removal* runs `Cleaning(outliers=True)` (16 neighbours, 2 standard deviations)",
-        "before detection. Categories marked procedural are our procedural shapes.",
+        "degraded. The clean-up rows run a `useek.geometry.cleaning.Cleaning` before detection: *outlier removal*",
+        "(16 neighbours, 2 standard deviations), *voxel grid* (one point per voxel of 0.02 x the diagonal) and *table",
+        "removal* (the largest RANSAC plane within 0.01 x the diagonal, when it holds at least 20 % of the points).",
+        "Categories marked procedural are our procedural shapes.",
         "",
     ]
     cats = list(results["categories"])

@@ -66,6 +66,26 @@ def cut_slab(points: np.ndarray, level: float, rng: np.random.Generator) -> np.n
     return P[keep] if keep.sum() >= 16 else P
 
 
+def add_table_plane(points: np.ndarray, level: float, rng: np.random.Generator) -> np.ndarray:
+    """Add ``level`` x N points on a plane touching the cloud from below along a random
+    direction, in a square of side 1.5 x the bounding-box diagonal under the object: the table
+    a depth camera sees when nothing segments the object out (shuffled in)."""
+    P = as_cloud(points)
+    n = int(round(level * P.shape[0]))
+    if n == 0:
+        return P.copy()
+    down = _direction(rng)
+    a = np.cross(down, [1.0, 0.0, 0.0] if abs(down[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(down, a)
+    depth = P @ down
+    centre = P.mean(axis=0) + (depth.max() - P.mean(axis=0) @ down) * down  # on the plane, under the centroid
+    half = 0.75 * _diagonal(P)
+    uv = rng.uniform(-half, half, size=(n, 2))
+    out = np.concatenate([P, centre + uv[:, :1] * a + uv[:, 1:] * b])
+    return out[rng.permutation(out.shape[0])]
+
+
 #: Degradation axes of the robustness benchmark: name -> (function, levels, level label).
 AXES = {
     "noise": (gaussian_noise, (0.0, 0.005, 0.01, 0.02), "noise std / bbox diagonal"),
@@ -73,6 +93,7 @@ AXES = {
     "density": (nonuniform_density, (0.0, 1.0, 2.0, 4.0), "thinning strength"),
     "points": (fewer_points, (2048, 1024, 512, 256), "points"),
     "slab": (cut_slab, (0.0, 0.1, 0.2, 0.3), "slab thickness / extent"),
+    "table": (add_table_plane, (0.0, 0.25, 0.5, 1.0), "table points / object points"),
 }
 
-__all__ = ["AXES", "add_outliers", "cut_slab", "fewer_points", "gaussian_noise", "nonuniform_density"]
+__all__ = ["AXES", "add_outliers", "add_table_plane", "cut_slab", "fewer_points", "gaussian_noise", "nonuniform_density"]
