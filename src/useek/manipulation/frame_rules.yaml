@@ -12,7 +12,9 @@
 # Axis kinds: keypoints (from the mean of `from` to the mean of `to`); flat_side (for flat parts:
 # the primary axis crossed with the smallest-variance direction of the cloud points within
 # `radius` x object size of the segment between the `near` ids, i.e. the in-plane direction
-# across the part, signed toward the mean of `sign_toward`).
+# across the part, signed toward the mean of `sign_toward`, or away from the side where the part's
+# mass hangs: the centroid of the cloud points beyond the mean of `sign_away_beyond` along the
+# primary axis, measured from the primary axis line).
 
 airplane:
   # x along the wingtips (left -> right), z along nose -> tail, origin = grasp projected on z
@@ -31,10 +33,11 @@ guitar:
 knife:
   # y along the blade/handle line (handle end -> tip); the keypoints are nearly collinear, so the
   # roll comes from the blade: the direction across it (edge -> spine) is the axis crossed with
-  # the blade's smallest-variance direction (its flat normal), signed toward the spine-side
-  # junction keypoint, which only has to be on the right side of the blade's centre line
+  # the blade's smallest-variance direction (its flat normal), signed away from where the blade
+  # hangs: a blade extends from the handle's line toward its edge. (A detected junction keypoint
+  # sits on the handle's centre line, so it cannot tell the spine from the edge.)
   primary: {axis: y, kind: keypoints, from: [1], to: [0]}
-  secondary: {axis: z, kind: flat_side, near: [0, 2], radius: 0.08, sign_toward: [2]}
+  secondary: {axis: z, kind: flat_side, near: [0, 2], radius: 0.08, sign_away_beyond: [2]}
   origin: {kind: grasp_on_axis}
   tolerance: 0.02
 

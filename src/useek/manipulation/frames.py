@@ -43,6 +43,7 @@ class AxisRule:
     near: tuple[int, ...] = ()
     radius: float = 0.08
     sign_toward: tuple[int, ...] = ()
+    sign_away_beyond: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if self.axis not in AXES:
@@ -51,12 +52,12 @@ class AxisRule:
             raise ValueError(f"axis kind must be one of {AXIS_KINDS}, got {self.kind!r}")
         if self.kind == "keypoints" and not (self.start and self.end):
             raise ValueError("a keypoints axis needs 'from' and 'to' ids")
-        if self.kind == "flat_side" and not (len(self.near) == 2 and self.sign_toward and self.radius > 0):
-            raise ValueError("a flat_side axis needs two 'near' ids, 'sign_toward' ids and a positive radius")
+        if self.kind == "flat_side" and not (len(self.near) == 2 and bool(self.sign_toward) != bool(self.sign_away_beyond) and self.radius > 0):
+            raise ValueError("a flat_side axis needs two 'near' ids, a positive radius and one sign cue: 'sign_toward' or 'sign_away_beyond' ids")
 
     @property
     def ids(self) -> set[int]:
-        return set(self.start) | set(self.end) | set(self.near) | set(self.sign_toward)
+        return set(self.start) | set(self.end) | set(self.near) | set(self.sign_toward) | set(self.sign_away_beyond)
 
 
 @dataclass(frozen=True)
@@ -109,7 +110,7 @@ class FrameRule:
 
 
 def _axis_rule(d: Mapping) -> AxisRule:
-    known = {"axis", "kind", "from", "to", "near", "radius", "sign_toward"}
+    known = {"axis", "kind", "from", "to", "near", "radius", "sign_toward", "sign_away_beyond"}
     extra = set(d) - known
     if extra:
         raise ValueError(f"unknown axis rule keys {sorted(extra)}")
@@ -121,6 +122,7 @@ def _axis_rule(d: Mapping) -> AxisRule:
         near=tuple(int(v) for v in d.get("near", ())),
         radius=float(d.get("radius", 0.08)),
         sign_toward=tuple(int(v) for v in d.get("sign_toward", ())),
+        sign_away_beyond=tuple(int(v) for v in d.get("sign_away_beyond", ())),
     )
 
 
@@ -208,7 +210,9 @@ def primary_segment(rule: FrameRule, keypoints: SemanticKeypoints, size: float) 
     return a, b
 
 
-def _flat_side(rule: AxisRule, primary: np.ndarray, keypoints: SemanticKeypoints, points: np.ndarray | None, size: float) -> np.ndarray:
+def _flat_side(
+    rule: AxisRule, primary: np.ndarray, keypoints: SemanticKeypoints, points: np.ndarray | None, size: float, origin: np.ndarray | None = None
+) -> np.ndarray:
     if points is None:
         raise FrameError("this frame rule needs the cloud's points (flat_side axis)")
     a, b = _mean(keypoints, rule.near[:1]), _mean(keypoints, rule.near[1:])
@@ -222,17 +226,32 @@ def _flat_side(rule: AxisRule, primary: np.ndarray, keypoints: SemanticKeypoints
     _, vecs = np.linalg.eigh(centred.T @ centred)
     normal = vecs[:, 0]  # smallest variance: the part's flat normal (sign arbitrary)
     across = np.cross(primary, normal)
-    cue = _mean(keypoints, rule.sign_toward) - near.mean(axis=0)
+    if rule.sign_toward:
+        cue = _mean(keypoints, rule.sign_toward) - near.mean(axis=0)
+        cue_name = f"keypoints {list(rule.sign_toward)}"
+    else:
+        # away from where the part's mass hangs: the centroid of the points beyond the
+        # sign_away_beyond keypoints along the primary axis, measured from the primary axis line
+        origin = np.zeros(3) if origin is None else origin
+        along = (points - origin) @ primary
+        beyond = points[along > (_mean(keypoints, rule.sign_away_beyond) - origin) @ primary]
+        if beyond.shape[0] < 6:
+            raise FrameError(f"only {beyond.shape[0]} points beyond keypoints {list(rule.sign_away_beyond)}")
+        c = beyond.mean(axis=0) - origin
+        cue = -(c - (c @ primary) * primary)
+        cue_name = f"the points beyond keypoints {list(rule.sign_away_beyond)}"
     side = float(across @ cue)
     if abs(side) < 1e-9 * size:
-        raise FrameError(f"keypoints {list(rule.sign_toward)} give no side of the flat part")
+        raise FrameError(f"{cue_name} give no side of the flat part")
     return across if side > 0 else -across
 
 
-def _direction(rule: AxisRule, primary: np.ndarray, keypoints: SemanticKeypoints, points: np.ndarray | None, size: float) -> np.ndarray:
+def _direction(
+    rule: AxisRule, primary: np.ndarray, keypoints: SemanticKeypoints, points: np.ndarray | None, size: float, origin: np.ndarray | None = None
+) -> np.ndarray:
     if rule.kind == "keypoints":
         return _mean(keypoints, rule.end) - _mean(keypoints, rule.start)
-    return _flat_side(rule, primary, keypoints, points, size)
+    return _flat_side(rule, primary, keypoints, points, size, origin)
 
 
 def frame_rotation(rule: FrameRule, keypoints: SemanticKeypoints, points: np.ndarray | None = None) -> np.ndarray:
@@ -250,7 +269,7 @@ def frame_rotation(rule: FrameRule, keypoints: SemanticKeypoints, points: np.nda
         if second is None:
             continue
         try:
-            d = _direction(second, u, keypoints, P, size)
+            d = _direction(second, u, keypoints, P, size, a)
         except FrameError as exc:
             problems.append(str(exc))
             continue
