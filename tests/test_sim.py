@@ -253,3 +253,20 @@ def test_perception_study_compares_methods_with_the_oracle(sim_data, tmp_path):
     assert "| airplane | useek | camera |" in (tmp_path / "table.md").read_text()
     with pytest.raises(ValueError, match="oracle"):
         transfer_errors("airplane", ["oracle"], sim_data)
+
+
+def test_keypoint_fit_method_recovers_the_motion_of_the_demo_object(sim_data):
+    from useek.data.keypointnet import load_category
+    from useek.geometry import apply_transform, random_transform
+    from useek.manipulation.frames import frame_rule
+    from useek.sim.methods import KeypointFitFrameMethod, build_frame_method
+
+    shape = list(load_category(sim_data, "airplane", split="train", semantic_ids=None).shapes)[0]
+    cloud = shape.points.astype(np.float64)
+    truth = {int(s): cloud[i] for s, i in zip(shape.semantic_ids, shape.point_indices)}
+    method = build_frame_method("useek-fit", frame_rule("airplane"), cloud, np.eye(4), truth)
+    assert isinstance(method, KeypointFitFrameMethod) and np.array_equal(method.demo_frame(), np.eye(4))
+    for seed in range(3):
+        T = random_transform(seed, translation_range=1.0)
+        frame, seconds = method.frame(apply_transform(T, cloud), {})
+        assert np.allclose(frame, T, atol=1e-4) and seconds > 0  # the demo object itself, moved
