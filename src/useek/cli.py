@@ -370,7 +370,7 @@ def demo(
     method: str = typer.Option("auto", help="Keypoint method; auto: the shipped student where one exists, else ISS."),
     seed: int = typer.Option(0, help="Seed of shapes and poses."),
     threads: int = typer.Option(2, min=1, help="Torch threads."),
-    sim_episodes: int = typer.Option(4, min=0, help="Airplane pick-and-place episodes after the keypoints (0: none)."),
+    sim_episodes: int = typer.Option(8, min=0, help="Airplane pick-and-place episodes after the keypoints (0: none)."),
 ) -> None:
     """The main job: generate unseen procedural shapes, move each by a random SE(3) transform,
     detect keypoints, print mIoU per category and write one PNG per category; then pick and

@@ -71,7 +71,7 @@ class ManipulationDemoResult:
     pictures: list[Path]
 
 
-def run_manipulation_demo(out_dir: Path, episodes: int = 4, seed: int = 0, method: str = "useek", workers: int = 1) -> ManipulationDemoResult:
+def run_manipulation_demo(out_dir: Path, episodes: int = 8, seed: int = 0, method: str = "useek", workers: int = 1) -> ManipulationDemoResult:
     """One demo airplane, ``episodes`` unseen procedural airplanes in random SE(3) poses, each
     picked and placed by the Panda with the demo's grasp transferred by ``method``; an animation
     (GIF) of the first episode and a picture strip of each other one."""
