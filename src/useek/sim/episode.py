@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -300,16 +301,12 @@ def _add_instance(scene, cfg: EpisodeConfig, model_id: str, rotation: np.ndarray
     return scene.add_procedural_object(Path(cfg.data_root), cfg.category, model_id, make_transform(rotation, position))
 
 
-_SCANNED_CACHE: dict[tuple[str, str, float], object] = {}
-
-
+@lru_cache(maxsize=16)
 def _scanned(root: str, name: str, scale: float):
+    """A scanned object, loaded once per process (every episode of a run reuses it)."""
     from useek.sim.scanned import load_scanned
 
-    key = (root, name, scale)
-    if key not in _SCANNED_CACHE:
-        _SCANNED_CACHE[key] = load_scanned(root, name, scale)
-    return _SCANNED_CACHE[key]
+    return load_scanned(root, name, scale)
 
 
 def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene, recorder: _Recorder) -> EpisodeResult:

@@ -158,19 +158,27 @@ def write_shape_meshes(root: Path, shape: ProceduralShape, record: KeypointShape
     return folder
 
 
+def procedural_meta(root: str | os.PathLike[str], class_id: str, model_id: str) -> dict:
+    """The ``meta.json`` of a generated shape (parts, keypoints, normalisation, parameters).
+
+    Raises:
+        FileNotFoundError: the shape was not written under ``root``.
+    """
+    meta_path = mesh_dir(root, class_id, model_id) / "meta.json"
+    if not meta_path.is_file():
+        raise FileNotFoundError(f"no procedural shape {class_id}/{model_id} under {Path(root)} ({meta_path} missing)")
+    return json.loads(meta_path.read_text())
+
+
 def load_procedural_parts(root: str | os.PathLike[str], class_id: str, model_id: str) -> tuple[list[trimesh.Trimesh], dict]:
     """The convex parts (metres, canonical frame) and ``meta.json`` of a generated shape.
 
     Raises:
         FileNotFoundError: the shape was not written under ``root``.
     """
+    meta = procedural_meta(root, class_id, model_id)
     folder = mesh_dir(root, class_id, model_id)
-    meta_path = folder / "meta.json"
-    if not meta_path.is_file():
-        raise FileNotFoundError(f"no procedural shape {class_id}/{model_id} under {Path(root)} ({meta_path} missing)")
-    meta = json.loads(meta_path.read_text())
-    parts = [read_obj(folder / rel) for rel in meta["parts"]]
-    return parts, meta
+    return [read_obj(folder / rel) for rel in meta["parts"]], meta
 
 
 def procedural_mesh(root: str | os.PathLike[str], class_id: str, model_id: str, frame: str = "keypointnet") -> trimesh.Trimesh:
@@ -184,7 +192,7 @@ def procedural_mesh(root: str | os.PathLike[str], class_id: str, model_id: str, 
     """
     if frame not in ("keypointnet", "metric"):
         raise ValueError(f"frame must be 'keypointnet' or 'metric', got {frame!r}")
-    _, meta = load_procedural_parts(root, class_id, model_id)
+    meta = procedural_meta(root, class_id, model_id)  # the parts themselves are not needed
     mesh = read_obj(mesh_dir(root, class_id, model_id) / "mesh.obj")
     if frame == "metric":
         return mesh
