@@ -9,6 +9,7 @@ holders): they hold the object where it was put and are released once the grippe
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -143,10 +144,10 @@ class Scene:
         import pybullet as pb
 
         from useek.data.categories import get_category
-        from useek.data.synthetic.dataset import load_procedural_parts, mesh_dir
+        from useek.data.synthetic.dataset import mesh_dir
 
         class_id = get_category(category).class_id
-        parts, meta = load_procedural_parts(root, class_id, model_id)
+        parts, meta = _procedural_parts(str(root), class_id, model_id)
         folder = mesh_dir(root, class_id, model_id)
         files = [str(folder / rel) for rel in meta["parts"]]
         c = self.client
@@ -229,13 +230,22 @@ class Scene:
             obj.support = None
 
 
+@lru_cache(maxsize=32)
+def _procedural_parts(root: str, class_id: str, model_id: str):
+    """The parts and meta of a generated shape, read once per process: an episode needs them
+    for the lift and again for the body (callers must not modify them)."""
+    from useek.data.synthetic.dataset import load_procedural_parts
+
+    parts, meta = load_procedural_parts(root, class_id, model_id)
+    return tuple(parts), meta
+
+
 def lowest_point_lift(root: Path, category: str, model_id: str, rotation: np.ndarray, clearance: float = 0.03) -> float:
     """The height at which an object with ``rotation`` has its lowest mesh point ``clearance``
     above the table."""
     from useek.data.categories import get_category
-    from useek.data.synthetic.dataset import load_procedural_parts
 
-    parts, _ = load_procedural_parts(root, get_category(category).class_id, model_id)
+    parts, _ = _procedural_parts(str(root), get_category(category).class_id, model_id)
     return lift_for(np.concatenate([p.vertices for p in parts]), rotation, clearance)
 
 
