@@ -66,6 +66,9 @@ def register(source: np.ndarray, target: np.ndarray, settings: RegistrationSetti
     """Rigid transform taking ``source`` (N, 3) onto ``target`` (M, 3): RANSAC on FPFH
     correspondences for the global pose, refined by point-to-point ICP.
 
+    Open3D's RANSAC is seeded but not reproducible run to run (upstream issue
+    isl-org/Open3D#7475), so results of this baseline can differ slightly between runs.
+
     Raises:
         ValueError: a cloud is malformed or has fewer than 8 points.
     """
