@@ -35,6 +35,31 @@ def test_descriptors_of_rotated_queries_on_the_rotated_cloud_are_equal():
         assert torch.allclose(net.descriptors(z, q), net.descriptors(z2, q2), atol=1e-10)
 
 
+def test_the_latent_tells_shapes_apart():
+    """Regression: an encoder fed each point alone gave every centred cloud the same null latent,
+    so the equivariance test above held trivially and the decoder saw no shape at all."""
+    net = _net()
+    gen = torch.Generator().manual_seed(1)
+    slab = torch.randn(1, 400, 3, generator=gen, dtype=torch.float64) * torch.tensor([0.4, 0.1, 0.05], dtype=torch.float64)
+    rod = torch.randn(1, 400, 3, generator=gen, dtype=torch.float64) * torch.tensor([0.05, 0.05, 0.4], dtype=torch.float64)
+    za, zb = net.encode(normalize(slab)[0]), net.encode(normalize(rod)[0])
+    assert torch.isfinite(za).all() and za.norm(dim=-1).mean() > 0.1
+    assert (za - zb).norm() > 0.1 * za.norm()
+    q = torch.randn(1, 30, 3, generator=gen, dtype=torch.float64) * 0.4
+    assert (net.descriptors(za, q) - net.descriptors(zb, q)).abs().max() > 1e-3
+
+
+def test_runs_of_the_old_encoder_are_refused():
+    from useek.baselines.ndf.model import NDFConfig
+
+    old = {"hidden": 64, "latent": 32, "decoder": [128, 128, 128]}
+    with pytest.raises(ValueError, match="retrain"):
+        NDFConfig.from_dict(old)
+    assert NDFConfig.from_dict(NDFConfig().to_dict()) == NDFConfig()
+    with pytest.raises(ValueError, match="more than 16 points"):
+        _net().encode(torch.randn(1, 10, 3, dtype=torch.float64))
+
+
 def test_so3_exp_is_a_rotation():
     R = _so3_exp(torch.tensor([[0.3, -1.2, 0.5], [0.0, 0.0, 1e-12]], dtype=torch.float64))
     assert torch.allclose(R @ R.transpose(1, 2), torch.eye(3, dtype=torch.float64).expand(2, 3, 3), atol=1e-12)

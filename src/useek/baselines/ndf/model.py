@@ -3,10 +3,18 @@ occupancy decoder whose hidden activations are the descriptor of a 3D point.
 
 Tensors of vector features are (B, C, 3, N). The encoder is SO(3)-equivariant: rotating the
 input rotates every latent vector; translation and scale are removed by centring on the cloud's
-centroid and dividing by its largest point norm. The decoder reads only rotation-invariant
-quantities of (query, latent): the dot products of the query with every latent vector, its
-squared norm and the Gram matrix of the latent, so descriptors of ``R q`` on the rotated cloud
-equal those of ``q`` on the original cloud.
+centroid and dividing by its largest point norm. Its first layer reads, per point, the edge
+vectors to its nearest neighbours (``x_j - x_i``, ``x_i``, ``x_i x x_j``), as the original's
+does: vector neurons fed the point alone only ever hold multiples of that point, whose mean over
+a centred cloud is zero, so such an encoder gives every shape the same (null) latent.
+
+The decoder reads only rotation-invariant quantities of (query, latent): the dot products of the
+query with every latent vector, its squared norm and the Gram matrix of the latent, so
+descriptors of ``R q`` on the rotated cloud equal those of ``q`` on the original cloud. A known
+limit of this design: the latent of a shape with a half-turn symmetry is fixed by that half turn,
+so all its vectors lie on the symmetry axis, and the decoder then sees only the query's
+coordinate along that axis and its radius (a near-symmetric guitar's latent has its second
+singular value at 4 % of the first).
 """
 
 from __future__ import annotations
@@ -20,14 +28,14 @@ EPS = 1e-6
 
 
 class VNLinear(nn.Module):
-    """Channel mixing of vector features: ``(B, C_in, 3, N) -> (B, C_out, 3, N)``."""
+    """Channel mixing of vector features: ``(B, C_in, 3, ...) -> (B, C_out, 3, ...)``."""
 
     def __init__(self, c_in: int, c_out: int) -> None:
         super().__init__()
         self.weight = nn.Parameter(torch.randn(c_out, c_in) / c_in**0.5)
 
     def forward(self, x: Tensor) -> Tensor:
-        return torch.einsum("oc,bcdn->bodn", self.weight, x)
+        return torch.einsum("oc,bc...->bo...", self.weight, x)
 
 
 class VNLeakyReLU(nn.Module):
@@ -64,6 +72,11 @@ class NDFConfig:
     hidden: int = 64
     latent: int = 32
     decoder: tuple[int, ...] = (128, 128, 128)
+    neighbours: int = 16
+
+    def __post_init__(self) -> None:
+        if self.neighbours < 2:
+            raise ValueError(f"the NDF encoder needs at least 2 neighbours per point, got {self.neighbours}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -72,7 +85,26 @@ class NDFConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> NDFConfig:
-        return cls(int(d["hidden"]), int(d["latent"]), tuple(int(v) for v in d["decoder"]))
+        if "neighbours" not in d:
+            raise ValueError(
+                "this NDF run predates the neighbourhood encoder (its encoder gave every shape the same latent); retrain it with `useek ndf train`"
+            )
+        return cls(int(d["hidden"]), int(d["latent"]), tuple(int(v) for v in d["decoder"]), int(d["neighbours"]))
+
+
+def edge_features(points: Tensor, neighbours: int) -> Tensor:
+    """``(B, 3, 3, N, k)`` vector features of each point's ``k`` nearest neighbours (itself
+    excluded): ``x_j - x_i``, ``x_i`` and ``x_i x x_j``, all equivariant under rotations of
+    ``points`` (B, N, 3)."""
+    n = points.shape[1]
+    if n <= neighbours:
+        raise ValueError(f"the NDF encoder needs more than {neighbours} points per cloud, got {n}")
+    index = torch.cdist(points, points).topk(neighbours + 1, dim=-1, largest=False).indices[..., 1:]  # (B, N, k)
+    rows = torch.arange(points.shape[0], device=points.device)[:, None, None]
+    xj = points[rows, index]  # (B, N, k, 3)
+    xi = points[:, :, None, :].expand_as(xj)
+    feats = torch.stack([xj - xi, xi, torch.cross(xi, xj, dim=-1)], dim=1)  # (B, 3, N, k, 3)
+    return feats.permute(0, 1, 4, 2, 3)
 
 
 def normalize(points: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -90,7 +122,8 @@ class NDFNet(nn.Module):
         super().__init__()
         self.config = config or NDFConfig()
         h, c = self.config.hidden, self.config.latent
-        self.point_blocks = nn.ModuleList([VNBlock(1, h), VNBlock(h, h)])
+        self.edge_block = VNBlock(3, h // 2)
+        self.point_blocks = nn.ModuleList([VNBlock(h // 2, h), VNBlock(h, h)])
         self.global_block = VNBlock(2 * h, h)
         self.to_latent = VNLinear(h, c)
         widths = [c + 1 + c * c, *self.config.decoder]
@@ -99,12 +132,15 @@ class NDFNet(nn.Module):
 
     def encode(self, points: Tensor) -> Tensor:
         """Latent vectors (B, C, 3) of normalised clouds (B, N, 3)."""
-        x = points.transpose(1, 2).unsqueeze(1)  # (B, 1, 3, N)
+        x = self.edge_block(edge_features(points, self.config.neighbours)).mean(dim=-1)  # (B, H, 3, N)
         for block in self.point_blocks:
             x = block(x)
         pooled = x.mean(dim=-1, keepdim=True).expand_as(x)
         x = self.global_block(torch.cat([x, pooled], dim=1))
-        return self.to_latent(x.mean(dim=-1, keepdim=True)).squeeze(-1)
+        latent = self.to_latent(x.mean(dim=-1, keepdim=True)).squeeze(-1)
+        # an invariant rescaling to unit RMS vector norm: a mean over a centred cloud is small at
+        # first, which would leave the decoder's latent inputs near zero
+        return latent / latent.square().sum(dim=-1).mean(dim=-1).add(1e-12).sqrt()[:, None, None]
 
     def _hidden(self, latent: Tensor, queries: Tensor) -> list[Tensor]:
         """Hidden activations of the decoder on ``[<z_c, q>, |q|^2, vec(z z^T)]``. The Gram part
@@ -132,4 +168,4 @@ class NDFNet(nn.Module):
         return self.occupancy(self._hidden(latent, queries)[-1]).squeeze(-1)
 
 
-__all__ = ["NDFConfig", "NDFNet", "VNLeakyReLU", "VNLinear", "normalize"]
+__all__ = ["NDFConfig", "NDFNet", "VNLeakyReLU", "VNLinear", "edge_features", "normalize"]
