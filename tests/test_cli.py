@@ -25,6 +25,9 @@ def test_generate_then_evaluate_iss(tmp_path):
     result = runner.invoke(app, ["generate", "--category", "knife", "--count", "10", "--out", str(tmp_path / "d"),
                                  "--workers", "1", "--points", "512"])
     assert result.exit_code == 0, result.output
+    one_line = " ".join(result.output.split())
+    assert "10 knife shapes" in one_line and "train 7, val 1, test 2" in one_line
+    assert "knife-" not in result.output  # model ids live in the split files, not on the console
     result = runner.invoke(app, ["evaluate", "--method", "iss", "--data", str(tmp_path / "d"), "--category", "knife",
                                  "--split", "all", "--out", str(tmp_path / "e")])
     assert result.exit_code == 0, result.output

@@ -79,7 +79,7 @@ def generate(
         report = generate_dataset(category, count, out, seed=seed, n_points=points, workers=workers)
     except ValueError as exc:
         _fail(str(exc))
-    console.print(report.summary() if hasattr(report, "summary") else report)
+    console.print(report.summary(), markup=False)
 
 
 @app.command()

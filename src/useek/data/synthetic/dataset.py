@@ -57,6 +57,15 @@ class GenerationReport:
         """Throughput of the whole run."""
         return self.count / self.seconds if self.seconds > 0 else float("inf")
 
+    def summary(self) -> str:
+        """One line for the console: what was written where, split sizes and speed (the model
+        ids are in the split files, not repeated here)."""
+        splits = ", ".join(f"{name} {size}" for name, size in self.split_sizes.items())
+        return (
+            f"{self.count} {self.category} shapes ({self.class_id}) in {self.out}: "
+            f"{splits}; {self.seconds:.1f} s, {self.shapes_per_second:.1f} shapes/s on {self.workers} workers"
+        )
+
 
 def shape_seed(seed: int, index: int, attempt: int = 0) -> int:
     """Seed of shape ``index`` in a data set generated with ``seed`` (31-bit, deterministic).
