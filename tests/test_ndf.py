@@ -11,6 +11,7 @@ import torch
 from useek.baselines.ndf.model import NDFNet, normalize
 from useek.baselines.ndf.pose import NDFPoseFinder, NDFPoseSettings, _so3_exp
 from useek.geometry import random_transform
+from useek.geometry.transforms import make_transform
 
 
 def _net():
@@ -90,8 +91,27 @@ def test_occupancy_labels_and_training(ndf_data, tmp_path):
     assert result.best_val_loss < 0.69  # below chance (log 2)
     net, config = load_ndf(tmp_path / "run", "knife")
     assert config["kind"] == "ndf"
+    _the_trained_run_drives_the_simulator_method(tmp_path / "run", clouds[0].double().numpy())
     with pytest.raises(ValueError, match="procedural"):
         NDFSettings("bathtub")
+
+
+def _the_trained_run_drives_the_simulator_method(run, cloud: np.ndarray) -> None:
+    """``build_frame_method("ndf")``: the object frame and the pick are rigid poses, each with
+    its own search time; without a run it asks for one."""
+    from useek.manipulation.frames import frame_rule
+    from useek.sim.methods import NDFFrameMethod, build_frame_method
+
+    grip = make_transform(None, cloud[0])
+    method = build_frame_method("ndf", frame_rule("knife"), cloud, grip, {}, model=str(run), ndf_settings=(2, 32, 5))
+    assert isinstance(method, NDFFrameMethod) and np.array_equal(method.demo_frame(), np.eye(4))
+    frame, frame_s = method.frame(cloud + [0.1, 0.0, 0.0], {})
+    pick, pick_s = method.pick(cloud + [0.1, 0.0, 0.0], frame, grip)
+    for pose in (frame, pick):
+        np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5)
+    assert frame_s > 0 and pick_s > 0
+    with pytest.raises(ValueError, match="--model"):
+        build_frame_method("ndf", frame_rule("knife"), cloud, grip, {})
 
 
 def test_convex_part_occupancy_equals_the_union_mesh_inside_test(ndf_data):
@@ -117,12 +137,29 @@ def test_pose_finder_returns_rigid_poses_and_lowers_the_distance():
     grip[:3, 3] = [0.55, 0.0, 0.22]
     settings = NDFPoseSettings(starts=3, queries=64, iterations=40)
     finder = NDFPoseFinder(net, settings)
-    with pytest.raises(ValueError, match="encode_demo"):
-        finder.find(cloud)
-    finder.encode_demo(cloud, grip)
-    pose, dist, seconds = finder.find(cloud)
+    grasp = finder.encode_gripper(cloud, grip)
+    assert grasp.local.shape == (64, 3) and np.abs(grasp.local).max(axis=0).tolist() <= list(settings.box)
+    pose, dist, seconds = finder.find(cloud, grasp)
     np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5)
     assert seconds > 0 and np.isfinite(dist)
     no_steps = NDFPoseFinder(net, NDFPoseSettings(starts=3, queries=64, iterations=1, noise=0.0))
-    no_steps.encode_demo(cloud, grip)
-    assert dist <= no_steps.find(cloud)[1] + 1e-6
+    assert dist <= no_steps.find(cloud, no_steps.encode_gripper(cloud, grip))[1] + 1e-6
+
+
+def test_query_clouds_match_exactly_where_the_moved_demo_puts_them():
+    """The optimum the search looks for is the right one: on the demo cloud moved by T, a query
+    cloud (gripper box or object points) has distance 0 at T @ reference and not elsewhere."""
+    net = _net().float()
+    rng = np.random.default_rng(1)
+    cloud = rng.normal(size=(400, 3)) * [0.2, 0.05, 0.1] + [0.5, 0.0, 0.2]
+    grip = make_transform(None, [0.55, 0.0, 0.22])
+    finder = NDFPoseFinder(net, NDFPoseSettings(queries=64))
+    obj = finder.encode_object(cloud)
+    np.testing.assert_allclose(obj.reference[:3, 3], cloud.mean(axis=0))
+    assert obj.local.shape == (64, 3) and len({tuple(p) for p in obj.local.round(9)}) == 64
+    T = random_transform(4, translation_range=0.3)
+    moved = cloud @ T[:3, :3].T + T[:3, 3]
+    for query in (finder.encode_gripper(cloud, grip), obj):
+        at_truth = finder.distance(moved, query, T @ query.reference)
+        off = finder.distance(moved, query, T @ query.reference @ make_transform(None, [0.03, 0.0, 0.0]))
+        assert at_truth < 1e-3 * off

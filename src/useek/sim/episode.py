@@ -29,7 +29,7 @@ from useek.geometry.transforms import make_transform, rotation_angle
 from useek.manipulation.frames import frame_rule, task_frame
 from useek.manipulation.imitation import approach_pose
 from useek.sim.cameras import CameraSettings, observe_cloud
-from useek.sim.methods import FrameMethod, build_frame_method, transfer
+from useek.sim.methods import FrameMethod, build_frame_method
 from useek.sim.tasks import TaskSpec, demo_gripper_pose, rotation_errors, task_spec
 
 HALF_TURN_Z = make_transform(np.diag([-1.0, -1.0, 1.0]))
@@ -204,9 +204,10 @@ def _choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.
         except ValueError as exc:
             reasons.append(f"{name}: no frame ({exc})")
             continue
-        result.inference_s = max(result.inference_s, seconds + seconds2)
+        grasp_pose, seconds3 = method.pick(cloud, frame, demo_gripper)
+        result.inference_s = max(result.inference_s, seconds + seconds2 + seconds3)
         for flip in (np.eye(4), HALF_TURN_Z):
-            pick = transfer(method, frame, demo_gripper) @ flip
+            pick = grasp_pose @ flip
             try:
                 q_pre = panda.inverse(approach_pose(pick, 0.10))
                 q_pick = panda.inverse(pick, seed_q=q_pre)

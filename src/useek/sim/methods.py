@@ -2,22 +2,26 @@
 registration baseline (``icp``).
 
 Every method turns the demo (its observed cloud and gripper pose) and a newly observed cloud into
-an object "frame" such that ``pick = frame @ inv(demo_frame) @ demo_gripper``; the place pose is
-``target_frame @ inv(pick_frame) @ pick``. For keypoint methods the frame is the task frame; for
-ICP it is the registration of the demo cloud onto the observed one.
+an object "frame"; the place pose is ``target_frame @ inv(frame) @ pick``. For keypoint methods
+the frame is the task frame; for ICP and NDF it is the registration of the demo object onto the
+observed one. The pick is ``frame @ inv(demo_frame) @ demo_gripper`` for every method but NDF,
+which finds the grasp itself by matching the descriptors of query points around the gripper.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from useek.geometry.transforms import invert_transform
 from useek.manipulation.frames import FrameRule
 from useek.manipulation.imitation import Demo, DetectorKeypoints, FixedKeypoints, OneShotImitation
+
+if TYPE_CHECKING:
+    from useek.baselines.ndf.pose import NDFPoseFinder, QueryCloud  # noqa: F401 (annotations)
 
 METHODS = ("useek", "useek-fit", "oracle", "icp", "ndf")
 #: useek-fit: inlier distance of the keypoint fit, as a fraction of the demo cloud's diagonal
@@ -36,9 +40,20 @@ class FrameMethod(Protocol):
         by the oracle only."""
         ...
 
+    def pick(self, cloud: np.ndarray, frame: np.ndarray, demo_gripper: np.ndarray) -> tuple[np.ndarray, float]:
+        """``(gripper pose on cloud, seconds of inference beyond the frame's)``."""
+        ...
+
+
+class FramePick:
+    """The pick of frame methods: the demo grasp carried along by the object frame."""
+
+    def pick(self, cloud: np.ndarray, frame: np.ndarray, demo_gripper: np.ndarray) -> tuple[np.ndarray, float]:
+        return transfer(self, frame, demo_gripper), 0.0  # type: ignore[arg-type]
+
 
 @dataclass
-class KeypointFrameMethod:
+class KeypointFrameMethod(FramePick):
     """Task frames from keypoints: the shipped student (``useek``) or the ground truth (``oracle``)."""
 
     name: str
@@ -56,7 +71,7 @@ class KeypointFrameMethod:
 
 
 @dataclass
-class KeypointFitFrameMethod:
+class KeypointFitFrameMethod(FramePick):
     """USEEK keypoints registered rigidly (``useek-fit``): the object's "frame" is the robust
     rigid fit (:func:`~useek.geometry.transforms.robust_rigid_fit`) of the demo's detected
     keypoints onto the new cloud's, channel to channel, over all channels; demo frame =
@@ -81,7 +96,7 @@ class KeypointFitFrameMethod:
 
 
 @dataclass
-class RegistrationFrameMethod:
+class RegistrationFrameMethod(FramePick):
     """The ICP baseline: RANSAC + ICP of the demo cloud onto the observed cloud."""
 
     demo_cloud: np.ndarray
@@ -100,19 +115,25 @@ class RegistrationFrameMethod:
 
 @dataclass
 class NDFFrameMethod:
-    """Neural Descriptor Fields: the demo grasp is found on the new cloud by descriptor
-    matching; its "frame" is ``found_gripper @ inv(demo_gripper)`` (demo frame = identity)."""
+    """Neural Descriptor Fields. The pick is the demo grasp found on the new cloud by matching the
+    descriptors of query points around the gripper; the frame (for the place) is the demo object's
+    pose found the same way from query points on the demo object (demo frame = identity)."""
 
-    finder: object
-    demo_gripper: np.ndarray
+    finder: NDFPoseFinder
+    grasp: QueryCloud
+    demo_object: QueryCloud
     name: str = "ndf"
 
     def demo_frame(self) -> np.ndarray:
         return np.eye(4)
 
     def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
-        pose, _, seconds = self.finder.find(cloud)  # type: ignore[attr-defined]
-        return pose @ invert_transform(self.demo_gripper), seconds
+        pose, _, seconds = self.finder.find(cloud, self.demo_object)
+        return pose @ invert_transform(self.demo_object.reference), seconds
+
+    def pick(self, cloud: np.ndarray, frame: np.ndarray, demo_gripper: np.ndarray) -> tuple[np.ndarray, float]:
+        pose, _, seconds = self.finder.find(cloud, self.grasp)
+        return pose, seconds
 
 
 def build_frame_method(
@@ -141,8 +162,8 @@ def build_frame_method(
         net, _ = load_ndf(model, rule.category)
         settings = NDFPoseSettings() if ndf_settings is None else NDFPoseSettings(*[int(v) for v in ndf_settings])
         finder = NDFPoseFinder(net, settings)
-        finder.encode_demo(np.asarray(demo_cloud, dtype=np.float64), demo_gripper)
-        return NDFFrameMethod(finder, np.asarray(demo_gripper, dtype=np.float64))
+        demo = np.asarray(demo_cloud, dtype=np.float64)
+        return NDFFrameMethod(finder, finder.encode_gripper(demo, np.asarray(demo_gripper, dtype=np.float64)), finder.encode_object(demo))
     if name == "oracle":
         return KeypointFrameMethod("oracle", OneShotImitation(rule, Demo(demo_cloud, demo_gripper), FixedKeypoints(demo_truth)))
     if name == "useek-fit":
@@ -166,4 +187,4 @@ def transfer(method: FrameMethod, frame: np.ndarray, demo_gripper: np.ndarray) -
     return frame @ invert_transform(method.demo_frame()) @ demo_gripper
 
 
-__all__ = ["METHODS", "FrameMethod", "KeypointFitFrameMethod", "KeypointFrameMethod", "NDFFrameMethod", "RegistrationFrameMethod", "build_frame_method", "transfer"]
+__all__ = ["METHODS", "FrameMethod", "FramePick", "KeypointFitFrameMethod", "KeypointFrameMethod", "NDFFrameMethod", "RegistrationFrameMethod", "build_frame_method", "transfer"]

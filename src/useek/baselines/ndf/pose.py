@@ -1,7 +1,8 @@
-"""NDF pose transfer: a demo gripper pose is encoded by the descriptors of query points around
-the gripper; on a new cloud, the rotation and translation of that query cloud are optimised
-from several random starts by Adam on the L1 descriptor distance (with a decreasing noise on
-the parameters), and the best start gives the new gripper pose."""
+"""NDF pose transfer: a demo pose is encoded by the descriptors of a cloud of query points
+rigidly attached to it (around the gripper for a grasp); on a new cloud, the rotation and
+translation of that query cloud are optimised from several random starts by Adam on the L1
+descriptor distance (with a decreasing noise on the parameters), and the best start gives the
+new pose."""
 
 from __future__ import annotations
 
@@ -43,15 +44,27 @@ def _so3_exp(w: torch.Tensor) -> torch.Tensor:
     return torch.eye(3, dtype=w.dtype) + torch.sin(t) * K + (1 - torch.cos(t)) * (K @ K)
 
 
+@dataclass(frozen=True)
+class QueryCloud:
+    """A pose encoded by NDF descriptors: query points fixed in a reference frame (``local``,
+    metres) and their descriptors on the demo cloud when that frame sits at ``reference``."""
+
+    reference: np.ndarray
+    local: np.ndarray
+    target: torch.Tensor
+
+
 class NDFPoseFinder:
-    """Encode one demo (cloud + gripper pose), then find that grasp on new clouds."""
+    """Encode poses on one demo cloud as query clouds, then find them on new clouds.
+
+    Two query clouds are used in manipulation: a box around the demo gripper (the pick, as in
+    NDF) and points of the demo object itself around its centroid (the object's pose, from which
+    the place is computed: the target is a pose of the object, not of a rack)."""
 
     def __init__(self, model: NDFNet, settings: NDFPoseSettings | None = None) -> None:
         self.model = model.eval()
         self.s = settings or NDFPoseSettings()
-        rng = np.random.default_rng(self.s.seed)
-        self.local_queries = rng.uniform(-1.0, 1.0, size=(self.s.queries, 3)) * np.asarray(self.s.box)
-        self.target: torch.Tensor | None = None
+        self._box = np.random.default_rng(self.s.seed).uniform(-1.0, 1.0, size=(self.s.queries, 3)) * np.asarray(self.s.box)
 
     def _latent(self, cloud: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         P = torch.as_tensor(np.asarray(cloud, dtype=np.float32))[None]
@@ -59,17 +72,38 @@ class NDFPoseFinder:
         with torch.no_grad():
             return self.model.encode(Pn), centre[0], scale[0]
 
-    def encode_demo(self, cloud: np.ndarray, gripper_pose: np.ndarray) -> None:
+    def encode(self, cloud: np.ndarray, reference: np.ndarray, local: np.ndarray) -> QueryCloud:
+        """Descriptors on ``cloud`` of the points ``local`` placed by the 4x4 pose ``reference``."""
         latent, centre, scale = self._latent(cloud)
-        world = self.local_queries @ gripper_pose[:3, :3].T + gripper_pose[:3, 3]
+        world = np.asarray(local) @ reference[:3, :3].T + reference[:3, 3]
         q = (torch.as_tensor(world, dtype=torch.float32) - centre) / scale
         with torch.no_grad():
-            self.target = self.model.descriptors(latent, q[None])[0]
+            target = self.model.descriptors(latent, q[None])[0]
+        return QueryCloud(np.asarray(reference, dtype=np.float64), np.asarray(local, dtype=np.float64), target)
 
-    def find(self, cloud: np.ndarray) -> tuple[np.ndarray, float, float]:
-        """``(gripper pose 4x4, final L1 distance, seconds)`` on ``cloud`` (world frame)."""
-        if self.target is None:
-            raise ValueError("encode_demo first")
+    def encode_gripper(self, cloud: np.ndarray, gripper_pose: np.ndarray) -> QueryCloud:
+        """The demo grasp: ``settings.queries`` points uniform in ``settings.box`` about the gripper."""
+        return self.encode(cloud, gripper_pose, self._box)
+
+    def encode_object(self, cloud: np.ndarray) -> QueryCloud:
+        """The demo object's pose: ``settings.queries`` of its points (a seeded subset, without
+        replacement when there are enough), relative to its centroid."""
+        P = np.asarray(cloud, dtype=np.float64)
+        rng = np.random.default_rng(self.s.seed)
+        pick = rng.choice(len(P), size=self.s.queries, replace=len(P) < self.s.queries)
+        centroid = P.mean(axis=0)
+        return self.encode(cloud, make_transform(None, centroid), P[pick] - centroid)
+
+    def distance(self, cloud: np.ndarray, query: QueryCloud, pose: np.ndarray) -> float:
+        """Mean L1 descriptor distance of ``query`` with its reference frame at ``pose`` on ``cloud``
+        (0 at the demo pose on the demo cloud, and at ``T @ reference`` on the demo cloud moved by T)."""
+        moved = self.encode(cloud, pose, query.local)
+        return float((moved.target - query.target).abs().mean())
+
+    def find(self, cloud: np.ndarray, query: QueryCloud) -> tuple[np.ndarray, float, float]:
+        """``(pose of the query's reference frame on cloud (world, 4x4), final L1 distance,
+        seconds)``: Adam from ``settings.starts`` random rotations near the cloud's centroid, with
+        a decreasing parameter noise; the start with the lowest distance wins."""
         start = time.perf_counter()
         latent, centre, scale = self._latent(cloud)
         S = self.s.starts
@@ -78,13 +112,13 @@ class NDFPoseFinder:
         w = torch.zeros(S, 3, requires_grad=True)
         t = (0.1 * torch.randn(S, 3, generator=gen)).requires_grad_(True)  # normalised frame
         opt = torch.optim.Adam([w, t], lr=self.s.lr)
-        local = torch.as_tensor(self.local_queries, dtype=torch.float32) / scale
+        local = torch.as_tensor(query.local, dtype=torch.float32) / scale
+        target = query.target[None]
         lat = latent.expand(S, -1, -1)
         for it in range(self.s.iterations):
             R = _so3_exp(w) @ R0
             q = local[None] @ R.transpose(1, 2) + t[:, None, :]
-            d = self.model.descriptors(lat, q)
-            loss = (d - self.target[None]).abs().mean(dim=(1, 2))
+            loss = (self.model.descriptors(lat, q) - target).abs().mean(dim=(1, 2))
             opt.zero_grad()
             loss.sum().backward()
             opt.step()
@@ -96,10 +130,10 @@ class NDFPoseFinder:
         with torch.no_grad():
             R = _so3_exp(w) @ R0
             q = local[None] @ R.transpose(1, 2) + t[:, None, :]
-            final = (self.model.descriptors(lat, q) - self.target[None]).abs().mean(dim=(1, 2))
+            final = (self.model.descriptors(lat, q) - target).abs().mean(dim=(1, 2))
             best = int(final.argmin())
             pose = make_transform(R[best].double().numpy(), (t[best] * scale[0] + centre[0]).double().numpy())
         return pose, float(final[best]), time.perf_counter() - start
 
 
-__all__ = ["NDFPoseFinder", "NDFPoseSettings"]
+__all__ = ["NDFPoseFinder", "NDFPoseSettings", "QueryCloud"]
