@@ -1,20 +1,23 @@
-"""How well a trained NDF recovers the motion of the demo object itself (no physics, no camera).
+"""How well a trained NDF's pose search recovers object motion, without physics.
 
-For ``--shapes`` test shapes of one category, in metres: the complete cloud is moved by a
-seeded random SE(3) transform T, and the pose search (``NDFPoseFinder.find``, the settings
-given) looks for two query clouds encoded on the unmoved cloud:
+For ``--shapes`` test shapes of one category (in metres), each shape is put in two seeded random
+SE(3) poses A and B and observed as a complete cloud (``--view complete``) or as four depth
+cameras in a ring see it (``--view ring``, what the simulator's cameras give). Query clouds are
+encoded on a demo: the shape itself in its canonical pose (``--demo self``) or the first train
+shape (``--demo other``, as in the simulator), and searched for on both observations
+(``NDFPoseFinder.find``, the settings given):
 
-* ``object``: the object's own points about its centroid (what the simulator's place uses);
-* ``gripper``: the gripper box at a surface point (what the pick uses), identity orientation.
+* ``object``: the demo object's own points about its centroid (the simulator's place);
+* ``gripper``: the gripper box at a surface point of the demo (the pick), identity orientation.
 
-Each found pose implies an object motion (found @ inv(reference)); the error against T is
-reported (translation in metres, rotation angle in radians), with the final L1 distance and the
-seconds per search. The demo object is its own best case: a method that fails here fails on new
-instances too. The gripper box only sees its neighbourhood, so its rotation is weakly
-determined; the object query sees the whole shape.
+Reported per query: the error of the relative motion found between A and B (found_B @ inv(found_A)
+against B @ inv(A), translation of the query frame in metres and rotation angle in radians): the
+error the place inherits. With ``--demo self`` also the absolute error on A (the motion of the
+demo itself). Both with the final L1 distance and the seconds per search.
 
     OMP_NUM_THREADS=2 .venv/bin/python benchmarks/ndf_self_transfer.py --run runs/ndf/airplane \\
-        --data data/procedural --category airplane [--shapes 8] [--ndf 4,200,150]
+        --data data/procedural --category airplane [--shapes 8] [--ndf 4,200,150] \\
+        [--demo self|other] [--view complete|ring]
 """
 
 from __future__ import annotations
@@ -29,9 +32,31 @@ import torch
 from useek.baselines.ndf.pose import NDFPoseFinder, NDFPoseSettings
 from useek.baselines.ndf.training import load_ndf
 from useek.data.keypointnet import load_category
-from useek.data.synthetic.dataset import procedural_meta
+from useek.data.synthetic.dataset import procedural_mesh, procedural_meta
 from useek.geometry import random_transform
 from useek.geometry.transforms import invert_transform, make_transform, rotation_angle
+from useek.training.views import render_partial_view
+
+
+def metric_cloud(data: str, shape) -> np.ndarray:
+    """The shape's complete 2048-point cloud in metres (its canonical pose)."""
+    norm = procedural_meta(data, shape.class_id, shape.model_id)["normalization"]
+    return shape.points.astype(np.float64) * norm["scale"] + np.asarray(norm["center"])
+
+
+def observe(data: str, shape, pose: np.ndarray, view: str, rng: np.random.Generator) -> np.ndarray:
+    """The shape moved by ``pose`` as a complete cloud or a four-camera ring view."""
+    if view == "complete":
+        cloud = metric_cloud(data, shape)
+    else:
+        mesh = procedural_mesh(data, shape.class_id, shape.model_id, frame="metric")
+        moved = np.asarray(mesh.vertices) @ pose[:3, :3].T + pose[:3, 3]
+        return render_partial_view(moved, np.asarray(mesh.faces), "ring", 2048, rng)
+    return cloud @ pose[:3, :3].T + pose[:3, 3]
+
+
+def pose_error(found: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    return float(np.linalg.norm(found[:3, 3] - truth[:3, 3])), rotation_angle(found[:3, :3].T @ truth[:3, :3])
 
 
 def main() -> None:
@@ -41,39 +66,44 @@ def main() -> None:
     parser.add_argument("--category", required=True)
     parser.add_argument("--shapes", type=int, default=8)
     parser.add_argument("--ndf", default="4,200,150", help="STARTS,QUERIES,ITERATIONS")
+    parser.add_argument("--demo", choices=("self", "other"), default="self")
+    parser.add_argument("--view", choices=("complete", "ring"), default="complete")
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     starts, queries, iterations = (int(v) for v in args.ndf.split(","))
     net, _ = load_ndf(args.run, args.category)
     finder = NDFPoseFinder(net, NDFPoseSettings(starts=starts, queries=queries, iterations=iterations))
-    data = load_category(args.data, args.category, split="test", semantic_ids=None)
+    tests = list(load_category(args.data, args.category, split="test", semantic_ids=None).shapes)[: args.shapes]
+    other = metric_cloud(args.data, list(load_category(args.data, args.category, split="train", semantic_ids=None).shapes)[0])
     rows = []
-    for i, shape in enumerate(list(data.shapes)[: args.shapes]):
-        meta = procedural_meta(args.data, shape.class_id, shape.model_id)
-        cloud = shape.points.astype(np.float64) * meta["normalization"]["scale"] + np.asarray(meta["normalization"]["center"])
-        T = random_transform(i, translation_range=0.2)
-        moved = cloud @ T[:3, :3].T + T[:3, 3]
-        grip = make_transform(None, cloud[np.random.default_rng(i).integers(len(cloud))])
-        for kind, query in (("object", finder.encode_object(cloud)), ("gripper", finder.encode_gripper(cloud, grip))):
-            found, dist, seconds = finder.find(moved, query)
-            motion = found @ invert_transform(query.reference)
-            rows.append({
-                "shape": shape.model_id, "query": kind, "l1": dist, "seconds": seconds,
-                # the error of the query frame itself (the grasp, or the object's centroid frame)
-                "pos_err_m": float(np.linalg.norm(found[:3, 3] - (T @ query.reference)[:3, 3])),
-                "rot_err_rad": rotation_angle(motion[:3, :3].T @ T[:3, :3]),
-            })
+    for i, shape in enumerate(tests):
+        rng = np.random.default_rng(i)
+        demo = metric_cloud(args.data, shape) if args.demo == "self" else other
+        A, B = random_transform(2 * i, translation_range=0.2), random_transform(2 * i + 1, translation_range=0.2)
+        seen_a, seen_b = observe(args.data, shape, A, args.view, rng), observe(args.data, shape, B, args.view, rng)
+        grip = make_transform(None, demo[rng.integers(len(demo))])
+        for kind, query in (("object", finder.encode_object(demo)), ("gripper", finder.encode_gripper(demo, grip))):
+            found_a, l1_a, s_a = finder.find(seen_a, query)
+            found_b, l1_b, s_b = finder.find(seen_b, query)
+            row = {"shape": shape.model_id, "query": kind, "l1": (l1_a + l1_b) / 2, "seconds": (s_a + s_b) / 2}
+            # the query frame's motion from A to B, found against true
+            row["rel_pos_err_m"], row["rel_rot_err_rad"] = pose_error(found_b, B @ invert_transform(A) @ found_a)
+            if args.demo == "self":
+                row["pos_err_m"], row["rot_err_rad"] = pose_error(found_a, A @ query.reference)
+            rows.append(row)
     summary = {}
     for kind in ("object", "gripper"):
         mine = [r for r in rows if r["query"] == kind]
         summary[kind] = {
-            "median_pos_err_m": statistics.median(r["pos_err_m"] for r in mine),
-            "median_rot_err_rad": statistics.median(r["rot_err_rad"] for r in mine),
-            "within_0.02m_0.2rad": sum(r["pos_err_m"] < 0.02 and r["rot_err_rad"] < 0.2 for r in mine) / len(mine),
+            "median_rel_pos_err_m": statistics.median(r["rel_pos_err_m"] for r in mine),
+            "median_rel_rot_err_rad": statistics.median(r["rel_rot_err_rad"] for r in mine),
+            "rel_within_0.05m_0.2rad": sum(r["rel_pos_err_m"] < 0.05 and r["rel_rot_err_rad"] < 0.2 for r in mine) / len(mine),
             "mean_seconds": statistics.fmean(r["seconds"] for r in mine),
         }
-    print(json.dumps({"category": args.category, "ndf": args.ndf, "shapes": args.shapes, "summary": summary, "rows": rows}, indent=1))
+        if args.demo == "self":
+            summary[kind]["median_rot_err_rad"] = statistics.median(r["rot_err_rad"] for r in mine)
+    print(json.dumps({"category": args.category, "ndf": args.ndf, "demo": args.demo, "view": args.view, "shapes": len(tests), "summary": summary, "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":
