@@ -47,8 +47,9 @@ def manipulation_table(results: dict[str, Any]) -> str:
             )
     lines += [
         "",
-        "Inference per execution = keypoint detection (or registration) plus frame computation for one cloud",
-        "(each episode runs it twice: the observed object and the target cloud).",
+        "Inference per execution = half an episode's inference (each episode perceives two clouds: the observed",
+        "object and the target). Keypoint methods and ICP: detection (or registration) plus the frame, per cloud.",
+        "NDF: a pose search for the object frame on each cloud plus one gripper search for the pick (three per episode).",
         "",
     ]
     return "\n".join(lines)
