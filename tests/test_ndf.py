@@ -82,7 +82,7 @@ def test_occupancy_labels_and_training(ndf_data, tmp_path):
 
     task = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=1024), cache_dir=tmp_path)
     clouds, queries, occ = task.data["train"]
-    assert clouds.shape[1:] == (512, 3) and queries.shape[1:] == (1024, 3)
+    assert clouds.shape[1:] == (1, 512, 3) and queries.shape[1:] == (1, 1024, 3)  # one variant: the complete cloud
     assert 0.02 < float(occ.mean()) < 0.5  # near-surface and free-space samples, some inside
     assert (tmp_path / OCCUPANCY_FILE).is_file()
     again = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=1024), cache_dir=tmp_path)  # from the cache
@@ -91,9 +91,42 @@ def test_occupancy_labels_and_training(ndf_data, tmp_path):
     assert result.best_val_loss < 0.69  # below chance (log 2)
     net, config = load_ndf(tmp_path / "run", "knife")
     assert config["kind"] == "ndf"
-    _the_trained_run_drives_the_simulator_method(tmp_path / "run", clouds[0].double().numpy())
+    _the_trained_run_drives_the_simulator_method(tmp_path / "run", clouds[0, 0].double().numpy())
     with pytest.raises(ValueError, match="procedural"):
         NDFSettings("bathtub")
+
+
+def test_partial_view_training_draws_ring_views_with_the_complete_cloud(ndf_data, tmp_path):
+    from useek.baselines.ndf.training import VIEWS_FILE, NDFSettings, NDFTask
+
+    settings = NDFSettings("knife", samples_per_shape=256, partial_views=2)
+    task = NDFTask(ndf_data, settings, cache_dir=tmp_path)
+    clouds, queries, occ = task.data["train"]
+    assert clouds.shape[1:] == (3, 512, 3) and queries.shape[1:] == (3, 256, 3)
+    assert (tmp_path / VIEWS_FILE).is_file() and task.run_config()["partial_views"] == 2
+    # every variant is centred and scaled on its own: a view's centroid is not the complete cloud's
+    assert torch.allclose(clouds.mean(dim=2), torch.zeros(3), atol=1e-5)
+    assert torch.allclose(clouds.norm(dim=-1).amax(dim=2), torch.ones(1), atol=1e-5)
+    assert not torch.allclose(queries[:, 0], queries[:, 1])  # so the same queries differ per variant
+    # the views are of the shape itself, in its cloud's frame: every view point is near the complete cloud
+    from scipy.spatial import cKDTree
+
+    from useek.data.keypointnet import load_category
+
+    first = list(load_category(ndf_data, "knife", split="train", semantic_ids=None).shapes)[0].points
+    views = np.load(tmp_path / VIEWS_FILE)["views"]
+    gap, _ = cKDTree(first).query(views[0].reshape(-1, 3))
+    assert gap.max() < 0.05 * np.ptp(first, axis=0).max()
+    again = NDFTask(ndf_data, settings, cache_dir=tmp_path)  # views from the cache
+    assert torch.equal(again.data["train"][0], clouds)
+    batch = task.batch("train", torch.arange(6), torch.Generator().manual_seed(0))
+    assert batch["points"].shape == (6, 512, 3) and batch["queries"].shape == (6, settings.queries, 3) and batch["occupancy"].shape == (6, settings.queries)
+    drawn = [int(next(v for v in range(3) if torch.equal(batch["points"][i], clouds[i, v]))) for i in range(6)]
+    assert len(set(drawn)) > 1  # variants are drawn, not always the complete cloud
+    for i, v in enumerate(drawn):  # the queries come normalised for the cloud that was drawn
+        assert all(any(torch.equal(q, row) for row in queries[i, v]) for q in batch["queries"][i][:5])
+    with pytest.raises(ValueError, match="partial_views"):
+        NDFSettings("knife", partial_views=-1)
 
 
 def _the_trained_run_drives_the_simulator_method(run, cloud: np.ndarray) -> None:

@@ -512,6 +512,7 @@ def ndf_train(
     threads: int = typer.Option(2, min=1, help="Torch threads."),
     max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on steps per epoch (smoke tests)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    partial_views: int = typer.Option(0, min=0, help="Four-camera ring views per shape (cached in views.npz), drawn in turn with the complete cloud."),
 ) -> None:
     """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
     occupancy labels are computed from the meshes once and cached in the run folder."""
@@ -520,7 +521,7 @@ def ndf_train(
 
     _threads(threads)
     try:
-        task = NDFTask(data, NDFSettings(category), cache_dir=out)
+        task = NDFTask(data, NDFSettings(category, partial_views=partial_views), cache_dir=out)
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)

@@ -7,6 +7,12 @@ an exact test, about two orders of magnitude faster than ray-parity ``trimesh.co
 union mesh (which stays the path for any other watertight mesh). Each
 shape's cloud and queries are normalised together (centroid, largest point norm), so the network
 learns in the frame it is used in. Plugs into :func:`useek.training.loop.fit`.
+
+With ``partial_views`` > 0 every shape also gets that many four-camera ring views (what the
+simulator's cameras see; rendered once and cached as ``views.npz``), and each time a shape is
+drawn one of its ``1 + V`` clouds is drawn uniformly, as for the student. The occupancy labels
+stay those of the whole shape; the queries are normalised with the drawn cloud's own centroid
+and scale, as they are at test time.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from useek.geometry.normalization import normalize_unit_sphere
 from useek.training.checkpoints import array_fingerprint
 
 OCCUPANCY_FILE = "occupancy.npz"
+VIEWS_FILE = "views.npz"
 
 
 def convex_parts_contain(parts: list[np.ndarray], queries: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
@@ -79,9 +86,12 @@ class NDFSettings:
     n_points: int = 512
     queries: int = 512
     samples_per_shape: int = 4096
+    partial_views: int = 0
     model: NDFConfig = field(default_factory=NDFConfig)
 
     def __post_init__(self) -> None:
+        if self.partial_views < 0:
+            raise ValueError(f"partial_views must be >= 0, got {self.partial_views}")
         if not get_category(self.category).procedural:
             raise ValueError(f"NDF needs meshes for occupancy labels; {self.category!r} has no procedural generator")
 
@@ -119,14 +129,17 @@ class NDFTask:
             if cache is not None:
                 cache.parent.mkdir(parents=True, exist_ok=True)
                 np.savez_compressed(cache, queries=queries, inside=inside, fingerprint=self.fingerprint)
+        shapes = splits["train"] + splits["val"]
+        views = ring_views(self.data_root, class_id, shapes, settings.partial_views, settings.n_points, cache_dir) if settings.partial_views else None
         clouds, normed_queries = [], []
-        for j, sh in enumerate(splits["train"] + splits["val"]):
-            P = sh.points[resample_cloud(sh.points, settings.n_points)] if sh.points.shape[0] > settings.n_points else sh.points
-            Pn, norm = normalize_unit_sphere(P)
-            clouds.append(Pn)
-            normed_queries.append(norm.apply(queries[j]))
-        clouds_t = torch.tensor(np.stack(clouds), dtype=torch.float32)
-        q_t = torch.tensor(np.stack(normed_queries), dtype=torch.float32)
+        for j, sh in enumerate(shapes):
+            P = sh.points[resample_cloud(sh.points, settings.n_points)]
+            variants = [P] + (list(views[j]) if views is not None else [])
+            per_shape = [normalize_unit_sphere(V) for V in variants]
+            clouds.append(np.stack([Pn for Pn, _ in per_shape]))
+            normed_queries.append(np.stack([norm.apply(queries[j]) for _, norm in per_shape]))
+        clouds_t = torch.tensor(np.stack(clouds), dtype=torch.float32)  # (shapes, 1 + V, n_points, 3)
+        q_t = torch.tensor(np.stack(normed_queries), dtype=torch.float32)  # (shapes, 1 + V, samples, 3)
         occ_t = torch.from_numpy(inside.astype(np.float32))
         n = self.n_train
         self.data = {
@@ -139,9 +152,13 @@ class NDFTask:
 
     def batch(self, split: str, indices: torch.Tensor, generator: torch.Generator) -> dict[str, Any]:
         clouds, queries, occ = self.data[split]
-        pick = torch.randint(0, queries.shape[1], (len(indices), self.settings.queries), generator=generator)
+        pick = torch.randint(0, queries.shape[2], (len(indices), self.settings.queries), generator=generator)
+        if clouds.shape[1] > 1:
+            variant = torch.randint(0, clouds.shape[1], (len(indices),), generator=generator)
+        else:  # no draw: complete-cloud runs keep their random stream
+            variant = torch.zeros(len(indices), dtype=torch.long)
         rows = indices[:, None]
-        return {"points": clouds[indices], "queries": queries[rows, pick], "occupancy": occ[rows, pick]}
+        return {"points": clouds[indices, variant], "queries": queries[indices, variant][torch.arange(len(indices))[:, None], pick], "occupancy": occ[rows, pick]}
 
     def loss(self, model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         latent = model.encode(batch["points"])
@@ -158,10 +175,37 @@ class NDFTask:
             "n_points": s.n_points,
             "queries": s.queries,
             "samples_per_shape": s.samples_per_shape,
+            "partial_views": s.partial_views,
             "normalization": "unit_sphere",
             "model": s.model.to_dict(),
             "data": {"root": str(self.data_root), "fingerprint": self.fingerprint, "n_train": self.n_train, "n_val": self.n_val},
         }
+
+
+def ring_views(data_root: Path, class_id: str, shapes: list, count: int, n_points: int, cache_dir: Path | None = None, seed: int = 0) -> np.ndarray:
+    """``(shapes, count, n_points, 3)``: ``count`` four-camera ring views of each shape's mesh in
+    its cloud's frame (:func:`useek.training.views.render_partial_view`), seeded; cached in
+    ``cache_dir/views.npz`` keyed by the shapes, count, size and seed."""
+    from useek.data.synthetic.dataset import procedural_mesh
+    from useek.training.views import render_partial_view
+
+    fingerprint = array_fingerprint("|".join(sh.model_id for sh in shapes), f"ring {count} {n_points} {seed}")
+    cache = Path(cache_dir) / VIEWS_FILE if cache_dir is not None else None
+    if cache is not None and cache.is_file():
+        saved = np.load(cache)
+        if str(saved["fingerprint"]) == fingerprint:
+            return saved["views"]
+    rng = np.random.default_rng(seed)
+    out = np.empty((len(shapes), count, n_points, 3), dtype=np.float32)
+    for j, sh in enumerate(shapes):
+        mesh = procedural_mesh(data_root, class_id, sh.model_id)
+        vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+        for v in range(count):
+            out[j, v] = render_partial_view(vertices, faces, "ring", n_points, rng)
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(cache, views=out, fingerprint=fingerprint)
+    return out
 
 
 def load_ndf(run: Path, category: str | None = None) -> tuple[NDFNet, dict]:
@@ -177,4 +221,4 @@ def load_ndf(run: Path, category: str | None = None) -> tuple[NDFNet, dict]:
     return load_run_model(run, model).eval(), config
 
 
-__all__ = ["NDFSettings", "NDFTask", "convex_parts_contain", "load_ndf", "occupancy_samples", "procedural_occupancy_input"]
+__all__ = ["NDFSettings", "NDFTask", "convex_parts_contain", "load_ndf", "occupancy_samples", "procedural_occupancy_input", "ring_views"]
