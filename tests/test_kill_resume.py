@@ -30,8 +30,8 @@ def tiny_data(tmp_path_factory):
     return root
 
 
-def _worker(data: Path, run: Path, resume: bool = False) -> subprocess.Popen:
-    cmd = [sys.executable, str(HERE / "fit_worker.py"), str(data), str(run), str(EPOCHS)] + (["--resume"] if resume else [])
+def _worker(data: Path, run: Path, resume: bool = False, slow: bool = False) -> subprocess.Popen:
+    cmd = [sys.executable, str(HERE / "fit_worker.py"), str(data), str(run), str(EPOCHS)] + (["--resume"] if resume else []) + (["--slow"] if slow else [])
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
@@ -48,7 +48,7 @@ def test_sigkill_mid_epoch_then_resume_matches_uninterrupted(tiny_data, tmp_path
     assert proc.wait(timeout=300) == 0, proc.stderr.read().decode()
 
     killed = tmp_path / "killed"
-    proc = _worker(tiny_data, killed)
+    proc = _worker(tiny_data, killed, slow=True)  # epochs of at least 0.1 s per step: the kill lands inside one
     deadline = time.monotonic() + 300
     while completed_epochs(killed) < 1:  # let one epoch finish, then kill inside the next
         assert proc.poll() is None, "the worker finished before it could be killed"
