@@ -163,6 +163,29 @@ class ViewSet:
         return cls(settings=settings, **arrays)
 
 
+def render_views(data_root: Path, class_id: str, model_ids, views: int, kinds: tuple[str, ...], n_points: int, rng: np.random.Generator, progress: bool = False) -> np.ndarray:
+    """``(shapes, views, n_points, 3)``: partial clouds of each generated shape's mesh in its
+    cloud's frame, view ``v`` of kind ``kinds[v % len(kinds)]``, drawn from ``rng`` in order.
+
+    Raises:
+        FileNotFoundError: a shape's mesh is missing under ``data_root``.
+    """
+    from useek.data.synthetic.dataset import procedural_mesh
+
+    ids = [str(m) for m in model_ids]
+    points = np.zeros((len(ids), views, n_points, 3), dtype=np.float32)
+    iterator = range(len(ids))
+    if progress:
+        from rich.progress import track
+
+        iterator = track(iterator, description="rendering views", transient=True)
+    for s in iterator:
+        mesh = procedural_mesh(data_root, class_id, ids[s])
+        for v in range(views):
+            points[s, v] = render_partial_view(mesh.vertices, mesh.faces, kinds[v % len(kinds)], n_points, rng)
+    return points
+
+
 def make_views(labels_dir: Path, data_root: Path, views: int = 3, kinds: tuple[str, ...] = ("ring", "ring", "single"), seed: int = 0, progress: bool = True) -> ViewSet:
     """Render and label ``views`` partial clouds of every shape of the label set in
     ``labels_dir`` (view ``v`` has kind ``kinds[v % len(kinds)]``).
@@ -172,7 +195,6 @@ def make_views(labels_dir: Path, data_root: Path, views: int = 3, kinds: tuple[s
         FileNotFoundError: a shape's mesh is missing under ``data_root``.
     """
     from useek.data.categories import get_category
-    from useek.data.synthetic.dataset import procedural_mesh
 
     if views < 1:
         raise ValueError(f"views must be at least 1, got {views}")
@@ -184,21 +206,12 @@ def make_views(labels_dir: Path, data_root: Path, views: int = 3, kinds: tuple[s
     category = get_category(ls.category)
     if not category.procedural:
         raise ValueError(f"partial views are rendered from meshes; {ls.category!r} has no procedural generator")
-    rng = np.random.default_rng(seed)
     S, N, K = labels.masks.shape
-    points = np.zeros((S, views, N, 3), dtype=np.float32)
+    points = render_views(data_root, category.class_id, labels.model_ids, views, tuple(kinds), N, np.random.default_rng(seed), progress)
     masks = np.zeros((S, views, N, K), dtype=bool)
-    iterator = range(S)
-    if progress:
-        from rich.progress import track
-
-        iterator = track(iterator, description=f"rendering {ls.category} views", transient=True)
-    for s in iterator:
-        mesh = procedural_mesh(data_root, category.class_id, str(labels.model_ids[s]))
+    for s in range(S):
         for v in range(views):
-            P = render_partial_view(mesh.vertices, mesh.faces, kinds[v % len(kinds)], N, rng)
-            points[s, v] = P
-            masks[s, v] = view_masks(labels.points[s], P, labels.teacher_keypoints[s], ls.expansion, ls.threshold)
+            masks[s, v] = view_masks(labels.points[s], points[s, v], labels.teacher_keypoints[s], ls.expansion, ls.threshold)
     settings = ViewSettings(
         labels_dir=str(labels_dir),
         teacher_fingerprint=ls.teacher_fingerprint,
@@ -211,4 +224,4 @@ def make_views(labels_dir: Path, data_root: Path, views: int = 3, kinds: tuple[s
     return ViewSet(settings, np.asarray(labels.model_ids), points, masks)
 
 
-__all__ = ["VIEW_KINDS", "ViewSet", "ViewSettings", "make_views", "render_partial_view", "ring_directions", "view_directions_of", "view_masks"]
+__all__ = ["VIEW_KINDS", "ViewSet", "ViewSettings", "make_views", "render_partial_view", "render_views", "ring_directions", "view_directions_of", "view_masks"]

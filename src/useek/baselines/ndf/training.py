@@ -17,6 +17,7 @@ and scale, as they are at test time.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -113,23 +114,20 @@ class NDFTask:
             raise ValueError(f"no training shapes of {settings.category!r} under {self.data_root}")
         ids = [sh.model_id for s in ("train", "val") for sh in splits[s]]
         self.fingerprint = array_fingerprint("|".join(ids), str(settings.samples_per_shape), "convex-parts occupancy")
-        cache = Path(cache_dir) / OCCUPANCY_FILE if cache_dir is not None else None
-        if cache is not None and cache.is_file() and str(np.load(cache)["fingerprint"]) == self.fingerprint:
-            saved = np.load(cache)
-            queries, inside = saved["queries"], saved["inside"]
-        else:
+        shapes = splits["train"] + splits["val"]
+
+        def label() -> dict[str, np.ndarray]:
             rng = np.random.default_rng(0)
             qs, ins = [], []
-            for sh in splits["train"] + splits["val"]:
+            for sh in shapes:
                 mesh, parts = procedural_occupancy_input(self.data_root, class_id, sh.model_id)
                 q, i = occupancy_samples(mesh, settings.samples_per_shape, rng, parts=parts)
                 qs.append(q)
                 ins.append(i)
-            queries, inside = np.stack(qs).astype(np.float32), np.stack(ins)
-            if cache is not None:
-                cache.parent.mkdir(parents=True, exist_ok=True)
-                np.savez_compressed(cache, queries=queries, inside=inside, fingerprint=self.fingerprint)
-        shapes = splits["train"] + splits["val"]
+            return {"queries": np.stack(qs).astype(np.float32), "inside": np.stack(ins)}
+
+        occupancy = cached_arrays(Path(cache_dir) / OCCUPANCY_FILE if cache_dir is not None else None, self.fingerprint, label)
+        queries, inside = occupancy["queries"], occupancy["inside"]
         views = ring_views(self.data_root, class_id, shapes, settings.partial_views, settings.n_points, cache_dir) if settings.partial_views else None
         clouds, normed_queries = [], []
         for j, sh in enumerate(shapes):
@@ -158,7 +156,7 @@ class NDFTask:
         else:  # no draw: complete-cloud runs keep their random stream
             variant = torch.zeros(len(indices), dtype=torch.long)
         rows = indices[:, None]
-        return {"points": clouds[indices, variant], "queries": queries[indices, variant][torch.arange(len(indices))[:, None], pick], "occupancy": occ[rows, pick]}
+        return {"points": clouds[indices, variant], "queries": queries[rows, variant[:, None], pick], "occupancy": occ[rows, pick]}
 
     def loss(self, model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         latent = model.encode(batch["points"])
@@ -182,30 +180,32 @@ class NDFTask:
         }
 
 
+def cached_arrays(cache: Path | None, fingerprint: str, compute: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The arrays saved in ``cache`` (an ``.npz``) when its fingerprint is ``fingerprint``, else
+    ``compute()``, saved there with the fingerprint (no cache when ``cache`` is None)."""
+    if cache is not None and cache.is_file():
+        with np.load(cache) as saved:
+            if str(saved["fingerprint"]) == fingerprint:
+                return {k: saved[k] for k in saved.files if k != "fingerprint"}
+    arrays = compute()
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(cache, fingerprint=fingerprint, **arrays)
+    return arrays
+
+
 def ring_views(data_root: Path, class_id: str, shapes: list, count: int, n_points: int, cache_dir: Path | None = None, seed: int = 0) -> np.ndarray:
     """``(shapes, count, n_points, 3)``: ``count`` four-camera ring views of each shape's mesh in
-    its cloud's frame (:func:`useek.training.views.render_partial_view`), seeded; cached in
+    its cloud's frame (:func:`useek.training.views.render_views`), seeded; cached in
     ``cache_dir/views.npz`` keyed by the shapes, count, size and seed."""
-    from useek.data.synthetic.dataset import procedural_mesh
-    from useek.training.views import render_partial_view
+    from useek.training.views import render_views
 
     fingerprint = array_fingerprint("|".join(sh.model_id for sh in shapes), f"ring {count} {n_points} {seed}")
     cache = Path(cache_dir) / VIEWS_FILE if cache_dir is not None else None
-    if cache is not None and cache.is_file():
-        saved = np.load(cache)
-        if str(saved["fingerprint"]) == fingerprint:
-            return saved["views"]
-    rng = np.random.default_rng(seed)
-    out = np.empty((len(shapes), count, n_points, 3), dtype=np.float32)
-    for j, sh in enumerate(shapes):
-        mesh = procedural_mesh(data_root, class_id, sh.model_id)
-        vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-        for v in range(count):
-            out[j, v] = render_partial_view(vertices, faces, "ring", n_points, rng)
-    if cache is not None:
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(cache, views=out, fingerprint=fingerprint)
-    return out
+    def render() -> dict[str, np.ndarray]:
+        return {"views": render_views(data_root, class_id, [sh.model_id for sh in shapes], count, ("ring",), n_points, np.random.default_rng(seed))}
+
+    return cached_arrays(cache, fingerprint, render)["views"]
 
 
 def load_ndf(run: Path, category: str | None = None) -> tuple[NDFNet, dict]:
@@ -221,4 +221,4 @@ def load_ndf(run: Path, category: str | None = None) -> tuple[NDFNet, dict]:
     return load_run_model(run, model).eval(), config
 
 
-__all__ = ["NDFSettings", "NDFTask", "convex_parts_contain", "load_ndf", "occupancy_samples", "procedural_occupancy_input", "ring_views"]
+__all__ = ["NDFSettings", "NDFTask", "convex_parts_contain", "load_ndf", "cached_arrays", "occupancy_samples", "procedural_occupancy_input", "ring_views"]
