@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import struct
 from pathlib import Path
 
@@ -105,7 +106,7 @@ def test_pcd_binary_compressed_from_open3d(tmp_path):
 
 def _bad_pcd(tmp_path, text) -> DataFormatError:
     path = _write(tmp_path / "bad.pcd", text)
-    with pytest.raises(DataFormatError) as info:
+    with pytest.raises(DataFormatError, match=re.escape(str(path))) as info:
         read_pcd(path)
     assert str(path) in str(info.value)
     return info.value
@@ -175,7 +176,7 @@ def test_pcd_binary_errors(tmp_path):
 
 
 def test_pcd_missing_file_and_bad_writer_input(tmp_path):
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(FileNotFoundError, match="nope.pcd: no such file"):
         read_pcd(tmp_path / "nope.pcd")
     with pytest.raises(DataFormatError, match="not a regular file"):
         read_pcd(tmp_path)
@@ -252,7 +253,7 @@ def test_text_variants(tmp_path):
         ("1 2 3\n1 2 nan\n", 2, "NaN"),
         ("1 2 1_0\n", 1, "'1_0'"),
     ]:
-        with pytest.raises(DataFormatError) as info:
+        with pytest.raises(DataFormatError, match=re.escape(needle)) as info:
             read_cloud(_write(tmp_path / "b.txt", body))
         assert info.value.line == line and needle in info.value.reason, body
     with pytest.raises(DataFormatError, match="empty"):
@@ -318,7 +319,7 @@ def test_ply_errors(tmp_path):
         (base.replace("element vertex 2", "element face 2"), None, "no 'vertex'"),
         (base.replace("element vertex 2", "element vertex 0") , None, "empty"),
     ]:
-        with pytest.raises(DataFormatError) as info:
+        with pytest.raises(DataFormatError, match=re.escape(needle)) as info:
             read_cloud(_write(tmp_path / "bad.ply", body))
         assert needle in info.value.reason, (body, info.value)
         if line is not None:

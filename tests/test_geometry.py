@@ -62,7 +62,7 @@ def test_axis_angle_matches_rotation_angle():
 def test_bad_clouds_are_named(bad, message):
     with pytest.raises(ValueError, match=message):
         g.as_cloud(bad)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=message):
         g.farthest_point_sampling(bad, 1)
 
 

@@ -4,6 +4,8 @@ files that were tampered with are refused."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -79,6 +81,7 @@ def test_tampered_and_truncated_model_files_are_refused(tmp_path):
             weights.write_bytes(b"\x80\x04import os; os.system('echo pwned')" + data[100:200])
         else:
             (run / "config.json").write_text("{not json")
-        with pytest.raises((CheckpointError, ValueError)) as info:
+        expected = "config.json is not valid JSON" if case == "config" else "model.safetensors are corrupted or not safetensors"
+        with pytest.raises((CheckpointError, ValueError), match=re.escape(expected)) as info:
             Detector.load(run)
         assert str(run) in str(info.value) or "config" in str(info.value) or "safetensors" in str(info.value).lower()

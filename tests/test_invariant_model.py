@@ -135,15 +135,15 @@ def test_config_validation() -> None:
         )
     with pytest.raises(ValueError, match="one ups entry per level"):
         InvariantNetConfig(ups=(InvariantUpConfig((16,)),))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="out must be >= 1"):
         InvariantConvConfig(out=0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="neighbors must be >= 0"):
         InvariantConvConfig(out=8, neighbors=-1)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"taper must be in \(0, 1\]"):
         InvariantNetConfig(taper=0.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="geometry_dtype must be"):
         InvariantNetConfig(geometry_dtype="float16")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="num_keypoints: expected an integer"):
         InvariantNetConfig(num_keypoints=True)
 
 
@@ -157,9 +157,9 @@ def test_parameter_counts_of_the_two_configs() -> None:
 
 
 def test_bad_inputs_raise(net: InvariantNet) -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"expected a \(B, N, 3\) tensor"):
         net(torch.zeros(10, 3))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="floating-point tensor"):
         net(torch.zeros(1, 10, 3, dtype=torch.int64))
     bad = torch.zeros(1, 10, 3)
     bad[0, 3, 1] = float("nan")

@@ -328,7 +328,7 @@ def test_json_syntax_error_has_line_and_column(tmp_path):
     (tmp_path / "annotations").mkdir()
     path = tmp_path / "annotations" / "knife.json"
     path.write_text('[\n  {"class_id": "03624134",\n   "model_id": ,\n}]\n')
-    with pytest.raises(DataFormatError) as info:
+    with pytest.raises(DataFormatError, match="line 3, column 16: invalid JSON") as info:
         load_annotations(tmp_path, "knife")
     err = info.value
     assert err.line == 3 and err.column == 16
@@ -401,7 +401,7 @@ def test_argument_errors(knife_set):
         load_category(root, "knife", semantic_ids="all")
     with pytest.raises(ValueError, match="repeat"):
         load_category(root, "knife", semantic_ids=[1, 1])
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(FileNotFoundError, match="no annotation file for category 'guitar'"):
         load_category(root, "guitar")
     (root / "annotations" / "bottle.json").write_text("[]")
     with pytest.raises(ValueError, match="no evaluation semantic ids"):

@@ -209,7 +209,7 @@ def test_part_builders_are_convex_and_closed():
     ]
     for part in pieces:
         assert part.is_watertight and part.is_convex and part.volume > 0
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="span no volume"):
         P.hull([(0, 0, 0), (1, 0, 0), (0, 1, 0), (1, 1, 0)])
 
 
@@ -249,7 +249,7 @@ def test_generate_dataset_writes_keypointnet_and_meshes(tmp_path):
         assert np.allclose((metric - norm_center) / norm_scale, xyz, atol=1e-5)
     union = trimesh.load(tmp_path / "meshes" / "03624134" / model_id / "mesh.obj", force="mesh")
     assert union.is_watertight
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(FileNotFoundError, match="no procedural shape 03624134/missing"):
         load_procedural_parts(tmp_path, "03624134", "missing")
     # same seed, same data set
     again = generate_dataset("knife", 10, tmp_path / "again", seed=5, n_points=512, workers=1, progress=False)

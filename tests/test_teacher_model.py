@@ -173,11 +173,11 @@ def test_eval_forward_is_deterministic(clouds):
 
 def test_rejects_bad_input():
     model = SkeletonMerger(tiny_config())
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"expected a \(B, N, 3\) tensor"):
         model(torch.zeros(2, N_POINTS, 2))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="fewer than the 64 centres"):
         model(torch.zeros(2, 32, 3))  # fewer points than the first level's 64 centres
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"expected a \(B, N, 3\) tensor"):
         model(torch.zeros(N_POINTS, 3))
 
 
@@ -217,7 +217,7 @@ def test_precomputed_indices_give_same_output(clouds):
     torch.testing.assert_close(c.keypoints, a.keypoints)
     sub = idx.select([2, 0])
     torch.testing.assert_close(model(x[[2, 0]], sub).keypoints, a.keypoints[[2, 0]])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="indices do not match the batch"):
         model(x[:2], idx)
 
 
@@ -322,9 +322,9 @@ def test_loss_parts_finite_nonnegative_and_sum(clouds):
 
 
 def test_loss_rejects_bad_shapes():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"activations: expected \(2, 3\)"):
         composite_chamfer_loss(torch.zeros(2, 10, 3), torch.zeros(2, 3, 4, 3), torch.zeros(2, 4))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="skeletons: expected .* with B=2"):
         composite_chamfer_loss(torch.zeros(2, 10, 3), torch.zeros(1, 3, 4, 3), torch.zeros(1, 3))
 
 
@@ -381,13 +381,13 @@ def test_config_round_trip(cfg):
 
 
 def test_config_validation():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="num_keypoints must be >= 2"):
         SkeletonMergerConfig(num_keypoints=1)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="one entry per scale"):
         SetAbstractionConfig(16, (0.1, 0.2), (16,), ((8,), (8,)))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="centre counts must strictly decrease"):
         PointNet2Config(levels=tiny_encoder().levels[::-1], fp_mlps=((8,), (8,)), num_points=256)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"unknown keys \['bogus'\]"):
         SkeletonMergerConfig.from_dict({"num_keypoints": 4, "bogus": 1})
 
 
