@@ -68,8 +68,8 @@ def test_methods_lists_builtin_methods():
     [
         (["generate", "--category", "spaceship", "--count", "2", "--out", "/tmp/x"], "unknown category"),
         (["evaluate", "--method", "nope", "--data", "/tmp", "--category", "airplane", "--out", "/tmp/x"], "unknown method"),
-        (["evaluate", "--method", "teacher", "--data", "/nonexistent", "--category", "airplane", "--out", "/tmp/x"], ""),
-        (["detect", "/nonexistent.ply", "--model", "airplane"], ""),
+        (["evaluate", "--method", "teacher", "--data", "/nonexistent", "--category", "airplane", "--out", "/tmp/x"], "needs --model"),
+        (["detect", "/nonexistent.ply", "--model", "airplane"], "/nonexistent.ply: no such file"),
     ],
 )
 def test_bad_arguments_give_clear_errors(args, message):

@@ -171,7 +171,10 @@ def test_pose_finder_returns_rigid_poses_and_lowers_the_distance():
     settings = NDFPoseSettings(starts=3, queries=64, iterations=40)
     finder = NDFPoseFinder(net, settings)
     grasp = finder.encode_gripper(cloud, grip)
-    assert grasp.local.shape == (64, 3) and np.abs(grasp.local).max(axis=0).tolist() <= list(settings.box)
+    assert grasp.local.shape == (64, 3)
+    # the queries fill the box, axis by axis (element-wise, not a lexicographic list comparison)
+    reach = np.abs(grasp.local).max(axis=0)
+    assert np.all(reach <= np.asarray(settings.box)) and np.all(reach >= 0.8 * np.asarray(settings.box)), reach
     pose, dist, seconds = finder.find(cloud, grasp)
     np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5)
     assert seconds > 0 and np.isfinite(dist)
