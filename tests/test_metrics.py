@@ -47,6 +47,66 @@ def test_das_hand_case():
     assert dual_alignment_score(swapped, np.stack([gt] * 3)) == pytest.approx(1 / 3)
 
 
+def test_das_averages_both_directions_on_an_asymmetric_case():
+    # three GT keypoints on a line, two predicted channels; no distance ties anywhere
+    gt = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], dtype=float)
+    a = np.array([[0, 0, 0], [1.9, 0, 0]], dtype=float)  # channel 1 near GT 2
+    b = np.array([[0, 0, 0], [1.0, 0, 0]], dtype=float)  # channel 1 on GT 1
+    # forward (nearest GT of each channel): a -> [0, 2], b -> [0, 1], a -> [0, 2]
+    #   pairs (a,b) agree 1/2, (a,a') 2/2, (b,a') 1/2: (1 + 2 + 1) / (3 pairs x 2 channels) = 2/3
+    # reverse (nearest channel of each GT): a -> [0, 1, 1] (GT 1 is 1.0 from ch 0, 0.9 from ch 1),
+    #   b -> [0, 1, 1]: every pair agrees on all three, 1
+    # DAS = (2/3 + 1) / 2 = 5/6; forward alone would give 2/3, reverse alone 1
+    preds, gts = np.stack([a, b, a]), np.stack([gt] * 3)
+    assert dual_alignment_score(preds, gts) == pytest.approx(5 / 6)
+
+
+class _Offset:
+    """Returns each shape's ground truth (moved with its cloud) displaced by ``factor`` x the
+    shape's longest canonical span, each keypoint in its own random direction."""
+
+    name = "offset-test"
+
+    def __init__(self, shapes, factor):
+        self.lookup = {s.points.shape[0]: s for s in shapes}
+        self.factor = factor
+        self.rng = np.random.default_rng(1)
+
+    def detect(self, points):
+        shape = self.lookup[points.shape[0]]
+        kp = points[shape.point_indices].astype(np.float64)
+        d = self.rng.normal(size=kp.shape)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        return kp + self.factor * shape.canonical_span() * d
+
+
+def _box_shapes(n=3):
+    """Clouds in a 4 x 2 x 1 box (longest span 4, diagonal ~4.6) with keypoints at three far
+    corners, so a displaced keypoint can only ever match its own ground truth."""
+    rng = np.random.default_rng(2)
+    shapes = []
+    for i in range(n):
+        pts = rng.uniform(0, 1, size=(200 + i, 3)) * [4.0, 2.0, 1.0]
+        pts[:3] = [[0, 0, 0], [4, 0, 0], [4, 2, 1]]
+        pts = pts.astype(np.float32)
+        idx = np.array([0, 1, 2])
+        shapes.append(KeypointShape("0", f"b{i}", pts, np.array([0, 1, 2]), idx, pts[idx]))
+    return shapes
+
+
+def test_threshold_is_a_tenth_of_the_longest_canonical_span():
+    shapes = _box_shapes()
+    assert all(s.canonical_span() == pytest.approx(4.0) for s in shapes)
+    # off by 0.09 x span (0.36): every keypoint found, nothing spurious
+    near = evaluate_method(_Offset(shapes, 0.09), shapes, "toy", seed=3)
+    assert near.miou == pytest.approx(1.0)
+    # off by 0.11 x span (0.44): every keypoint missed and every prediction a false positive,
+    # 0 / (3 + 3) per shape (a threshold of 0.1 x the box diagonal, 0.46, would still hit)
+    far = evaluate_method(_Offset(shapes, 0.11), shapes, "toy", seed=3)
+    assert far.miou == 0.0
+    assert np.allclose(far.thresholds, 0.4)
+
+
 class _Oracle:
     """Returns the ground truth of the shape whose transformed cloud it is given."""
 
