@@ -101,8 +101,37 @@ def test_label_masks_rule():
         keypoint_masks(pts, pts[:1], threshold=1.5)
 
 
+def test_label_masks_default_expansion_is_1_2_about_the_centroid():
+    # 151 points on a line, x = -1.5, -1.48, ..., 1.5 (spacing 0.02), shifted off the origin so
+    # that the expansion must be about the centroid c; one teacher keypoint at c + (1, 0, 0)
+    c = np.array([0.3, -0.2, 0.5])
+    x = np.linspace(-1.5, 1.5, 151)
+    pts = c + np.outer(x, [1.0, 0.0, 0.0])
+    masks = keypoint_masks(pts, c[None] + [1.0, 0.0, 0.0])  # defaults: expansion 1.2, threshold 0.1
+    # expanded keypoint at x = 1.2; distances |x - 1.2| span 0 .. 2.7, so the positives are
+    # |x - 1.2| < 0.27: x = 0.94 .. 1.46, points 122 .. 148. Without the expansion (x = 1.0,
+    # distances 0 .. 2.5) they would be x = 0.76 .. 1.24; with 1.3, x = 1.04 .. 1.5
+    assert masks.shape == (151, 1)
+    assert np.flatnonzero(masks[:, 0]).tolist() == list(range(122, 149))
+    assert np.array_equal(masks, keypoint_masks(pts, c[None] + [1.0, 0.0, 0.0], expansion=1.2, threshold=0.1))
+    assert np.flatnonzero(keypoint_masks(pts, c[None] + [1.0, 0.0, 0.0], expansion=1.0))[[0, -1]].tolist() == [113, 137]
+
+
 def test_label_set_contents_and_round_trip(trained):
     labels = LabelSet.load(trained["runs"] / "labels")
+    made = trained["labels"]
+    # the loaded set is the saved one, array by array
+    assert labels.settings == made.settings
+    for name in ("split", "model_ids", "points", "masks", "teacher_keypoints", "teacher_weights"):
+        saved, loaded = getattr(made, name), getattr(labels, name)
+        assert loaded.dtype == saved.dtype and np.array_equal(loaded, saved), name
+    # made at the default expansion, 1.2, which changes the masks against no expansion
+    assert labels.settings.expansion == 1.2 and labels.settings.threshold == 0.1
+    for i in range(len(labels.masks)):
+        expected = keypoint_masks(labels.points[i], labels.teacher_keypoints[i], 1.2, 0.1)
+        assert np.array_equal(labels.masks[i], expected), i
+    unexpanded = np.stack([keypoint_masks(p, k, 1.0, 0.1) for p, k in zip(labels.points, labels.teacher_keypoints)])
+    assert not np.array_equal(unexpanded, labels.masks)
     assert labels.masks.shape[1:] == (N_POINTS, 3)
     assert labels.settings.channels == [0, 1, 3]
     assert all(labels.masks[i].any(axis=0).all() for i in range(len(labels.masks)))  # no empty channel
