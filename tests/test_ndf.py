@@ -137,9 +137,9 @@ def _the_trained_run_drives_the_simulator_method(run, cloud: np.ndarray) -> None
 
     grip = make_transform(None, cloud[0])
     method = build_frame_method("ndf", frame_rule("knife"), cloud, grip, {}, model=str(run), ndf_settings=(2, 32, 5))
-    assert isinstance(method, NDFFrameMethod) and np.array_equal(method.demo_frame(), np.eye(4))
+    assert isinstance(method, NDFFrameMethod)
     frame, frame_s = method.frame(cloud + [0.1, 0.0, 0.0], {})
-    pick, pick_s = method.pick(cloud + [0.1, 0.0, 0.0], frame, grip)
+    pick, pick_s = method.pick(cloud + [0.1, 0.0, 0.0], frame)
     for pose in (frame, pick):
         np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5)
     assert frame_s > 0 and pick_s > 0

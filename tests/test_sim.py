@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("pybullet")
 
 from useek.geometry.transforms import make_transform  # noqa: E402
-from useek.sim.planner import PlannerSettings, PlanningError, densify, edge_is_free, rrt_connect  # noqa: E402
+from useek.sim.planner import PlannerSettings, PlanningError, densify, edge_is_free, plan_path  # noqa: E402
 from useek.sim.tasks import rotation_errors  # noqa: E402
 
 
@@ -22,23 +22,107 @@ def _wall_world(q: np.ndarray) -> bool:
     return not (0.4 <= x <= 0.6 and y < 0.8)
 
 
-def test_rrt_connect_goes_around_a_wall():
-    path = rrt_connect([0.1, 0.1], [0.9, 0.1], _wall_world, [0, 0], [1, 1], PlannerSettings(step=0.1, resolution=0.01, seed=3))
+def test_ompl_planner_goes_around_a_wall_through_its_gap():
+    settings = PlannerSettings(time_limit=2.0, resolution=0.01, seed=3)
+    result = plan_path([0.1, 0.1], [0.9, 0.1], _wall_world, [0, 0], [1, 1], settings)
+    path = result.path
     np.testing.assert_allclose(path[0], [0.1, 0.1])
     np.testing.assert_allclose(path[-1], [0.9, 0.1])
     for a, b in zip(path[:-1], path[1:]):
-        assert edge_is_free(a, b, _wall_world, 0.01)
+        assert edge_is_free(a, b, _wall_world, 0.005)
     assert max(q[1] for q in path) >= 0.8  # it used the gap
+    assert 0 < result.seconds < settings.time_limit + settings.simplify_time + 0.5
+    again = plan_path([0.1, 0.1], [0.9, 0.1], _wall_world, [0, 0], [1, 1], settings).path
+    assert len(again) == len(path) and all(np.array_equal(a, b) for a, b in zip(again, path))  # seeded: repeatable
     dense = densify(path, 0.02)
     assert all(np.abs(b - a).max() <= 0.02 + 1e-12 for a, b in zip(dense[:-1], dense[1:]))
 
 
-def test_rrt_connect_refuses_blocked_problems():
+def test_planner_refuses_blocked_problems_within_its_time_limit():
+    import time
+
     with pytest.raises(PlanningError, match="start"):
-        rrt_connect([0.5, 0.1], [0.9, 0.1], _wall_world, [0, 0], [1, 1])
-    closed = lambda q: not (0.4 <= q[0] <= 0.6)  # noqa: E731 - no gap at all
-    with pytest.raises(PlanningError, match="no path"):
-        rrt_connect([0.1, 0.1], [0.9, 0.1], closed, [0, 0], [1, 1], PlannerSettings(max_iterations=200))
+        plan_path([0.5, 0.1], [0.9, 0.1], _wall_world, [0, 0], [1, 1])
+    def walled_in(q: np.ndarray) -> bool:
+        """The goal corner x, y > 0.7 is closed off by two walls 0.1 thick (more than the
+        planner's edge-check resolution)."""
+        x, y = q
+        return not ((0.6 <= x <= 0.7 and y >= 0.6) or (0.6 <= y <= 0.7 and x >= 0.6))
+
+    start = time.perf_counter()
+    with pytest.raises(PlanningError, match="no path found within 0.5 s"):
+        plan_path([0.1, 0.1], [0.9, 0.9], walled_in, [0, 0], [1, 1], PlannerSettings(time_limit=0.5))
+    assert time.perf_counter() - start < 2.0
+    with pytest.raises(ValueError, match="time_limit"):
+        PlannerSettings(time_limit=0.0)
+    with pytest.raises(ValueError, match="seed"):
+        PlannerSettings(seed=0)
+
+
+def test_panda_plans_around_a_box_without_touching_it():
+    import pybullet as pb
+
+    from useek.sim.panda import Panda
+    from useek.sim.scene import Scene
+
+    with Scene() as scene:
+        panda = Panda(scene)
+        down = np.diag([1.0, -1.0, -1.0])
+        q_a = panda.inverse(make_transform(down, [0.45, -0.3, 0.12]))
+        q_b = panda.inverse(make_transform(down, [0.45, 0.3, 0.12]))
+        shape = scene.client.createCollisionShape(pb.GEOM_BOX, halfExtents=[0.12, 0.05, 0.2])
+        box = scene.client.createMultiBody(0, shape, -1, basePosition=[0.45, 0.0, 0.2])
+        is_free = panda.collision_checker([scene.table, box])
+        assert not edge_is_free(q_a, q_b, is_free, 0.04)  # the straight joint move hits the box
+        panda.reset(q_a)
+        path = panda.plan(q_b, [scene.table, box]).path
+        np.testing.assert_allclose(path[-1], q_b)
+        assert all(is_free(q) for q in densify(path, 0.02))
+
+
+def test_cartesian_approach_stays_within_5_mm_of_the_straight_line():
+    from useek.sim.panda import Panda
+    from useek.sim.planner import densify
+    from useek.sim.scene import Scene
+
+    with Scene() as scene:
+        panda = Panda(scene)
+        goal = make_transform(np.diag([1.0, -1.0, -1.0]) @ make_transform(None)[:3, :3], [0.55, 0.1, 0.15])
+        start_pose = goal @ make_transform(None, [0.0, 0.0, -0.12])  # 12 cm back along the approach axis
+        q0 = panda.inverse(start_pose)
+        path = panda.cartesian_path(q0, goal)
+        a, b = start_pose[:3, 3], goal[:3, 3]
+        u = (b - a) / np.linalg.norm(b - a)
+        for q in densify(path, 0.02):  # what position control follows, between the IK waypoints too
+            p = panda.forward(q)[:3, 3]
+            off_line = (p - a) - ((p - a) @ u) * u
+            assert np.linalg.norm(off_line) < 0.005
+        assert np.linalg.norm(panda.forward(path[-1])[:3, 3] - b) < 0.005
+
+
+def test_ik_keeps_collision_free_solutions_nearest_the_reference():
+    import pybullet as pb
+
+    from useek.sim.panda import IKError, Panda
+    from useek.sim.scene import Scene
+
+    with Scene() as scene:
+        panda = Panda(scene)
+        below = make_transform(np.diag([1.0, -1.0, -1.0]), [0.5, 0.0, -0.03])  # the hand inside the table
+        panda.inverse(below)  # reachable ...
+        with pytest.raises(IKError, match="in collision"):
+            panda.inverse(below, is_free=panda.collision_checker([scene.table]))  # ... but not free
+        goal = make_transform(np.diag([1.0, -1.0, -1.0]), [0.5, 0.1, 0.2])
+        ref = panda.inverse(goal)
+        again = panda.inverse(goal, near=ref)
+        assert np.linalg.norm(again - ref) < 0.05
+        # a ball as wide as the open fingers (8 cm): the hand touches it, lightly (about 1 mm)
+        shape = scene.client.createCollisionShape(pb.GEOM_SPHERE, radius=0.0395)
+        ball = scene.client.createMultiBody(0, shape, -1, basePosition=goal[:3, 3].tolist())
+        assert not panda.collision_checker([ball])(ref)
+        assert panda.collision_checker([], touching=[ball])(ref)
+        scene.client.resetBasePositionAndOrientation(ball, (goal[:3, 3] + [0.0, 0.0, 0.01]).tolist(), [0, 0, 0, 1])
+        assert not panda.collision_checker([], touching=[ball])(ref)  # 1 cm toward the palm: more than a touch
 
 
 def test_rotation_errors_per_axis():
@@ -191,7 +275,14 @@ def test_manipulation_table_shows_paper_numbers_and_failures():
     s = summarize(records)
     assert s["grasp_success"] == 0.5 and s["failures"] == {"ik": 1, "none": 1} and s["mean_pos_err_m"] == 0.01
     text = manipulation_table({"episodes": 2, "seed": 0, "categories": {"airplane": {"useek": s}}})
-    assert "| airplane | useek | 0.50 | 0.50 | 0.90 / 0.81 | 0.010 | 0.020 | 0.100 | 1.50 | ik 1 |" in text
+    # no slip measured in these records, no planning time: "-" and 0
+    assert "| airplane | useek | 0.50 | 0.50 | 0.90 / 0.81 | 0.010 | 0.020 | 0.100 | 1.50 | 0.000 | - | ik 1 |" in text
+    records[0].update(slip_carry_m=0.004, slip_carry_rad=0.05, pose_draws=3, planning_s=0.2)
+    records[1].update(pose_draws=1)
+    s = summarize(records)
+    assert s["pose_rejection_rate"] == pytest.approx(0.5) and s["median_slip_carry_rad"] == 0.05
+    text = manipulation_table({"episodes": 2, "seed": 0, "episodes_kind": "feasible", "categories": {"airplane": {"useek": s}}})
+    assert "| 0.100 | 1.50 | 0.100 | 4.0 / 0.050 | ik 1 |" in text and "rejected by the feasibility filter" in text and "airplane 0.50 (4 draws" in text
 
 
 def test_sim_cli_refuses_bad_methods(tmp_path):
@@ -265,7 +356,7 @@ def test_keypoint_fit_method_recovers_the_motion_of_the_demo_object(sim_data):
     cloud = shape.points.astype(np.float64)
     truth = {int(s): cloud[i] for s, i in zip(shape.semantic_ids, shape.point_indices)}
     method = build_frame_method("useek-fit", frame_rule("airplane"), cloud, np.eye(4), truth)
-    assert isinstance(method, KeypointFitFrameMethod) and np.array_equal(method.demo_frame(), np.eye(4))
+    assert isinstance(method, KeypointFitFrameMethod) and np.array_equal(method.transfer.demo_frame, np.eye(4))
     for seed in range(3):
         T = random_transform(seed, translation_range=1.0)
         frame, seconds = method.frame(apply_transform(T, cloud), {})

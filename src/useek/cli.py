@@ -551,10 +551,14 @@ def sim_evaluate(
     ),
     scanned_scale: float = typer.Option(1.0, min=0.1, max=2.0, help="Uniform scale of the scanned objects (the Panda's fingers open 8 cm)."),
     record_as: str = typer.Option("gif", help="gif (an animation) or png (a strip of the key moments)."),
+    all_poses: bool = typer.Option(
+        False, "--all-poses", help="Keep every drawn initial pose, also those where the ground-truth grasp cannot be executed (default: feasible episodes only)."
+    ),
 ) -> None:
     """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
-    poses observed by four depth cameras, grasps transferred by the method, planned and executed
-    by a Franka Panda; writes per-episode results and the success summary."""
+    poses observed by four depth cameras, grasps transferred by the method, planned (OMPL) and
+    executed by a Franka Panda; writes per-episode results and the success summary. Poses are
+    drawn until the ground-truth grasp is executable there, unless --all-poses."""
     from dataclasses import replace
 
     from useek.data.keypointnet import count_shapes
@@ -582,6 +586,7 @@ def sim_evaluate(
             category, method, data, episodes, seed, model, camera=camera, ndf_settings=ndf_settings, scanned_root=scanned, scanned_scale=scanned_scale
         )
         configs = [replace(c, record=str(out / f"episode_{c.episode:04d}.{record_as}")) if c.episode < record else c for c in configs]
+        configs = [replace(c, all_poses=all_poses) for c in configs]
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     summary = run_episodes(configs, out, workers=workers, time_limit=time_limit)
@@ -645,9 +650,13 @@ def sim_benchmark(
     dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
     ndf_runs: Optional[Path] = typer.Option(None, help="For --methods ...,ndf: a folder with one `useek ndf train` run per category."),
     ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150)."),
+    all_poses: bool = typer.Option(
+        False, "--all-poses", help="Keep every drawn initial pose, also those where the ground-truth grasp cannot be executed (default: feasible episodes only)."
+    ),
 ) -> None:
     """The paper's manipulation table: every method on the same episodes, success rates with the
-    paper's numbers beside ours."""
+    paper's numbers beside ours. Episodes are feasible (the ground-truth grasp is executable)
+    unless --all-poses."""
     from useek.sim.benchmark import run_manipulation_benchmark
     from useek.sim.cameras import CameraSettings
     from useek.sim.methods import METHODS
@@ -666,6 +675,7 @@ def sim_benchmark(
             camera=CameraSettings(depth_noise=depth_noise, dropout=dropout),
             ndf_runs=ndf_runs,
             ndf_settings=_ndf_settings(ndf),
+            all_poses=all_poses,
         )
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))

@@ -3,8 +3,13 @@
 From a demo (the object's cloud and the gripper pose that grasped it) the object-to-gripper
 transform ``object_T_gripper = inv(demo_frame) @ demo_gripper`` is stored. For a new object in
 any pose, the pick pose is ``frame @ object_T_gripper``; for a target cloud, the place pose is
-``target_frame @ object_T_gripper`` (the object is assumed to stay rigidly in the hand). Pure
+``target_frame @ inv(frame) @ executed_pick`` (the object is assumed to stay rigidly in the
+hand), which is ``target_frame @ object_T_gripper`` when the nominal pick was executed. Pure
 pose algebra: keypoints come from a :class:`KeypointSource`, never from a simulator.
+
+:class:`GraspTransfer` is the one implementation of this algebra: :class:`OneShotImitation`
+(keypoint task frames) and every simulator method (``useek.sim.methods``: keypoint frames,
+registration, descriptor fields) go through it.
 """
 
 from __future__ import annotations
@@ -93,6 +98,35 @@ def approach_pose(grasp_pose: np.ndarray, distance: float = 0.10, axis: int = 2)
     return as_transform(grasp_pose) @ make_transform(None, offset)
 
 
+@dataclass(frozen=True)
+class GraspTransfer:
+    """The demo grasp relative to the demo object's frame, carried to new frames.
+
+    Attributes:
+        demo_frame: the demo object's frame (a task frame, or the identity for methods that
+            register the demo object onto new observations).
+        demo_gripper: the demo gripper pose, in the same (world) frame.
+    """
+
+    demo_frame: np.ndarray
+    demo_gripper: np.ndarray
+
+    @property
+    def object_T_gripper(self) -> np.ndarray:
+        """The demo grasp in the demo object's frame."""
+        return invert_transform(as_transform(self.demo_frame, name="demo frame")) @ as_transform(self.demo_gripper, name="demo gripper pose")
+
+    def pick(self, frame: np.ndarray) -> np.ndarray:
+        """The gripper pose that does to the object of ``frame`` what the demo did."""
+        return as_transform(frame, name="object frame") @ self.object_T_gripper
+
+    @staticmethod
+    def place(target_frame: np.ndarray, frame: np.ndarray, executed_pick: np.ndarray) -> np.ndarray:
+        """The gripper pose that moves an object grasped at ``executed_pick`` (its frame was
+        ``frame`` then) so that its frame becomes ``target_frame``."""
+        return as_transform(target_frame, name="target frame") @ invert_transform(as_transform(frame, name="object frame")) @ as_transform(executed_pick, name="executed pick")
+
+
 @dataclass
 class Demo:
     """One demonstration: the object's cloud (world frame) and the gripper pose that grasped it."""
@@ -123,15 +157,23 @@ class OneShotImitation:
     demo: Demo
     demo_source: KeypointSource
     origin_fraction: float | None = field(init=False, default=None)
-    demo_frame: np.ndarray = field(init=False)
-    object_T_gripper: np.ndarray = field(init=False)
+    transfer: GraspTransfer = field(init=False)
 
     def __post_init__(self) -> None:
         kp = self.demo_source.semantic_keypoints(self.demo.points)
         if self.rule.origin.kind == "grasp_on_axis":
             self.origin_fraction = fit_origin(self.rule, kp, self.demo.gripper_pose[:3, 3])
-        self.demo_frame = task_frame(self.rule, kp, self.demo.points, self.origin_fraction)
-        self.object_T_gripper = invert_transform(self.demo_frame) @ self.demo.gripper_pose
+        self.transfer = GraspTransfer(task_frame(self.rule, kp, self.demo.points, self.origin_fraction), self.demo.gripper_pose)
+
+    @property
+    def demo_frame(self) -> np.ndarray:
+        """The demo object's task frame."""
+        return self.transfer.demo_frame
+
+    @property
+    def object_T_gripper(self) -> np.ndarray:
+        """The demo grasp in the demo object's task frame."""
+        return self.transfer.object_T_gripper
 
     def object_frame(self, points: np.ndarray, source: KeypointSource) -> np.ndarray:
         """The task frame of a new cloud, with keypoints from ``source``."""
@@ -146,13 +188,16 @@ class OneShotImitation:
     def pick_pose(self, points: np.ndarray, source: KeypointSource) -> TransferredPose:
         """The gripper pose that grasps the object of ``points`` like the demo did."""
         frame, seconds = self._timed(points, source)
-        return TransferredPose(frame @ self.object_T_gripper, frame, seconds)
+        return TransferredPose(self.transfer.pick(frame), frame, seconds)
 
-    def place_pose(self, target_points: np.ndarray, source: KeypointSource) -> TransferredPose:
-        """The gripper pose that puts a held object (grasped by :meth:`pick_pose`) at the
-        frame of ``target_points``."""
+    def place_pose(self, target_points: np.ndarray, source: KeypointSource, executed: TransferredPose | None = None) -> TransferredPose:
+        """The gripper pose that puts a held object at the frame of ``target_points``.
+        ``executed``: the pick that was actually executed (its ``pose`` and ``frame``), when it
+        differs from the nominal :meth:`pick_pose` (a half-turn twin or a perturbed grasp)."""
         frame, seconds = self._timed(target_points, source)
-        return TransferredPose(frame @ self.object_T_gripper, frame, seconds)
+        if executed is None:
+            return TransferredPose(self.transfer.pick(frame), frame, seconds)
+        return TransferredPose(GraspTransfer.place(frame, executed.frame, executed.pose), frame, seconds)
 
 
-__all__ = ["Demo", "DetectorKeypoints", "FixedKeypoints", "KeypointSource", "OneShotImitation", "TransferredPose", "approach_pose"]
+__all__ = ["Demo", "DetectorKeypoints", "FixedKeypoints", "GraspTransfer", "KeypointSource", "OneShotImitation", "TransferredPose", "approach_pose"]

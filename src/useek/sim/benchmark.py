@@ -27,12 +27,12 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "# Manipulation benchmark: grasp / overall success",
         "",
         f"Command: `{results.get('command', 'useek sim benchmark')}`  ",
-        f"{results['episodes']} episodes per category and method, seed {results['seed']}; procedural instances observed by four",
+        f"{results['episodes']} {results.get('episodes_kind', 'all poses')} episodes per category and method, seed {results['seed']}; procedural instances observed by four",
         f"simulated depth cameras (depth noise {results.get('camera', {}).get('depth_noise', 0.0)} m, pixel dropout "
         f"{results.get('camera', {}).get('dropout', 0.0)}). Paper numbers (ShapeNet objects, their simulator) are for reference.",
         "",
-        "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | wall s / episode | failures |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | wall s / episode | planning s / episode | median slip in hand (mm / rad) | failures |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for category, per_method in results["categories"].items():
         for method, s in per_method.items():
@@ -41,11 +41,23 @@ def manipulation_table(results: dict[str, Any]) -> str:
             pos = "-" if s["mean_pos_err_m"] is None else f"{s['mean_pos_err_m']:.3f}"
             rot = "-" if s["mean_rot_err_rad"] is None else f"{s['mean_rot_err_rad']:.3f}"
             fails = ", ".join(f"{k} {v}" for k, v in s["failures"].items() if k != "none")
+            slip = "-" if s.get("median_slip_carry_m") is None else f"{1000 * s['median_slip_carry_m']:.1f} / {s['median_slip_carry_rad']:.3f}"
+            planning = "-" if s.get("mean_planning_s") is None else f"{s['mean_planning_s']:.3f}"
             lines.append(
                 f"| {category} | {method} | {s['grasp_success']:.2f} | {s['overall_success']:.2f} | {paper_txt} | {pos} | {rot} | "
-                f"{s['mean_inference_s'] / 2:.3f} | {s['mean_wall_s']:.2f} | {fails} |"
+                f"{s['mean_inference_s'] / 2:.3f} | {s['mean_wall_s']:.2f} | {planning} | {slip} | {fails} |"
             )
+    rejection = [
+        f"{category} {s['pose_rejection_rate']:.2f} ({s['pose_draws']} draws, {s['skipped_instances']} instances replaced)"
+        for category, per_method in results["categories"].items()
+        for s in list(per_method.values())[:1]
+        if s.get("pose_rejection_rate") is not None
+    ]
+    if rejection and results.get("episodes_kind") == "feasible":
+        lines += ["", "Pose draws rejected by the feasibility filter (the ground-truth grasp not executable): " + "; ".join(rejection) + "."]
     lines += [
+        "",
+        "Slip: the object's motion in the hand from closing the fingers to the place pose (median over the episodes that got there).",
         "",
         "Inference per execution = half an episode's inference (each episode perceives two clouds: the observed",
         "object and the target). Keypoint methods and ICP: detection (or registration) plus the frame, per cloud.",
@@ -68,6 +80,7 @@ def run_manipulation_benchmark(
     camera: CameraSettings | None = None,
     ndf_runs: Path | None = None,
     ndf_settings: tuple[int, int, int] | None = None,
+    all_poses: bool = False,
 ) -> dict[str, Any]:
     """Run every method on the same episodes of every category; write ``results.json`` and
     ``table.md`` into ``out`` (per-run episode files under ``out/<category>/<method>/``). The
@@ -80,11 +93,12 @@ def run_manipulation_benchmark(
         "seed": seed,
         "workers": workers,
         "camera": {"depth_noise": cam.depth_noise, "dropout": cam.dropout, "width": cam.width, "height": cam.height},
+        "episodes_kind": "all poses" if all_poses else "feasible",
         "categories": {},
     }
     start = time.perf_counter()
     for category in categories:
-        base = plan_episodes(category, methods[0], data_root, episodes, seed, camera=cam, ndf_settings=ndf_settings)
+        base = [replace(c, all_poses=all_poses) for c in plan_episodes(category, methods[0], data_root, episodes, seed, camera=cam, ndf_settings=ndf_settings)]
         results["categories"][category] = {}
         for method in methods:
             configs = with_method(base, method)

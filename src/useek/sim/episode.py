@@ -4,21 +4,25 @@ Flow (all in a fresh headless scene):
 
 1. the demo object stands upright; the cameras observe it; each scripted demo grasp of the task
    gives one method instance (cached per process: the demo is the same for every episode);
-2. the test instance is put in a random SE(3) pose on a support and observed; the target
-   instance is put at the target pose, observed and removed;
-3. for each demo and both symmetric finger orders (the parallel gripper is symmetric under a
-   half turn about its approach axis), the pick pose and its pre-grasp pose are solved by IK and
-   the first reachable one is planned to (RRT-Connect);
-4. approach, close, release the support, lift: grasp success = lifted by ``success_lift`` with a
-   finger still on the object;
-5. move to the place pose (planned with the object in hand) and score the object's frame, from
-   ground-truth keypoints, against the target's.
+2. initial and target poses are drawn (seeded) until the ground-truth grasp is executable there
+   (:mod:`useek.sim.feasibility`; ``all_poses`` keeps the first draw);
+3. the test instance is put in its initial pose on a support and observed; the target instance
+   is put at the target pose, observed and removed;
+4. each demo's transferred grasp, its half-turn twin (the parallel gripper is symmetric under a
+   half turn about its approach axis), then small seeded perturbations of them are tried: the
+   first whose pre-grasp has a collision-free IK solution, whose straight approach is
+   continuous, and to whose pre-grasp OMPL plans a path, is executed;
+5. approach, move straight in, close, release the support, lift straight up: grasp success =
+   lifted by ``success_lift`` with a finger still on the object;
+6. move to the pre-place pose (planned with the object in hand), lower it straight to the place
+   pose and score the object's frame, from ground-truth keypoints, against the target's. The
+   object's slip in the hand is measured after the lift and at the place pose.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -27,12 +31,13 @@ import numpy as np
 
 from useek.geometry.transforms import make_transform, rotation_angle
 from useek.manipulation.frames import frame_rule, task_frame
-from useek.manipulation.imitation import approach_pose
+from useek.manipulation.imitation import GraspTransfer, approach_pose
 from useek.sim.cameras import CameraSettings, observe_cloud
+from useek.sim.feasibility import HALF_TURN_Z, InfeasibleEpisode, sample_feasible_poses
 from useek.sim.methods import FrameMethod, build_frame_method
+from useek.sim.settings import ExecutionSettings
 from useek.sim.tasks import TaskSpec, demo_gripper_pose, rotation_errors, task_spec
 
-HALF_TURN_Z = make_transform(np.diag([-1.0, -1.0, 1.0]))
 DEMO_POSITION = (0.5, 0.25, 0.0)
 EVAL_ORIGIN_FRACTION = 0.5
 
@@ -56,6 +61,10 @@ class EpisodeConfig:
     ndf_settings: tuple[int, int, int] | None = None  # NDF (starts, queries, iterations)
     scanned_root: str | None = None  # instance and target are scanned objects under it (mug task)
     scanned_scale: float = 1.0
+    execution: ExecutionSettings = field(default_factory=ExecutionSettings)
+    all_poses: bool = False  # keep the first pose draw, feasible for the ground truth or not
+    max_pose_draws: int = 25  # per instance
+    spare_models: tuple[str, ...] = ()  # instances tried in turn when instance_model has no feasible pose
 
 
 @dataclass
@@ -72,23 +81,40 @@ class EpisodeResult:
     failure: str | None = None
     demo: str | None = None
     wall_s: float = 0.0
+    candidate: str | None = None  # which grasp candidate was executed ("nominal", "half turn", "perturbed k")
+    pose_draws: int = 0  # pose draws until a feasible one (1 with all_poses), over every instance tried
+    skipped_instances: int = 0  # instances with no feasible pose, replaced by a spare
+    planning_s: float = 0.0  # OMPL planning time (approach and carry)
+    slip_lift_m: float | None = None  # object motion in the hand from closing to the end of the lift
+    slip_lift_rad: float | None = None
+    slip_carry_m: float | None = None  # ... from closing to the place pose
+    slip_carry_rad: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
-_DEMO_CACHE: dict[tuple, list[tuple[str, FrameMethod, np.ndarray]]] = {}
+@dataclass(frozen=True)
+class DemoGrasp:
+    """One scripted demo grasp: the method built from it and its gripper pose."""
+
+    name: str
+    method: FrameMethod
+    gripper: np.ndarray
+
+
+_DEMO_CACHE: dict[tuple, list[DemoGrasp]] = {}
 
 
 def _observe(scene, body: int, cfg: EpisodeConfig, rng: np.random.Generator) -> np.ndarray:
     return observe_cloud(scene.client, body, cfg.camera, rng, cfg.n_points)
 
 
-def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[tuple[str, FrameMethod, np.ndarray]]:
-    """``(demo name, method, demo gripper pose)`` per scripted demo grasp (cached)."""
+def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[DemoGrasp]:
+    """One :class:`DemoGrasp` per scripted demo grasp of the task (cached per process)."""
     from useek.sim.scene import lowest_point_lift
 
-    key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings)
+    key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings, cfg.seed)
     if key in _DEMO_CACHE:
         return _DEMO_CACHE[key]
     z = lowest_point_lift(Path(cfg.data_root), cfg.category, cfg.demo_model, task.demo_rotation, clearance=0.0)
@@ -101,7 +127,7 @@ def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[tuple[str, FrameMe
     out = []
     for grasp in task.grasps:
         gripper = demo_gripper_pose(grasp, truth, task.demo_rotation)
-        out.append((grasp.name, build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings), gripper))
+        out.append(DemoGrasp(grasp.name, build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings), gripper))
     _DEMO_CACHE[key] = out
     return out
 
@@ -117,10 +143,10 @@ def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
 
     start = time.perf_counter()
     task = task_spec(cfg.category)
-    rng = np.random.default_rng([cfg.seed, cfg.episode])
+    rng = np.random.default_rng([cfg.seed, cfg.episode])  # poses; sensing and candidates have their own streams
     result = EpisodeResult(cfg.episode, cfg.instance_model)
     recorder = _Recorder(cfg.record)
-    with Scene(cfg.seed) as scene:
+    with Scene(cfg.seed, cfg.execution.contact) as scene:
         recorder.attach(scene)
         try:
             return _run(cfg, task, rng, result, scene, recorder)
@@ -179,93 +205,129 @@ class _Recorder:
 
 @dataclass
 class _Grasp:
-    """The grasp an episode executes: which demo, the poses and the planned approach."""
+    """The grasp an episode executes: which candidate, the poses and the planned approach."""
 
     demo: str
+    candidate: str
     pick: np.ndarray
     frame: np.ndarray
     target_frame: np.ndarray
     q_pre: np.ndarray
-    q_pick: np.ndarray
-    path: list
+    approach: list  # joint path: current -> pre-grasp (planned)
+    descent: list  # joint path: pre-grasp -> grasp (straight line)
 
 
-def _choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.ndarray, target_truth, result: EpisodeResult) -> _Grasp | None:
-    """Transfer every demo (and its half-turn twin); the first one that IK reaches and the planner
-    connects. None, with ``result.failure`` set, when there is none."""
+def grasp_candidates(pick: np.ndarray, settings: ExecutionSettings, rng: np.random.Generator) -> list[tuple[str, np.ndarray]]:
+    """The transferred grasp, its half-turn twin, then ``settings.grasp_perturbations`` seeded
+    variations of them: shifted along the closing (y) and approach (z) axes by up to
+    ``perturbation_shift`` and turned about the approach axis by up to ``perturbation_angle``."""
+    from useek.geometry.transforms import axis_angle_to_matrix
+
+    out = [("nominal", pick), ("half turn", pick @ HALF_TURN_Z)]
+    for k in range(settings.grasp_perturbations):
+        dy, dz = rng.uniform(-settings.perturbation_shift, settings.perturbation_shift, size=2)
+        angle = rng.uniform(-settings.perturbation_angle, settings.perturbation_angle)
+        base = out[k % 2][1]
+        out.append((f"perturbed {k + 1}", base @ make_transform(axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), angle), [0.0, dy, dz])))
+    return out
+
+
+def _choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.ndarray, target_truth, result: EpisodeResult, rng) -> _Grasp | None:
+    """Transfer every demo; try each one's nominal grasp and half-turn twin, then their
+    perturbations; the first candidate that IK reaches (pre-grasp free of the table and the
+    object), with a straight, continuous approach and a planned path to the pre-grasp, is used.
+    None, with ``result.failure`` set, when there is none."""
     from useek.sim.panda import IKError
     from useek.sim.planner import PlanningError
 
-    reasons = []
-    for name, method, demo_gripper in demos:
+    s = panda.settings
+    reasons: list[str] = []
+    staged: list[list[tuple[str, str, np.ndarray, np.ndarray, np.ndarray]]] = [[], []]
+    for demo in demos:
         try:
-            frame, seconds = method.frame(cloud, obj.world_keypoints(scene.client))
-            target_frame, seconds2 = method.frame(target_cloud, target_truth)
+            frame, seconds = demo.method.frame(cloud, obj.world_keypoints(scene.client))
+            target_frame, seconds2 = demo.method.frame(target_cloud, target_truth)
+            grasp_pose, seconds3 = demo.method.pick(cloud, frame)
         except ValueError as exc:
-            reasons.append(f"{name}: no frame ({exc})")
+            reasons.append(f"{demo.name}: no frame ({exc})")
             continue
-        grasp_pose, seconds3 = method.pick(cloud, frame, demo_gripper)
         result.inference_s = max(result.inference_s, seconds + seconds2 + seconds3)
-        for flip in (np.eye(4), HALF_TURN_Z):
-            pick = grasp_pose @ flip
-            try:
-                q_pre = panda.inverse(approach_pose(pick, 0.10))
-                q_pick = panda.inverse(pick, seed_q=q_pre)
-            except IKError:
-                reasons.append(f"{name}: ik")
-                continue
-            try:
-                path = panda.plan(q_pre, [scene.table, obj.body])
-            except PlanningError:
-                reasons.append(f"{name}: planning")
-                continue
-            return _Grasp(name, pick, frame, target_frame, q_pre, q_pick, path)
+        for i, (label, pick) in enumerate(grasp_candidates(grasp_pose, s, rng)):
+            staged[0 if i < 2 else 1].append((demo.name, label, pick, frame, target_frame))
+    free_of_both = panda.collision_checker([scene.table, obj.body])
+    free_approach = panda.collision_checker([scene.table], touching=[obj.body])
+    for name, label, pick, frame, target_frame in staged[0] + staged[1]:
+        try:
+            q_pre = panda.inverse(approach_pose(pick, s.approach_distance), is_free=free_of_both, near=panda.joints())
+            descent = panda.cartesian_path(q_pre, pick, is_free=free_approach)
+        except IKError:
+            reasons.append(f"{name} {label}: ik")
+            continue
+        try:
+            plan = panda.plan(q_pre, [scene.table, obj.body])
+        except PlanningError:
+            reasons.append(f"{name} {label}: planning")
+            continue
+        result.planning_s += plan.seconds
+        return _Grasp(name, label, pick, frame, target_frame, q_pre, plan.path, descent)
     kind = "ik" if reasons and all(r.endswith("ik") for r in reasons) else ("planning" if any(r.endswith("planning") for r in reasons) else "no frame")
     result.failure = f"{kind} ({'; '.join(reasons[:4])})"
     return None
 
 
-def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, recorder: _Recorder, result: EpisodeResult) -> np.ndarray | None:
-    """Approach, close, release the support, lift; the lifted joints, or None (failure set)."""
+def _slip(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
+    """How far (m, rad) a held object moved in the hand between two ``hand_T_object`` poses."""
+    return float(np.linalg.norm(after[:3, 3] - before[:3, 3])), float(rotation_angle(before[:3, :3].T @ after[:3, :3]))
+
+
+def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, recorder: _Recorder, result: EpisodeResult) -> tuple[np.ndarray, np.ndarray] | None:
+    """Approach (planned, then straight in), close, release the support, lift straight up; the
+    lifted joints and the object's pose in the hand after closing, or None (failure set)."""
     from useek.sim.panda import IKError
-    from useek.sim.planner import densify
 
     recorder.phase(f"approaching the {grasp.demo} grasp")
-    panda.follow(grasp.path, 0.04)
-    panda.follow(densify([grasp.q_pre, grasp.q_pick], 0.02), 0.04, settle_steps=30)
+    panda.follow(grasp.approach, 0.04)
+    panda.follow(grasp.descent, 0.04, settle_steps=30)
     recorder.phase("closing the fingers, lifting")
-    panda.set_fingers(0.0, steps=100)
+    panda.set_fingers(0.0)
+    in_hand = panda.hand_T_body(obj.body)
     scene.release(obj)
     z0 = obj.pose(scene.client)[2, 3]
     lifted_pose = make_transform(grasp.pick[:3, :3], grasp.pick[:3, 3] + [0, 0, task.lift])
     try:
-        q_lift = panda.inverse(lifted_pose, seed_q=grasp.q_pick)
+        lift = panda.cartesian_path(panda.joints(), lifted_pose, is_free=panda.collision_checker([scene.table]))
     except IKError:
         result.failure = "ik (lift)"
         return None
-    panda.follow(densify([panda.joints(), q_lift], 0.02), 0.0, settle_steps=60)
+    panda.follow(lift, 0.0)
     lifted = obj.pose(scene.client)[2, 3] - z0
+    result.slip_lift_m, result.slip_lift_rad = _slip(in_hand, panda.hand_T_body(obj.body))
     recorder.snap(scene, f"grasped and lifted {lifted:.2f} m")
     result.grasp_success = bool(lifted >= task.success_lift and panda.finger_contacts(obj.body) >= 1)
     if not result.grasp_success:
         result.failure = f"grasp (lifted {lifted:.3f} m)"
         return None
-    return q_lift
+    return lift[-1], in_hand
 
 
 def _place_and_score(
-    panda, scene, obj, grasp: _Grasp, q_lift: np.ndarray, target, task: TaskSpec, category: str, recorder: _Recorder, result: EpisodeResult
+    panda, scene, obj, grasp: _Grasp, lifted: tuple[np.ndarray, np.ndarray], target, task: TaskSpec, category: str, recorder: _Recorder, result: EpisodeResult
 ) -> None:
-    """Carry the object to the place pose and score its ground-truth frame against the target's."""
+    """Carry the object to the pre-place pose (planned with the object in the hand), lower it in
+    a straight line to the place pose, and score its ground-truth frame against the target's."""
     from useek.sim.panda import IKError
-    from useek.sim.planner import PlanningError, densify
+    from useek.sim.planner import PlanningError
 
-    place = grasp.target_frame @ np.linalg.inv(grasp.frame) @ grasp.pick
-    pre_place = make_transform(place[:3, :3], place[:3, 3] + [0, 0, 0.10])
+    q_lift, in_hand = lifted
+    s = panda.settings
+    place = GraspTransfer.place(grasp.target_frame, grasp.frame, grasp.pick)
+    pre_place = make_transform(place[:3, :3], place[:3, 3] + [0, 0, s.place_clearance])
+    free_held = panda.collision_checker([scene.table], held=obj.body)
     try:
-        q_preplace = panda.inverse(pre_place, seed_q=q_lift)
-        q_place = panda.inverse(place, seed_q=q_preplace)
-        path = panda.plan(q_preplace, [scene.table], held=obj.body)
+        q_preplace = panda.inverse(pre_place, seed_q=q_lift, is_free=free_held)
+        plan = panda.plan(q_preplace, [scene.table], held=obj.body)
+        result.planning_s += plan.seconds
+        descent = panda.cartesian_path(q_preplace, place)
     except IKError:
         result.failure = "ik (place)"
         return
@@ -273,20 +335,26 @@ def _place_and_score(
         result.failure = "planning (place)"
         return
     recorder.phase("carrying to the place pose")
-    panda.follow(path, 0.0)
-    panda.follow(densify([q_preplace, q_place], 0.02), 0.0, settle_steps=60)
+    panda.follow(plan.path, 0.0)
+    panda.follow(descent, 0.0)
     recorder.snap(scene, "at the place pose")
+    result.slip_carry_m, result.slip_carry_rad = _slip(in_hand, panda.hand_T_body(obj.body))
     if panda.finger_contacts(obj.body) == 0:
         result.failure = "dropped on the way"
         return
-    achieved = _gt_frame(obj.world_keypoints(scene.client), obj.world_surface(scene.client), category)
+    score_placement(obj.world_keypoints(scene.client), obj.world_surface(scene.client), target, task, category, result)
+
+
+def score_placement(keypoints, surface: np.ndarray, target, task: TaskSpec, category: str, result: EpisodeResult) -> None:
+    """Overall success: the object's ground-truth frame (from its keypoints and surface) within
+    the task's tolerances of the target's (``target`` = its keypoints and surface)."""
+    achieved = _gt_frame(keypoints, surface, category)
     wanted = _gt_frame(*target, category)
     result.pos_err_m = float(np.linalg.norm(achieved[:3, 3] - wanted[:3, 3]))
     errs = rotation_errors(achieved, wanted)
     result.rot_err_rad = float(rotation_angle(wanted[:3, :3].T @ achieved[:3, :3]))
     result.overall_success = bool(result.pos_err_m <= task.position_tolerance and (errs <= task.angle_tolerance).all())
-    if not result.overall_success:
-        result.failure = f"placed off target ({result.pos_err_m:.3f} m, {np.round(errs, 3).tolist()} rad)"
+    result.failure = None if result.overall_success else f"placed off target ({result.pos_err_m:.3f} m, {np.round(errs, 3).tolist()} rad)"
 
 
 def _add_instance(scene, cfg: EpisodeConfig, model_id: str, rotation: np.ndarray, position_for_lift):
@@ -310,32 +378,78 @@ def _scanned(root: str, name: str, scale: float):
     return load_scanned(root, name, scale)
 
 
+def _poses(scene, panda, task: TaskSpec, cfg: EpisodeConfig, demos: list[DemoGrasp], rng: np.random.Generator):
+    """The episode's initial and target poses (see :mod:`useek.sim.feasibility`)."""
+    from useek.sim.scene import lift_for
+
+    lowest = _vertices_of(cfg, cfg.instance_model)
+
+    def draw_initial(r: np.random.Generator) -> np.ndarray:
+        R = task.initial_rotation(r)
+        return make_transform(R, task.initial_position(r, lift_for(lowest, R, clearance=0.0)))
+
+    def add(pose: np.ndarray):
+        return _add_instance(scene, cfg, cfg.instance_model, pose[:3, :3], lambda lift: pose[:3, 3])
+
+    s = panda.settings
+    return sample_feasible_poses(
+        scene, panda, task.grasps, draw_initial, task.target_pose, add, rng, s.approach_distance, s.place_clearance,
+        cfg.max_pose_draws, check=not cfg.all_poses,
+    )
+
+
+def _vertices_of(cfg: EpisodeConfig, model_id: str) -> np.ndarray:
+    """The mesh vertices of a test instance in its body frame (for the lift onto the table)."""
+    from useek.data.categories import get_category
+    from useek.sim.scene import _procedural_parts
+
+    if cfg.scanned_root is not None:
+        return np.asarray(_scanned(cfg.scanned_root, model_id, cfg.scanned_scale).vertices)
+    parts, _ = _procedural_parts(str(cfg.data_root), get_category(cfg.category).class_id, model_id)
+    return np.concatenate([p.vertices for p in parts])
+
+
 def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene, recorder: _Recorder) -> EpisodeResult:
     from useek.sim.panda import Panda
 
-    panda = Panda(scene)
+    panda = Panda(scene, cfg.execution)
     demos = _demos(scene, task, cfg)
-
-    R = task.initial_rotation(rng)
-    obj = _add_instance(scene, cfg, cfg.instance_model, R, lambda lift: task.initial_position(rng, lift))
-    cloud = _observe(scene, obj.body, cfg, rng)
+    poses = None
+    for skipped, model_id in enumerate((cfg.instance_model, *cfg.spare_models)):
+        same_target = cfg.target_model == cfg.instance_model
+        candidate = replace(cfg, instance_model=model_id, target_model=model_id if same_target else cfg.target_model)
+        try:
+            poses = _poses(scene, panda, task, candidate, demos, rng)
+        except InfeasibleEpisode as exc:
+            result.pose_draws += cfg.max_pose_draws
+            result.failure = f"infeasible ({model_id}: {exc})"
+            continue
+        cfg = candidate
+        result.instance, result.failure, result.skipped_instances = model_id, None, skipped
+        result.pose_draws += poses.draws
+        break
+    if poses is None:
+        return result
+    sensing = np.random.default_rng([cfg.seed, cfg.episode, 1])
+    obj = _add_instance(scene, cfg, cfg.instance_model, poses.initial[:3, :3], lambda lift: poses.initial[:3, 3])
+    cloud = _observe(scene, obj.body, cfg, sensing)
     recorder.snap(scene, "initial pose (held by a support)")
 
-    target_pose = task.target_pose(rng)
-    target = _add_instance(scene, cfg, cfg.target_model, target_pose[:3, :3], lambda lift: target_pose[:3, 3])
-    target_cloud = _observe(scene, target.body, cfg, rng)
+    target = _add_instance(scene, cfg, cfg.target_model, poses.target[:3, :3], lambda lift: poses.target[:3, 3])
+    target_cloud = _observe(scene, target.body, cfg, sensing)
     target_truth = target.world_keypoints(scene.client)
     target_surface = target.world_surface(scene.client)
+    scene.release(target)
     scene.client.removeBody(target.body)
 
-    grasp = _choose_grasp(panda, scene, demos, obj, cloud, target_cloud, target_truth, result)
+    grasp = _choose_grasp(panda, scene, demos, obj, cloud, target_cloud, target_truth, result, np.random.default_rng([cfg.seed, cfg.episode, 2]))
     if grasp is None:
         return result
-    result.demo = grasp.demo
-    q_lift = _grasp_and_lift(panda, scene, obj, grasp, task, recorder, result)
-    if q_lift is not None:
-        _place_and_score(panda, scene, obj, grasp, q_lift, (target_truth, target_surface), task, cfg.category, recorder, result)
+    result.demo, result.candidate = grasp.demo, grasp.candidate
+    lifted = _grasp_and_lift(panda, scene, obj, grasp, task, recorder, result)
+    if lifted is not None:
+        _place_and_score(panda, scene, obj, grasp, lifted, (target_truth, target_surface), task, cfg.category, recorder, result)
     return result
 
 
-__all__ = ["EpisodeConfig", "EpisodeResult", "run_episode"]
+__all__ = ["DemoGrasp", "EpisodeConfig", "EpisodeResult", "grasp_candidates", "run_episode", "score_placement"]

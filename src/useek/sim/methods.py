@@ -1,16 +1,22 @@
-"""Grasp-transfer methods run in the simulator: keypoint frames (``useek``, ``oracle``) and the
-registration baseline (``icp``).
+"""Grasp-transfer methods run in the simulator, registered by name: keypoint frames (``useek``,
+``oracle``), the keypoint fit (``useek-fit``), registration (``icp``) and Neural Descriptor
+Fields (``ndf``).
 
-Every method turns the demo (its observed cloud and gripper pose) and a newly observed cloud into
-an object "frame"; the place pose is ``target_frame @ inv(frame) @ pick``. For keypoint methods
-the frame is the task frame; for ICP and NDF it is the registration of the demo object onto the
-observed one. The pick is ``frame @ inv(demo_frame) @ demo_gripper`` for every method but NDF,
-which finds the grasp itself by matching the descriptors of query points around the gripper.
+Every method turns a newly observed cloud into an object "frame". For keypoint methods the frame
+is the task frame; for ICP, useek-fit and NDF it is the motion of the demo object onto the
+observed one (demo frame = identity). The pick and the place go through the one transfer of
+:class:`useek.manipulation.imitation.GraspTransfer`: pick ``frame @ inv(demo_frame) @
+demo_gripper``, place ``target_frame @ inv(frame) @ executed_pick``. NDF alone finds its pick
+itself, by matching the descriptors of query points around the demo gripper.
+
+A new method is a builder registered with :func:`register_manipulation_method`; it receives the
+demo as a :class:`MethodDemo`.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
@@ -18,12 +24,11 @@ import numpy as np
 
 from useek.geometry.transforms import invert_transform
 from useek.manipulation.frames import FrameRule
-from useek.manipulation.imitation import Demo, DetectorKeypoints, FixedKeypoints, OneShotImitation
+from useek.manipulation.imitation import Demo, DetectorKeypoints, FixedKeypoints, GraspTransfer, OneShotImitation
 
 if TYPE_CHECKING:
     from useek.baselines.ndf.pose import NDFPoseFinder, QueryCloud  # noqa: F401 (annotations)
 
-METHODS = ("useek", "useek-fit", "oracle", "icp", "ndf")
 #: useek-fit: inlier distance of the keypoint fit, as a fraction of the demo cloud's diagonal
 FIT_INLIER_FRACTION = 0.1
 
@@ -33,35 +38,51 @@ class FrameMethod(Protocol):
 
     name: str
 
-    def demo_frame(self) -> np.ndarray: ...
-
     def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
         """``(object frame, seconds of inference)``; ``truth`` (ground-truth keypoints) is read
         by the oracle only."""
         ...
 
-    def pick(self, cloud: np.ndarray, frame: np.ndarray, demo_gripper: np.ndarray) -> tuple[np.ndarray, float]:
+    def pick(self, cloud: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, float]:
         """``(gripper pose on cloud, seconds of inference beyond the frame's)``."""
         ...
+
+
+@dataclass(frozen=True)
+class MethodDemo:
+    """The one demonstration a method is built from (world frame): the camera cloud of the demo
+    object, the demo gripper pose and the demo object's ground-truth keypoints (the oracle reads
+    them; ``useek`` names its channels with them once, as a person looking at the demo would)."""
+
+    rule: FrameRule
+    cloud: np.ndarray
+    gripper: np.ndarray
+    truth: dict[int, np.ndarray]
+    model: str | None = None
+    ndf_settings: tuple[int, int, int] | None = None
 
 
 class FramePick:
     """The pick of frame methods: the demo grasp carried along by the object frame."""
 
-    def pick(self, cloud: np.ndarray, frame: np.ndarray, demo_gripper: np.ndarray) -> tuple[np.ndarray, float]:
-        return transfer(self, frame, demo_gripper), 0.0  # type: ignore[arg-type]
+    transfer: GraspTransfer
+
+    def pick(self, cloud: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, float]:
+        return self.transfer.pick(frame), 0.0
 
 
 @dataclass
 class KeypointFrameMethod(FramePick):
-    """Task frames from keypoints: the shipped student (``useek``) or the ground truth (``oracle``)."""
+    """Task frames from keypoints: the shipped student (``useek``) or the ground truth
+    (``oracle``), through the documented :class:`OneShotImitation`."""
 
     name: str
     imitation: OneShotImitation
     detector_source: DetectorKeypoints | None = None
 
-    def demo_frame(self) -> np.ndarray:
-        return self.imitation.demo_frame
+    @property
+    def transfer(self) -> GraspTransfer:  # type: ignore[override]
+        return self.imitation.transfer
 
     def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
         source = self.detector_source if self.detector_source is not None else FixedKeypoints(truth)
@@ -81,10 +102,8 @@ class KeypointFitFrameMethod(FramePick):
     detector: object
     demo_keypoints: np.ndarray
     inlier_distance: float
+    transfer: GraspTransfer
     name: str = "useek-fit"
-
-    def demo_frame(self) -> np.ndarray:
-        return np.eye(4)
 
     def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
         from useek.geometry.transforms import robust_rigid_fit
@@ -100,10 +119,8 @@ class RegistrationFrameMethod(FramePick):
     """The ICP baseline: RANSAC + ICP of the demo cloud onto the observed cloud."""
 
     demo_cloud: np.ndarray
+    transfer: GraspTransfer
     name: str = "icp"
-
-    def demo_frame(self) -> np.ndarray:
-        return np.eye(4)
 
     def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
         from useek.baselines.registration import register
@@ -124,16 +141,84 @@ class NDFFrameMethod:
     demo_object: QueryCloud
     name: str = "ndf"
 
-    def demo_frame(self) -> np.ndarray:
-        return np.eye(4)
-
     def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
         pose, _, seconds = self.finder.find(cloud, self.demo_object)
         return pose @ invert_transform(self.demo_object.reference), seconds
 
-    def pick(self, cloud: np.ndarray, frame: np.ndarray, demo_gripper: np.ndarray) -> tuple[np.ndarray, float]:
+    def pick(self, cloud: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, float]:
         pose, _, seconds = self.finder.find(cloud, self.grasp)
         return pose, seconds
+
+
+MethodBuilder = Callable[[MethodDemo], FrameMethod]
+_BUILDERS: dict[str, MethodBuilder] = {}
+
+
+def register_manipulation_method(name: str) -> Callable[[MethodBuilder], MethodBuilder]:
+    """Decorator registering ``builder(demo: MethodDemo) -> FrameMethod`` under ``name``."""
+
+    def deco(builder: MethodBuilder) -> MethodBuilder:
+        _BUILDERS[name] = builder
+        return builder
+
+    return deco
+
+
+def manipulation_methods() -> tuple[str, ...]:
+    """Names of every registered manipulation method, in registration order."""
+    return tuple(_BUILDERS)
+
+
+def _identity_transfer(demo: MethodDemo) -> GraspTransfer:
+    return GraspTransfer(np.eye(4), np.asarray(demo.gripper, dtype=np.float64))
+
+
+@register_manipulation_method("useek")
+def _build_useek(demo: MethodDemo) -> FrameMethod:
+    from useek.detector import Detector
+
+    detector = Detector.load(demo.model or demo.rule.category, category=demo.rule.category)
+    source = DetectorKeypoints.name_channels(detector, demo.cloud, demo.truth, demo.rule.required_ids)
+    return KeypointFrameMethod("useek", OneShotImitation(demo.rule, Demo(demo.cloud, demo.gripper), source), source)
+
+
+@register_manipulation_method("useek-fit")
+def _build_useek_fit(demo: MethodDemo) -> FrameMethod:
+    from useek.detector import Detector
+
+    detector = Detector.load(demo.model or demo.rule.category, category=demo.rule.category)
+    cloud = np.asarray(demo.cloud, dtype=np.float64)
+    diagonal = float(np.linalg.norm(cloud.max(axis=0) - cloud.min(axis=0)))
+    keypoints = np.asarray(detector.detect(cloud).xyz, dtype=np.float64)
+    return KeypointFitFrameMethod(detector, keypoints, FIT_INLIER_FRACTION * diagonal, _identity_transfer(demo))
+
+
+@register_manipulation_method("oracle")
+def _build_oracle(demo: MethodDemo) -> FrameMethod:
+    return KeypointFrameMethod("oracle", OneShotImitation(demo.rule, Demo(demo.cloud, demo.gripper), FixedKeypoints(demo.truth)))
+
+
+@register_manipulation_method("icp")
+def _build_icp(demo: MethodDemo) -> FrameMethod:
+    return RegistrationFrameMethod(np.asarray(demo.cloud, dtype=np.float64), _identity_transfer(demo))
+
+
+@register_manipulation_method("ndf")
+def _build_ndf(demo: MethodDemo) -> FrameMethod:
+    from useek.baselines.ndf.pose import NDFPoseFinder, NDFPoseSettings
+    from useek.baselines.ndf.training import load_ndf
+
+    if demo.model is None:
+        raise ValueError("method 'ndf' needs --model NDF_RUN (train one with `useek ndf train`)")
+    net, _ = load_ndf(demo.model, demo.rule.category)
+    settings = NDFPoseSettings() if demo.ndf_settings is None else NDFPoseSettings(*[int(v) for v in demo.ndf_settings])
+    finder = NDFPoseFinder(net, settings)
+    cloud = np.asarray(demo.cloud, dtype=np.float64)
+    return NDFFrameMethod(finder, finder.encode_gripper(cloud, np.asarray(demo.gripper, dtype=np.float64)), finder.encode_object(cloud))
+
+
+#: The registered methods (the built-in ones above; the CLI validates names against this).
+METHODS = manipulation_methods()
 
 
 def build_frame_method(
@@ -145,46 +230,19 @@ def build_frame_method(
     model: str | None = None,
     ndf_settings: tuple[int, int, int] | None = None,
 ) -> FrameMethod:
-    """The method called ``name`` for one demo (``ndf_settings``: NDF starts, query points and
-    iterations; default :class:`~useek.baselines.ndf.pose.NDFPoseSettings`).
+    """The method registered as ``name``, built for one demo (``model``: a student name or run
+    for ``useek``/``useek-fit``, the NDF run for ``ndf``; ``ndf_settings``: NDF starts, query
+    points and iterations, default :class:`~useek.baselines.ndf.pose.NDFPoseSettings`).
 
     Raises:
-        ValueError: unknown method name.
+        ValueError: unknown method name (the message lists the registered ones).
     """
-    if name == "icp":
-        return RegistrationFrameMethod(np.asarray(demo_cloud, dtype=np.float64))
-    if name == "ndf":
-        from useek.baselines.ndf.pose import NDFPoseFinder, NDFPoseSettings
-        from useek.baselines.ndf.training import load_ndf
-
-        if model is None:
-            raise ValueError("method 'ndf' needs --model NDF_RUN (train one with `useek ndf train`)")
-        net, _ = load_ndf(model, rule.category)
-        settings = NDFPoseSettings() if ndf_settings is None else NDFPoseSettings(*[int(v) for v in ndf_settings])
-        finder = NDFPoseFinder(net, settings)
-        demo = np.asarray(demo_cloud, dtype=np.float64)
-        return NDFFrameMethod(finder, finder.encode_gripper(demo, np.asarray(demo_gripper, dtype=np.float64)), finder.encode_object(demo))
-    if name == "oracle":
-        return KeypointFrameMethod("oracle", OneShotImitation(rule, Demo(demo_cloud, demo_gripper), FixedKeypoints(demo_truth)))
-    if name == "useek-fit":
-        from useek.detector import Detector
-
-        detector = Detector.load(model or rule.category, category=rule.category)
-        demo = np.asarray(demo_cloud, dtype=np.float64)
-        diagonal = float(np.linalg.norm(demo.max(axis=0) - demo.min(axis=0)))
-        return KeypointFitFrameMethod(detector, np.asarray(detector.detect(demo).xyz, dtype=np.float64), FIT_INLIER_FRACTION * diagonal)
-    if name == "useek":
-        from useek.detector import Detector
-
-        detector = Detector.load(model or rule.category, category=rule.category)
-        source = DetectorKeypoints.name_channels(detector, demo_cloud, demo_truth, rule.required_ids)
-        return KeypointFrameMethod("useek", OneShotImitation(rule, Demo(demo_cloud, demo_gripper), source), source)
-    raise ValueError(f"unknown manipulation method {name!r}; known: {', '.join(METHODS)}")
+    if name not in _BUILDERS:
+        raise ValueError(f"unknown manipulation method {name!r}; known: {', '.join(manipulation_methods())}")
+    return _BUILDERS[name](MethodDemo(rule, demo_cloud, demo_gripper, demo_truth, model, ndf_settings))
 
 
-def transfer(method: FrameMethod, frame: np.ndarray, demo_gripper: np.ndarray) -> np.ndarray:
-    """The gripper pose that does to the object of ``frame`` what the demo did."""
-    return frame @ invert_transform(method.demo_frame()) @ demo_gripper
-
-
-__all__ = ["METHODS", "FrameMethod", "FramePick", "KeypointFitFrameMethod", "KeypointFrameMethod", "NDFFrameMethod", "RegistrationFrameMethod", "build_frame_method", "transfer"]
+__all__ = [
+    "METHODS", "FrameMethod", "FramePick", "KeypointFitFrameMethod", "KeypointFrameMethod", "MethodDemo", "NDFFrameMethod",
+    "RegistrationFrameMethod", "build_frame_method", "manipulation_methods", "register_manipulation_method",
+]

@@ -112,12 +112,12 @@ def transfer_errors(
             obj = scene.add_procedural_object(root, category, model_id, make_transform(R, task.initial_position(rng, lift)))
             clouds = _observations(scene, obj, s, rng)
             world_truth = obj.world_keypoints(scene.client)
-            reference = oracle.pick(clouds["complete"], oracle.frame(clouds["complete"], world_truth)[0], gripper)[0]
+            reference = oracle.pick(clouds["complete"], oracle.frame(clouds["complete"], world_truth)[0])[0]
             for (m, kind), method in built.items():
                 row: dict[str, Any] = {"instance": model_id, "episode": i, "method": m, "observation": kind, "failure": None}
                 start = time.perf_counter()
                 try:
-                    pose = method.pick(clouds[kind], method.frame(clouds[kind], world_truth)[0], gripper)[0]
+                    pose = method.pick(clouds[kind], method.frame(clouds[kind], world_truth)[0])[0]
                     row["pos_err_m"], row["rot_err_rad"] = pose_error(pose, reference)
                 except ValueError as exc:  # a degenerate frame: recorded, the study goes on
                     row["pos_err_m"] = row["rot_err_rad"] = None

@@ -1,11 +1,15 @@
-"""RRT-Connect between joint configurations, with shortcut smoothing.
+"""Joint-space motion planning with OMPL (the Open Motion Planning Library's official Python
+bindings): RRT-Connect under a time limit, then OMPL's path simplification.
 
-Pure numpy: the simulator enters only through the ``is_free(q) -> bool`` callable, so the
-planner is tested on toy problems. Edges are checked at a fixed joint-space resolution.
+The simulator enters only through the ``is_free(q) -> bool`` callable (PyBullet collision
+checks), so the planner is tested on toy problems. OMPL checks edges at ``resolution`` radians
+(Euclidean, in joint space). Planning is deterministic for a seed: OMPL's random number
+generators are re-seeded before every query, and every planner object is built afresh.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -20,121 +24,111 @@ class PlanningError(RuntimeError):
 
 @dataclass(frozen=True)
 class PlannerSettings:
-    """RRT-Connect parameters.
+    """Motion-planning parameters.
 
     Attributes:
-        step: the largest joint-space step (radians, max norm) of a tree extension.
-        resolution: joint-space spacing of the collision checks along an edge.
-        max_iterations: tree extensions before giving up.
-        shortcut_rounds: random shortcut attempts on the found path.
-        seed: random seed (planning is deterministic for a seed).
+        time_limit: seconds RRT-Connect may search before the query fails.
+        simplify_time: seconds of OMPL path simplification (shortcuts, smoothing) after a solve.
+        resolution: joint-space spacing (radians, Euclidean) of the collision checks along an edge.
+        seed: OMPL's random seed for the query (positive).
     """
 
-    step: float = 0.3
-    resolution: float = 0.05
-    max_iterations: int = 2000
-    shortcut_rounds: int = 60
-    seed: int = 0
+    time_limit: float = 2.0
+    simplify_time: float = 0.2
+    resolution: float = 0.04
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("time_limit", "resolution"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"planner {name} must be positive, got {getattr(self, name)}")
+        if self.simplify_time < 0:
+            raise ValueError(f"planner simplify_time must be >= 0, got {self.simplify_time}")
+        if self.seed < 1:
+            raise ValueError(f"planner seed must be a positive integer (OMPL reserves 0), got {self.seed}")
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """A planned path and what it cost: ``seconds`` of planning (solve and simplification)."""
+
+    path: list[np.ndarray]
+    seconds: float
 
 
 def edge_is_free(a: np.ndarray, b: np.ndarray, is_free: StateCheck, resolution: float) -> bool:
-    """Every configuration on the straight segment a -> b, at ``resolution``, is free."""
-    n = max(1, int(np.ceil(np.abs(b - a).max() / resolution)))
+    """Every configuration on the straight segment a -> b, at ``resolution`` (Euclidean), is free."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    n = max(1, int(np.ceil(np.linalg.norm(b - a) / resolution)))
     return all(is_free(a + (b - a) * (i / n)) for i in range(1, n + 1))
 
 
-class _Tree:
-    def __init__(self, root: np.ndarray) -> None:
-        self.nodes = [root]
-        self.parent = [-1]
+def _quiet_ompl():
+    from ompl import base, geometric, util
 
-    def nearest(self, q: np.ndarray) -> int:
-        return int(np.argmin(np.abs(np.asarray(self.nodes) - q).max(axis=1)))
-
-    def add(self, q: np.ndarray, parent: int) -> int:
-        self.nodes.append(q)
-        self.parent.append(parent)
-        return len(self.nodes) - 1
-
-    def path_to_root(self, i: int) -> list[np.ndarray]:
-        out = []
-        while i >= 0:
-            out.append(self.nodes[i])
-            i = self.parent[i]
-        return out
+    util.setLogLevel(util.LogLevel.LOG_NONE)
+    return base, geometric, util
 
 
-def _extend(tree: _Tree, q: np.ndarray, is_free: StateCheck, s: PlannerSettings) -> tuple[str, int]:
-    """One step from the nearest node toward ``q``: ``reached``, ``advanced`` or ``trapped``."""
-    i = tree.nearest(q)
-    near = tree.nodes[i]
-    delta = q - near
-    dist = np.abs(delta).max()
-    new = q if dist <= s.step else near + delta * (s.step / dist)
-    if not edge_is_free(near, new, is_free, s.resolution):
-        return "trapped", i
-    j = tree.add(new, i)
-    return ("reached" if dist <= s.step else "advanced"), j
-
-
-def _connect(tree: _Tree, q: np.ndarray, is_free: StateCheck, s: PlannerSettings) -> tuple[str, int]:
-    while True:
-        status, j = _extend(tree, q, is_free, s)
-        if status != "advanced":
-            return status, j
-
-
-def shortcut(path: list[np.ndarray], is_free: StateCheck, s: PlannerSettings, rng: np.random.Generator) -> list[np.ndarray]:
-    """Randomly replace sub-paths by straight free edges."""
-    path = list(path)
-    for _ in range(s.shortcut_rounds):
-        if len(path) <= 2:
-            break
-        i, j = sorted(rng.choice(len(path), size=2, replace=False))
-        if j - i < 2:
-            continue
-        if edge_is_free(path[i], path[j], is_free, s.resolution):
-            path = path[: i + 1] + path[j:]
-    return path
-
-
-def rrt_connect(
+def plan_path(
     start: Sequence[float],
     goal: Sequence[float],
     is_free: StateCheck,
     lower: Sequence[float],
     upper: Sequence[float],
     settings: PlannerSettings | None = None,
-) -> list[np.ndarray]:
-    """A collision-free joint path from ``start`` to ``goal`` (both included), sampled in the
-    box ``[lower, upper]``; the direct edge is tried first.
+) -> PlanResult:
+    """A collision-free joint path from ``start`` to ``goal`` (both included) inside the box
+    ``[lower, upper]``: the straight edge when it is free, else OMPL's RRT-Connect, simplified.
 
     Raises:
-        PlanningError: the start or goal is in collision, or no path within the iteration budget.
+        PlanningError: the start or goal is in collision or outside the bounds, or no path was
+            found within ``settings.time_limit``.
     """
     s = settings or PlannerSettings()
     a, b = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
     lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    if not (a.shape == b.shape == lo.shape == hi.shape and a.ndim == 1):
+        raise ValueError(f"start {a.shape}, goal {b.shape} and bounds {lo.shape}/{hi.shape} must be vectors of one length")
+    began = time.perf_counter()
     if not is_free(a):
         raise PlanningError("the start configuration is in collision")
     if not is_free(b):
         raise PlanningError("the goal configuration is in collision")
     if edge_is_free(a, b, is_free, s.resolution):
-        return [a, b]
-    rng = np.random.default_rng(s.seed)
-    trees = (_Tree(a), _Tree(b))
-    for it in range(s.max_iterations):
-        grow, other = (trees[0], trees[1]) if it % 2 == 0 else (trees[1], trees[0])
-        q = rng.uniform(lo, hi)
-        status, j = _extend(grow, q, is_free, s)
-        if status == "trapped":
-            continue
-        status2, k = _connect(other, grow.nodes[j], is_free, s)
-        if status2 == "reached":
-            first, second = (grow.path_to_root(j), other.path_to_root(k)) if grow is trees[0] else (other.path_to_root(k), grow.path_to_root(j))
-            path = first[::-1] + second[1:]
-            return shortcut(path, is_free, s, rng)
-    raise PlanningError(f"no path found in {s.max_iterations} iterations")
+        return PlanResult([a, b], time.perf_counter() - began)
+    path = _ompl_rrt_connect(a, b, is_free, lo, hi, s)
+    return PlanResult(path, time.perf_counter() - began)
+
+
+def _ompl_rrt_connect(a: np.ndarray, b: np.ndarray, is_free: StateCheck, lo: np.ndarray, hi: np.ndarray, s: PlannerSettings) -> list[np.ndarray]:
+    base, geometric, util = _quiet_ompl()
+    dim = a.shape[0]
+    util.RNG.setSeed(int(s.seed))  # before any sampler of this query is made: deterministic
+    space = base.RealVectorStateSpace(dim)
+    bounds = base.RealVectorBounds(dim)
+    for i in range(dim):
+        bounds.setLow(i, float(lo[i]))
+        bounds.setHigh(i, float(hi[i]))
+    space.setBounds(bounds)
+    setup = geometric.SimpleSetup(space)
+    setup.setStateValidityChecker(lambda state: bool(is_free(np.array([state[i] for i in range(dim)]))))
+    info = setup.getSpaceInformation()
+    info.setStateValidityCheckingResolution(s.resolution / space.getMaximumExtent())
+    start, goal = space.allocState(), space.allocState()
+    for i in range(dim):
+        start[i], goal[i] = float(a[i]), float(b[i])
+    setup.setStartAndGoalStates(start, goal)
+    setup.setPlanner(geometric.RRTConnect(info))
+    solved = setup.solve(float(s.time_limit))
+    if not (solved and setup.haveExactSolutionPath()):
+        raise PlanningError(f"no path found within {s.time_limit:g} s")
+    if s.simplify_time > 0:
+        setup.simplifySolution(float(s.simplify_time))
+    found = setup.getSolutionPath()
+    path = [np.array([found.getState(k)[i] for i in range(dim)]) for k in range(found.getStateCount())]
+    path[0], path[-1] = a.copy(), b.copy()
+    return path
 
 
 def densify(path: Sequence[np.ndarray], resolution: float) -> list[np.ndarray]:
@@ -147,4 +141,4 @@ def densify(path: Sequence[np.ndarray], resolution: float) -> list[np.ndarray]:
     return out
 
 
-__all__ = ["PlannerSettings", "PlanningError", "densify", "edge_is_free", "rrt_connect", "shortcut"]
+__all__ = ["PlanResult", "PlannerSettings", "PlanningError", "densify", "edge_is_free", "plan_path"]

@@ -25,6 +25,10 @@ from useek.sim.cameras import CameraSettings
 from useek.sim.episode import EpisodeConfig, EpisodeResult, run_episode
 
 
+#: Other test instances an episode may move on to when its own has no feasible pose.
+SPARE_INSTANCES = 3
+
+
 class EpisodeTimeout(Exception):
     """An episode ran past its time limit."""
 
@@ -107,17 +111,27 @@ def plan_episodes(
     if not instances or not demos:
         raise ValueError(f"{data_root} has no {category} {split}/train shapes to run episodes on")
     cam = camera or CameraSettings()
+    n = len(instances)
+
+    def spares(i: int) -> tuple[str, ...]:
+        # instances no other episode starts with (while there are enough), tried in turn when
+        # the episode's own instance has no feasible pose
+        picked = [instances[(i + j * episodes) % n] for j in range(1, 1 + SPARE_INSTANCES)]
+        return tuple(dict.fromkeys(m for m in picked if m != instances[i % n]))
+
     return [
         EpisodeConfig(
-            category, method, str(data_root), demos[0], instances[i % len(instances)], instances[i % len(instances)], i, seed, model, cam,
+            category, method, str(data_root), demos[0], instances[i % n], instances[i % n], i, seed, model, cam,
             ndf_settings=ndf_settings, scanned_root=None if scanned_root is None else str(scanned_root), scanned_scale=float(scanned_scale),
+            spare_models=spares(i),
         )
         for i in range(episodes)
     ]
 
 
 def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Success rates, errors of the placed episodes, failure counts and timings."""
+    """Success rates, errors of the placed episodes, failure counts, timings, how many pose
+    draws the feasibility filter rejected, and the median slip of the object in the hand."""
     n = len(records)
     if n == 0:
         raise ValueError("no episodes to summarize")
@@ -132,7 +146,23 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "failures": dict(sorted(kinds.items())),
         "mean_inference_s": float(np.mean([r["inference_s"] for r in records])),
         "mean_wall_s": float(np.mean([r["wall_s"] for r in records])),
+        **_filter_and_slip(records),
     }
+
+
+def _filter_and_slip(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    draws = sum(r.get("pose_draws") or 0 for r in records)
+    feasible = sum(1 for r in records if r.get("pose_draws") and not (r.get("failure") or "").startswith("infeasible"))
+    out: dict[str, Any] = {
+        "pose_draws": draws,
+        "pose_rejection_rate": (1.0 - feasible / draws) if draws else None,
+        "skipped_instances": sum(r.get("skipped_instances") or 0 for r in records),
+        "mean_planning_s": float(np.mean([r.get("planning_s") or 0.0 for r in records])),
+    }
+    for key in ("slip_lift_m", "slip_lift_rad", "slip_carry_m", "slip_carry_rad"):
+        values = [r[key] for r in records if r.get(key) is not None]
+        out[f"median_{key}"] = float(np.median(values)) if values else None
+    return out
 
 
 def run_episodes(

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from useek.geometry.transforms import make_transform
+from useek.sim.settings import ContactSettings
 
 TIME_STEP = 1.0 / 240.0
 MAX_COMPOUND_PARTS = 16
@@ -95,6 +96,7 @@ class Scene:
     """A PyBullet world in DIRECT mode with a table (``client`` is a private BulletClient)."""
 
     seed: int = 0
+    contact: ContactSettings = field(default_factory=ContactSettings)
     client: object = field(init=False)
     table: int = field(init=False)
     #: callables ``hook(steps_so_far)`` run after every simulation step (episode recording)
@@ -208,8 +210,12 @@ class Scene:
 
     def _held_object(self, obj: SimObject, links: int) -> SimObject:
         """Give ``obj``'s base and ``links`` links the shared contact model, and hold it."""
+        k = self.contact
         for link in range(-1, links):
-            self.client.changeDynamics(obj.body, link, lateralFriction=1.2, spinningFriction=0.05, rollingFriction=0.0001)
+            self.client.changeDynamics(
+                obj.body, link, lateralFriction=k.object_lateral_friction, spinningFriction=k.object_spinning_friction,
+                rollingFriction=k.object_rolling_friction, frictionAnchor=int(k.friction_anchor),
+            )
         self.hold(obj)
         return obj
 

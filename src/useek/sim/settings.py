@@ -1,0 +1,115 @@
+"""Execution settings of a pick-and-place episode, in one typed, picklable object.
+
+Every number that decides how the Panda executes a transferred grasp lives here: the approach
+and place clearances, the straight-line (Cartesian) step, the finger force and the contact
+model, how long the fingers close and the arm settles, the grasp candidates tried, and the IK
+and planner settings. Episodes carry one of these (``EpisodeConfig.execution``), so an A/B run
+of two contact models is two settings objects, not a source edit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+from useek.sim.planner import PlannerSettings
+
+
+@dataclass(frozen=True)
+class IKSettings:
+    """Inverse-kinematics tolerances and restarts.
+
+    Attributes:
+        position_tolerance, angle_tolerance: how close forward kinematics must put the hand.
+        restarts: seeds tried (the given seed, the current joints, the rest pose, then random
+            configurations); every converged, collision-free solution is kept and the one
+            nearest the reference configuration is returned.
+        iterations: PyBullet solver iterations per refinement.
+        seed: seed of the random restarts.
+    """
+
+    position_tolerance: float = 0.005
+    angle_tolerance: float = 0.03
+    restarts: int = 8
+    iterations: int = 200
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """The grasp's contact model (PyBullet friction coefficients are combined by product).
+
+    Attributes:
+        finger_force: newtons each finger motor may apply while closed.
+        finger_lateral_friction, finger_spinning_friction, finger_rolling_friction: the finger
+            pads (rubber-like: spinning friction resists the object pivoting about the finger
+            axis).
+        object_lateral_friction, object_spinning_friction, object_rolling_friction: every
+            manipulated body.
+        friction_anchor: PyBullet's friction anchors, which keep a static contact from
+            drifting tangentially over many steps.
+    """
+
+    finger_force: float = 60.0
+    finger_lateral_friction: float = 1.5
+    finger_spinning_friction: float = 1.0
+    finger_rolling_friction: float = 0.0
+    object_lateral_friction: float = 1.2
+    object_spinning_friction: float = 0.05
+    object_rolling_friction: float = 0.0001
+    friction_anchor: bool = True
+
+
+#: The contact model of the benchmark before it was tuned (kept for the slip comparison): a
+#: fifth of the finger pads' spinning friction and no friction anchors. Held objects pivoted
+#: about the fingers (guitar oracle: median 0.39 rad of rotation in the hand by the place pose).
+UNTUNED_CONTACT = ContactSettings(finger_spinning_friction=0.2, friction_anchor=False)
+
+
+@dataclass(frozen=True)
+class ExecutionSettings:
+    """How an episode executes a grasp and a place.
+
+    Attributes:
+        approach_distance: pre-grasp back-off along the hand's approach axis (m).
+        place_clearance: the pre-place pose is this far above the place pose (m).
+        cartesian_step, cartesian_angle_step: largest step between the IK waypoints of a
+            straight-line move (m, rad).
+        max_joint_step: largest joint change between two such waypoints (rad); a bigger one
+            means the IK jumped to another branch and the move is refused.
+        arm_force: newtons (newton-metres) of each arm joint motor.
+        close_steps, settle_steps: simulation steps to close the fingers, and to let the arm
+            settle after a move.
+        grasp_perturbations: seeded small variations of each transferred grasp (and its
+            half-turn twin) tried when neither is executable.
+        perturbation_shift, perturbation_angle: their largest shift along the closing and the
+            approach axes (m), and turn about the approach axis (rad).
+        contact: the finger and object contact model.
+        ik, planner: inverse-kinematics and motion-planning settings.
+    """
+
+    approach_distance: float = 0.10
+    place_clearance: float = 0.10
+    cartesian_step: float = 0.01
+    cartesian_angle_step: float = 0.05
+    max_joint_step: float = 0.25
+    arm_force: float = 240.0
+    close_steps: int = 100
+    settle_steps: int = 60
+    grasp_perturbations: int = 4
+    perturbation_shift: float = 0.005
+    perturbation_angle: float = 0.087
+    contact: ContactSettings = field(default_factory=ContactSettings)
+    ik: IKSettings = field(default_factory=IKSettings)
+    planner: PlannerSettings = field(default_factory=PlannerSettings)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and value < 0:
+                raise ValueError(f"execution setting {f.name} must be >= 0, got {value}")
+        for name in ("cartesian_step", "cartesian_angle_step", "max_joint_step"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"execution setting {name} must be positive, got {getattr(self, name)}")
+
+
+__all__ = ["ContactSettings", "ExecutionSettings", "IKSettings", "UNTUNED_CONTACT"]
