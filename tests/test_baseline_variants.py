@@ -3,6 +3,10 @@ wrapper (RANSAC on FPFH + ICP registration to a template)."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import torch
@@ -10,7 +14,7 @@ import torch
 from useek.baselines.registration import RegistrationSettings, register
 from useek.baselines.skeleton_merger import TeacherICPDetector
 from useek.data.synthetic import generate_shape, sample_annotated_cloud
-from useek.geometry import apply_transform, invert_transform, random_transform
+from useek.geometry import apply_transform, invert_transform, random_transform, rotation_angle
 from useek.models.config import SkeletonMergerConfig
 from useek.models.invariant import InvariantNetConfig
 from useek.models.skeleton_merger import SkeletonMerger
@@ -68,13 +72,53 @@ def test_encoder_kind_round_trips_and_old_configs_load():
 
 def test_registration_recovers_a_random_pose():
     P = _cloud(2048, seed=1)
-    recovered = 0
     for i in range(5):
         T = random_transform(np.random.default_rng(i))
         result = register(apply_transform(T, P), P, RegistrationSettings(seed=i))
-        recovered += np.abs(result.transform @ T - np.eye(4)).max() < 1e-2
-        assert 0.0 <= result.fitness <= 1.0 and np.isfinite(result.rmse)
-    assert recovered >= 4  # RANSAC on a symmetric shape may rarely land on its mirror pose
+        # the same points moved: recovered to rounding, every point matched
+        np.testing.assert_allclose(result.transform @ T, np.eye(4), atol=1e-6, err_msg=f"transform {i}")
+        assert result.fitness == 1.0 and result.rmse < 1e-6
+
+
+def test_registration_recovers_a_known_pose_between_two_samplings():
+    # two disjoint halves of one cloud (no point in common), one moved by a known transform
+    P = _cloud(4096, seed=3)
+    half = np.random.default_rng(0).permutation(len(P))
+    a, b = P[half[:2048]], P[half[2048:]]
+    T = random_transform(np.random.default_rng(11))
+    result = register(apply_transform(T, a), b)
+    E = result.transform @ T  # the identity for a perfect registration
+    assert rotation_angle(E[:3, :3]) < 0.03, rotation_angle(E[:3, :3])
+    assert np.linalg.norm(E[:3, 3]) < 0.01 * np.ptp(P, axis=0).max()
+    assert result.fitness > 0.9 and 0.0 < result.rmse < 0.02 * np.ptp(P, axis=0).max()
+
+
+def _registration_case() -> tuple[np.ndarray, np.ndarray]:
+    """A moved airplane onto another airplane (the ICP keypoint row's case: not an exact fit)."""
+    return apply_transform(random_transform(np.random.default_rng(5)), _cloud(2048, seed=4)), _cloud(2048, seed=2)
+
+
+_REGISTER_IN_SUBPROCESS = """
+import sys
+import numpy as np
+from useek.baselines.registration import register
+r = register(np.load(sys.argv[1]), np.load(sys.argv[2]))
+print(r.transform.tobytes().hex(), np.float64([r.fitness, r.rmse]).tobytes().hex())
+"""
+
+
+def test_registration_repeats_exactly(tmp_path):
+    source, target = _registration_case()
+    first, second = register(source, target), register(source, target)
+    assert np.array_equal(first.transform, second.transform)
+    assert first.fitness == second.fitness and first.rmse == second.rmse
+    # and in a fresh process on two threads (Open3D's own RANSAC differs from run to run there)
+    np.save(tmp_path / "source.npy", source)
+    np.save(tmp_path / "target.npy", target)
+    env = dict(os.environ, OMP_NUM_THREADS="2")
+    out = subprocess.run([sys.executable, "-c", _REGISTER_IN_SUBPROCESS, str(tmp_path / "source.npy"), str(tmp_path / "target.npy")],
+                         capture_output=True, text=True, env=env, check=True).stdout.split()
+    assert out == [first.transform.tobytes().hex(), np.float64([first.fitness, first.rmse]).tobytes().hex()]
 
 
 def test_registration_bad_input():
