@@ -30,16 +30,20 @@ class PlannerSettings:
         time_limit: seconds RRT-Connect may search before the query fails.
         simplify_time: seconds of OMPL path simplification (shortcuts, smoothing) after a solve.
         resolution: joint-space spacing (radians, Euclidean) of the collision checks along an edge.
+        step: RRT-Connect's range, the longest tree extension (radians, Euclidean); OMPL's
+            default (a fifth of the joint box's diagonal, about 2.5 rad for the Panda) makes
+            long edges that are checked at ``resolution`` and mostly fail.
         seed: OMPL's random seed for the query (positive).
     """
 
     time_limit: float = 2.0
-    simplify_time: float = 0.2
-    resolution: float = 0.04
+    simplify_time: float = 0.05
+    resolution: float = 0.02
+    step: float = 0.3
     seed: int = 1
 
     def __post_init__(self) -> None:
-        for name in ("time_limit", "resolution"):
+        for name in ("time_limit", "resolution", "step"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"planner {name} must be positive, got {getattr(self, name)}")
         if self.simplify_time < 0:
@@ -119,7 +123,9 @@ def _ompl_rrt_connect(a: np.ndarray, b: np.ndarray, is_free: StateCheck, lo: np.
     for i in range(dim):
         start[i], goal[i] = float(a[i]), float(b[i])
     setup.setStartAndGoalStates(start, goal)
-    setup.setPlanner(geometric.RRTConnect(info))
+    planner = geometric.RRTConnect(info)
+    planner.setRange(float(s.step))
+    setup.setPlanner(planner)
     solved = setup.solve(float(s.time_limit))
     if not (solved and setup.haveExactSolutionPath()):
         raise PlanningError(f"no path found within {s.time_limit:g} s")
