@@ -19,11 +19,6 @@ from useek.benchmark.keypoints import (
 )
 from useek.evaluation.report import keypoint_table_markdown, write_keypoint_report
 
-#: rows whose method registers with Open3D's RANSAC, which is not reproducible run to run even with
-#: a fixed seed (upstream issue isl-org/Open3D#7475); every other row must repeat exactly
-NONDETERMINISTIC_ROWS = {"skeleton_merger_icp"}
-
-
 def _metrics(miou: float, das: float = 0.5, seconds: float = 0.01) -> dict:
     factors = [0.05, 0.1, 0.2]
     return {
@@ -108,6 +103,7 @@ def test_data_rule_real_where_enough_clouds(keypointnet_root, tiny_procedural):
     assert src.kind == "procedural" and src.root == tiny_procedural
 
 
+@pytest.mark.slow
 def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
     settings = KeypointBenchmarkSettings(
         data=tmp_path / "no_real_data",
@@ -148,8 +144,8 @@ def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
     log = console.export_text()
     assert log.count("finished earlier") == 7 and log.count("labels: made earlier") == 3
     again = second["categories"]["airplane"]["rows"]
-    for row, m in entry["rows"].items():  # deterministic: the same models give the same numbers
-        if row in NONDETERMINISTIC_ROWS:  # Open3D's RANSAC is not reproducible even when seeded
-            assert 0.0 <= again[row]["miou"] <= 1.0 and 0.0 <= again[row]["das"] <= 1.0, row
-            continue
+    # deterministic: the same models give the same numbers, the ICP row included (its RANSAC is
+    # seeded numpy, useek.baselines.registration)
+    assert "skeleton_merger_icp" in entry["rows"]
+    for row, m in entry["rows"].items():
         assert again[row]["miou"] == m["miou"] and again[row]["das"] == m["das"], row
