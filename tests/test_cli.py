@@ -48,6 +48,7 @@ def test_demo_writes_pictures(tmp_path):
     assert (tmp_path / "guitar_iss.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_demo_auto_uses_the_shipped_student(tmp_path):
     result = runner.invoke(app, ["demo", "--out", str(tmp_path), "--categories", "airplane", "--count", "2", "--sim-episodes", "1"])
     assert result.exit_code == 0, result.output

@@ -68,6 +68,7 @@ def _compare(expected, got):
         assert torch.allclose(expected[name], got[name], rtol=1e-4, atol=1e-6), name
 
 
+@pytest.mark.slow
 def test_student_ddp_gradients_equal_full_batch(tiny_data, tmp_path):
     teacher = build_task("teacher", tiny_data)
     fit(teacher, tmp_path / "teacher", FitConfig(epochs=1, batch_size=8, progress=False))
@@ -78,6 +79,7 @@ def test_student_ddp_gradients_equal_full_batch(tiny_data, tmp_path):
     _compare(expected, got)
 
 
+@pytest.mark.slow
 def test_teacher_ddp_gradients_equal_mean_of_shards(tiny_data, tmp_path):
     _torchrun(str(HERE / "ddp_worker.py"), "teacher", str(tiny_data), str(tmp_path / "grads.pt"))
     got = torch.load(tmp_path / "grads.pt", weights_only=True)
@@ -85,6 +87,7 @@ def test_teacher_ddp_gradients_equal_mean_of_shards(tiny_data, tmp_path):
     _compare(expected, got)
 
 
+@pytest.mark.slow
 def test_train_teacher_cli_runs_under_torchrun(tiny_data, tmp_path):
     _torchrun(
         "-m", "useek.cli", "train-teacher", "--data", str(tiny_data), "--category", "airplane", "--out",

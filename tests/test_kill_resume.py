@@ -42,6 +42,7 @@ def _final_val_loss(run: Path) -> list[float]:
     return [float(line.split(",")[col]) for line in lines[1:]]
 
 
+@pytest.mark.slow
 def test_sigkill_mid_epoch_then_resume_matches_uninterrupted(tiny_data, tmp_path):
     clean = tmp_path / "clean"
     proc = _worker(tiny_data, clean)

@@ -78,6 +78,7 @@ def test_detector_cleaning_keeps_equivariance_and_input_points():
         Detector.load("knife", cleaning=Cleaning(plane=10.0)).detect(cloud[:40])
 
 
+@pytest.mark.slow
 def test_robustness_benchmark_small_run(tmp_path):
     from useek.benchmark.robustness import RobustnessSettings, run_robustness_benchmark
     from useek.data.synthetic.dataset import generate_dataset
