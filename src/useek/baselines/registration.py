@@ -12,9 +12,10 @@ does not repeat run to run even when seeded (isl-org/Open3D#7475). Every step he
 deterministic, so the same clouds and settings give the same transform bit for bit.
 
 The loop: every source point is matched to its ``feature_neighbors`` nearest target points in
-FPFH space (2 by default: in one comparison on 20 procedural airplanes and 20 knives that
-registered more clouds than 1 or 3 neighbours, mutual nearest neighbours, or matches in both
-directions; benchmarks/registration_ransac.py compares it with Open3D's RANSAC). Each hypothesis is a Kabsch fit on 3 sampled
+FPFH space (2 by default: on 20 procedural airplanes and 20 knives, one transform seed, that
+registered more clouds than 1 or 3 neighbours or matches in both directions, and on the first 10
+of each more than mutual nearest neighbours; benchmarks/registration_ransac.py compares the
+result with Open3D's RANSAC). Each hypothesis is a Kabsch fit on 3 sampled
 correspondences, kept only if the three edge lengths agree between the clouds (ratio at least
 ``edge_ratio``) and the three fitted points land within the RANSAC distance of their partners.
 Kept hypotheses are ranked by how many correspondences they explain; the best few of every
