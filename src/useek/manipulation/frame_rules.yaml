@@ -14,7 +14,8 @@
 # `radius` x object size of the segment between the `near` ids, i.e. the in-plane direction
 # across the part, signed toward the mean of `sign_toward`, or away from the side where the part's
 # mass hangs: the centroid of the cloud points beyond the mean of `sign_away_beyond` along the
-# primary axis, measured from the primary axis line).
+# primary axis, measured from the primary axis line; or away from the side of the primary axis
+# line where the `sign_away_from` keypoints lie).
 
 airplane:
   # x along the wingtips (left -> right), z along nose -> tail, origin = grasp projected on z
@@ -24,8 +25,11 @@ airplane:
   tolerance: 0.05
 
 guitar:
-  # y along the neck (body joint -> head), x across the body (bottom corners)
-  primary: {axis: y, kind: keypoints, from: [1], to: [0]}
+  # y from the body's bottom (the mean of its bottom corners) to the head, x across the body
+  # (bottom corners). The neck-body joint (id 1) is the detector's least accurate channel (6.7 %
+  # of the span, median): an axis from it to the head was off by 0.104 rad (median) on complete
+  # test clouds with the shipped student, this longer one by 0.053 rad.
+  primary: {axis: y, kind: keypoints, from: [4, 5], to: [0]}
   secondary: {axis: x, kind: keypoints, from: [5], to: [4]}
   origin: {kind: grasp_on_axis}
   tolerance: 0.05
@@ -33,11 +37,13 @@ guitar:
 knife:
   # y along the blade/handle line (handle end -> tip); the keypoints are nearly collinear, so the
   # roll comes from the blade: the direction across it (edge -> spine) is the axis crossed with
-  # the blade's smallest-variance direction (its flat normal), signed away from where the blade
-  # hangs: a blade extends from the handle's line toward its edge. (A detected junction keypoint
-  # sits on the handle's centre line, so it cannot tell the spine from the edge.)
+  # the blade's smallest-variance direction (its flat normal, from the points near the tip ->
+  # heel segment), signed away from the heel (id 3, the edge end of the blade at the handle):
+  # right on 198 of 200 procedural test knives with annotated keypoints and 162 of 200 with the
+  # shipped student's. The blade's mass below the handle's line (the earlier cue) was right on
+  # 153 and 162: a narrow blade on a high spine hangs above the line.
   primary: {axis: y, kind: keypoints, from: [1], to: [0]}
-  secondary: {axis: z, kind: flat_side, near: [0, 2], radius: 0.08, sign_away_beyond: [2]}
+  secondary: {axis: z, kind: flat_side, near: [0, 3], radius: 0.08, sign_away_from: [3]}
   origin: {kind: grasp_on_axis}
   tolerance: 0.02
 

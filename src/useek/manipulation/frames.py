@@ -44,6 +44,7 @@ class AxisRule:
     radius: float = 0.08
     sign_toward: tuple[int, ...] = ()
     sign_away_beyond: tuple[int, ...] = ()
+    sign_away_from: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if self.axis not in AXES:
@@ -52,12 +53,13 @@ class AxisRule:
             raise ValueError(f"axis kind must be one of {AXIS_KINDS}, got {self.kind!r}")
         if self.kind == "keypoints" and not (self.start and self.end):
             raise ValueError("a keypoints axis needs 'from' and 'to' ids")
-        if self.kind == "flat_side" and not (len(self.near) == 2 and bool(self.sign_toward) != bool(self.sign_away_beyond) and self.radius > 0):
-            raise ValueError("a flat_side axis needs two 'near' ids, a positive radius and one sign cue: 'sign_toward' or 'sign_away_beyond' ids")
+        cues = sum(bool(c) for c in (self.sign_toward, self.sign_away_beyond, self.sign_away_from))
+        if self.kind == "flat_side" and not (len(self.near) == 2 and cues == 1 and self.radius > 0):
+            raise ValueError("a flat_side axis needs two 'near' ids, a positive radius and one sign cue: 'sign_toward', 'sign_away_beyond' or 'sign_away_from' ids")
 
     @property
     def ids(self) -> set[int]:
-        return set(self.start) | set(self.end) | set(self.near) | set(self.sign_toward) | set(self.sign_away_beyond)
+        return set(self.start) | set(self.end) | set(self.near) | set(self.sign_toward) | set(self.sign_away_beyond) | set(self.sign_away_from)
 
 
 @dataclass(frozen=True)
@@ -110,7 +112,7 @@ class FrameRule:
 
 
 def _axis_rule(d: Mapping) -> AxisRule:
-    known = {"axis", "kind", "from", "to", "near", "radius", "sign_toward", "sign_away_beyond"}
+    known = {"axis", "kind", "from", "to", "near", "radius", "sign_toward", "sign_away_beyond", "sign_away_from"}
     extra = set(d) - known
     if extra:
         raise ValueError(f"unknown axis rule keys {sorted(extra)}")
@@ -123,6 +125,7 @@ def _axis_rule(d: Mapping) -> AxisRule:
         radius=float(d.get("radius", 0.08)),
         sign_toward=tuple(int(v) for v in d.get("sign_toward", ())),
         sign_away_beyond=tuple(int(v) for v in d.get("sign_away_beyond", ())),
+        sign_away_from=tuple(int(v) for v in d.get("sign_away_from", ())),
     )
 
 
@@ -229,6 +232,12 @@ def _flat_side(
     if rule.sign_toward:
         cue = _mean(keypoints, rule.sign_toward) - near.mean(axis=0)
         cue_name = f"keypoints {list(rule.sign_toward)}"
+    elif rule.sign_away_from:
+        # away from the side of the primary axis line where the sign_away_from keypoints lie
+        origin = np.zeros(3) if origin is None else origin
+        c = _mean(keypoints, rule.sign_away_from) - origin
+        cue = -(c - (c @ primary) * primary)
+        cue_name = f"keypoints {list(rule.sign_away_from)}"
     else:
         # away from where the part's mass hangs: the centroid of the points beyond the
         # sign_away_beyond keypoints along the primary axis, measured from the primary axis line
