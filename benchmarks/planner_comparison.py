@@ -49,7 +49,7 @@ def queries(data: Path, category: str, count: int, seed: int):
         with Scene(seed) as scene:
             panda = Panda(scene, cfg.execution)
             try:
-                poses = E._poses(scene, panda, task, cfg, [], np.random.default_rng([cfg.seed, cfg.episode]))
+                poses = E._poses(scene, panda, task, cfg, np.random.default_rng([cfg.seed, cfg.episode]))
             except E.InfeasibleEpisode:
                 continue
             obj = E._add_instance(scene, cfg, cfg.instance_model, poses.initial[:3, :3], lambda lift: poses.initial[:3, 3])

@@ -63,7 +63,7 @@ class EpisodeConfig:
     scanned_scale: float = 1.0
     execution: ExecutionSettings = field(default_factory=ExecutionSettings)
     all_poses: bool = False  # keep the first pose draw, feasible for the ground truth or not
-    max_pose_draws: int = 25  # per instance
+    max_pose_draws: int = 15  # per instance
     spare_models: tuple[str, ...] = ()  # instances tried in turn when instance_model has no feasible pose
 
 
@@ -378,7 +378,7 @@ def _scanned(root: str, name: str, scale: float):
     return load_scanned(root, name, scale)
 
 
-def _poses(scene, panda, task: TaskSpec, cfg: EpisodeConfig, demos: list[DemoGrasp], rng: np.random.Generator):
+def _poses(scene, panda, task: TaskSpec, cfg: EpisodeConfig, rng: np.random.Generator):
     """The episode's initial and target poses (see :mod:`useek.sim.feasibility`)."""
     from useek.sim.scene import lift_for
 
@@ -391,10 +391,13 @@ def _poses(scene, panda, task: TaskSpec, cfg: EpisodeConfig, demos: list[DemoGra
     def add(pose: np.ndarray):
         return _add_instance(scene, cfg, cfg.instance_model, pose[:3, :3], lambda lift: pose[:3, 3])
 
+    def clearance(pose: np.ndarray) -> float:  # the lowest point's height at a target pose
+        return float(pose[2, 3] - lift_for(lowest, pose[:3, :3], clearance=0.0))
+
     s = panda.settings
     return sample_feasible_poses(
         scene, panda, task.grasps, draw_initial, task.target_pose, add, rng, s.approach_distance, s.place_clearance,
-        cfg.max_pose_draws, check=not cfg.all_poses,
+        cfg.max_pose_draws, check=not cfg.all_poses, target_clearance=clearance,
     )
 
 
@@ -419,7 +422,7 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
         same_target = cfg.target_model == cfg.instance_model
         candidate = replace(cfg, instance_model=model_id, target_model=model_id if same_target else cfg.target_model)
         try:
-            poses = _poses(scene, panda, task, candidate, demos, rng)
+            poses = _poses(scene, panda, task, candidate, rng)
         except InfeasibleEpisode as exc:
             result.pose_draws += cfg.max_pose_draws
             result.failure = f"infeasible ({model_id}: {exc})"

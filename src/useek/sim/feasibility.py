@@ -12,6 +12,8 @@ knife's flat-side sign, say) never remove an episode:
 - the pre-grasp pose has an IK solution that touches neither the table nor the object;
 - the grasp pose has one that touches no table, the open hand touching the object at most
   lightly, and the straight approach between the two is continuous and free of the table;
+- the object at the target pose clears the table by ``TARGET_CLEARANCE`` (lower, and the
+  descent would press it into the table);
 - the place pose and the pre-place pose above it have table-free IK solutions.
 
 Draws are seeded and the choice reads ground truth only, never a method's output, so every
@@ -33,6 +35,8 @@ from useek.sim.tasks import GraspSpec, demo_gripper_pose
 #: Largest upward component of the approach axis: a hand approaching from below is refused.
 MAX_APPROACH_RISE = 0.26
 HALF_TURN_Z = make_transform(np.diag([-1.0, -1.0, 1.0]))
+#: Least height (m) of the object's lowest point above the table at the target pose.
+TARGET_CLEARANCE = 0.005
 
 
 
@@ -103,12 +107,15 @@ def sample_feasible_poses(
     place_clearance: float,
     max_draws: int = 50,
     check: bool = True,
+    target_clearance: Callable[[np.ndarray], float] | None = None,
 ) -> EpisodePoses:
     """Draw (initial pose, target pose) pairs until one is feasible (see the module docstring).
 
     ``draw_initial(rng)`` / ``draw_target(rng)`` give 4x4 poses; ``add_instance(pose)`` puts the
     instance in the scene (held by a support) and returns its ``SimObject``, which is removed
-    again. With ``check=False`` the first draw is returned unchecked (``--all-poses``).
+    again. ``target_clearance(pose)`` (optional) gives the height of the object's lowest point
+    above the table at a target pose. With ``check=False`` the first draw is returned unchecked
+    (``--all-poses``).
 
     Raises:
         InfeasibleEpisode: no feasible draw within ``max_draws``.
@@ -117,6 +124,8 @@ def sample_feasible_poses(
         initial, target = draw_initial(rng), draw_target(rng)
         if not check:
             return EpisodePoses(initial, target, draw, None)
+        if target_clearance is not None and target_clearance(target) < TARGET_CLEARANCE:
+            continue
         obj = add_instance(initial)
         try:
             keypoints = obj.world_keypoints(scene.client)
@@ -133,6 +142,6 @@ def sample_feasible_poses(
 
 
 __all__ = [
-    "EpisodePoses", "InfeasibleEpisode", "MAX_APPROACH_RISE", "ground_truth_picks", "grasp_is_executable",
+    "EpisodePoses", "InfeasibleEpisode", "MAX_APPROACH_RISE", "TARGET_CLEARANCE", "ground_truth_picks", "grasp_is_executable",
     "place_is_executable", "sample_feasible_poses",
 ]

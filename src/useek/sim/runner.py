@@ -26,7 +26,7 @@ from useek.sim.episode import EpisodeConfig, EpisodeResult, run_episode
 
 
 #: Other test instances an episode may move on to when its own has no feasible pose.
-SPARE_INSTANCES = 3
+SPARE_INSTANCES = 8
 
 
 class EpisodeTimeout(Exception):

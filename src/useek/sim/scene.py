@@ -2,8 +2,11 @@
 bodies of their convex parts, and supports that hold an object in any SE(3) pose.
 
 Units are metres. The table top is the plane z = 0 of the world; the robot stands on it at the
-origin (see :mod:`useek.sim.panda`). Supports are fixed constraints (the paper used wedges and
-holders): they hold the object where it was put and are released once the gripper holds it.
+origin (see :mod:`useek.sim.panda`). Supports are rigid holders (the paper used wedges and
+holders): before every simulation step a held object is put back where it was put, at rest, so
+contacts (a finger brushing past) push the robot, never the object; the support is released once
+the gripper holds it. (A PyBullet fixed constraint to the world, used before, let finger contacts
+turn a held mug by 0.27 rad during the approach, whatever its force limit or ERP.)
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ class SimObject:
     Attributes:
         body: PyBullet body id.
         keypoints: semantic id -> position in the body frame (the canonical metric frame).
-        support: id of the fixed constraint holding it, or None.
+        support: the pose ``(position, quaternion)`` a support holds it at, or None.
     """
 
     body: int
@@ -74,7 +77,7 @@ class SimObject:
     model_id: str
     mass: float
     surface: np.ndarray | None = None  # (M, 3) surface samples in the body frame (ground truth)
-    support: int | None = None
+    support: tuple | None = None
 
     def pose(self, client) -> np.ndarray:
         return pose_from_pybullet(*client.getBasePositionAndOrientation(self.body))
@@ -102,6 +105,8 @@ class Scene:
     #: callables ``hook(steps_so_far)`` run after every simulation step (episode recording)
     step_hooks: list = field(init=False, default_factory=list)
     steps: int = field(init=False, default=0)
+    #: body id -> held object, put back at its support pose before every step
+    held: dict = field(init=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         import pybullet as pb
@@ -132,6 +137,9 @@ class Scene:
 
     def step(self, count: int = 1) -> None:
         for _ in range(count):
+            for obj in self.held.values():
+                self.client.resetBasePositionAndOrientation(obj.body, *obj.support)
+                self.client.resetBaseVelocity(obj.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
             self.client.stepSimulation()
             self.steps += 1
             for hook in self.step_hooks:
@@ -220,19 +228,16 @@ class Scene:
         return obj
 
     def hold(self, obj: SimObject) -> None:
-        """Fix ``obj`` where it is now (a support)."""
-        import pybullet as pb
-
+        """Hold ``obj`` rigidly where it is now (a support)."""
         if obj.support is not None:
             return
-        pos, quat = self.client.getBasePositionAndOrientation(obj.body)
-        obj.support = self.client.createConstraint(obj.body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos, childFrameOrientation=quat)
-        self.client.changeConstraint(obj.support, maxForce=500.0)
+        obj.support = self.client.getBasePositionAndOrientation(obj.body)
+        self.held[obj.body] = obj
 
     def release(self, obj: SimObject) -> None:
-        """Remove the support of ``obj``."""
+        """Remove the support of ``obj`` (it falls or is carried from the next step on)."""
         if obj.support is not None:
-            self.client.removeConstraint(obj.support)
+            self.held.pop(obj.body, None)
             obj.support = None
 
 
