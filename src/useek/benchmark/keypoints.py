@@ -11,7 +11,6 @@ real-airplane transfer check, and writes the report (:mod:`useek.evaluation.repo
 from __future__ import annotations
 
 import json
-import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -274,19 +273,12 @@ def _evaluate(method: KeypointMethod, shapes: list, category: str, split: str, s
     return result.metrics()
 
 
-def _code_version() -> str:
-    try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True, timeout=10, cwd=Path(__file__).parent)
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
 def run_keypoint_benchmark(s: KeypointBenchmarkSettings, console: Console | None = None, command: str = "") -> dict[str, Any]:
     """Train what is missing, evaluate every row, write the report; returns ``results.json``'s
     contents."""
     from useek import __version__
     from useek.evaluation.report import write_keypoint_report
+    from useek.provenance import code_version
 
     console = console or Console()
     out = Path(s.out)
@@ -294,7 +286,7 @@ def run_keypoint_benchmark(s: KeypointBenchmarkSettings, console: Console | None
     results: dict[str, Any] = {
         "command": command,
         "settings": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(s).items()},
-        "code_version": _code_version(),
+        "code_version": code_version(),
         "package_version": __version__,
         "paper_miou": PAPER_MIOU,
         "row_labels": ROW_LABELS,

@@ -27,6 +27,8 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "# Manipulation benchmark: grasp / overall success",
         "",
         f"Command: `{results.get('command', 'useek sim benchmark')}`  ",
+        f"Code version: {results.get('code_version', 'unknown')}; packages: "
+        + (", ".join(f"{k} {v}" for k, v in results.get("packages", {}).items()) or "unknown") + "  ",
         f"{results['episodes']} {results.get('episodes_kind', 'all poses')} episodes per category and method, seed {results['seed']}; procedural instances observed by four",
         f"simulated depth cameras (depth noise {results.get('camera', {}).get('depth_noise', 0.0)} m, pixel dropout "
         f"{results.get('camera', {}).get('dropout', 0.0)}). Paper numbers (ShapeNet objects, their simulator) are for reference.",
@@ -87,8 +89,11 @@ def run_manipulation_benchmark(
     ``ndf`` method reads its trained run from ``ndf_runs/<category>``."""
     out = Path(out)
     cam = camera or CameraSettings()
+    from useek.provenance import provenance
+
     results: dict[str, Any] = {
         "command": command,
+        **provenance(),
         "episodes": episodes,
         "seed": seed,
         "workers": workers,

@@ -1,0 +1,40 @@
+"""The README's result tables are verbatim copies of the committed reports they cite."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tables_module():
+    spec = importlib.util.spec_from_file_location("readme_tables", ROOT / "scripts" / "readme_tables.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_readme_result_tables_match_their_reports():
+    tables = _tables_module()
+    readme = (ROOT / "README.md").read_text()
+    assert tables.BLOCK.search(readme), "README.md has no results block"
+    assert tables.stale_blocks(readme) == [], "run `python scripts/readme_tables.py` after regenerating a report"
+
+
+def test_the_checker_sees_a_changed_number(tmp_path):
+    tables = _tables_module()
+    report = tmp_path / "docs" / "table.md"
+    report.parent.mkdir()
+    report.write_text("# Report\n\nCommand: `x`\n\n| a | b |\n|---|---|\n| 1 | 0.42 |\n\nfooter\n")
+    readme = "intro\n<!-- results: docs/table.md -->\nold\n<!-- /results -->\nend\n"
+    assert tables.stale_blocks(readme, tmp_path) == ["docs/table.md"]
+    synced = tables.render(readme, tmp_path)
+    assert synced == "intro\n<!-- results: docs/table.md -->\n| a | b |\n|---|---|\n| 1 | 0.42 |\n<!-- /results -->\nend\n"
+    assert tables.stale_blocks(synced, tmp_path) == []
+    assert tables.stale_blocks(synced.replace("0.42", "0.43"), tmp_path) == ["docs/table.md"]
+    (tmp_path / "docs" / "empty.md").write_text("no table here\n")
+    with pytest.raises(ValueError, match="no markdown table"):
+        tables.first_table(tmp_path / "docs" / "empty.md")
