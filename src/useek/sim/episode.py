@@ -299,7 +299,7 @@ def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, recorder: 
     except IKError:
         result.failure = "ik (lift)"
         return None
-    panda.follow(lift, 0.0)
+    panda.follow(lift, 0.0, holding=True)
     lifted = obj.pose(scene.client)[2, 3] - z0
     result.slip_lift_m, result.slip_lift_rad = _slip(in_hand, panda.hand_T_body(obj.body))
     recorder.snap(scene, f"grasped and lifted {lifted:.2f} m")
@@ -335,8 +335,8 @@ def _place_and_score(
         result.failure = "planning (place)"
         return
     recorder.phase("carrying to the place pose")
-    panda.follow(plan.path, 0.0)
-    panda.follow(descent, 0.0)
+    panda.follow(plan.path, 0.0, holding=True)
+    panda.follow(descent, 0.0, holding=True)
     recorder.snap(scene, "at the place pose")
     result.slip_carry_m, result.slip_carry_rad = _slip(in_hand, panda.hand_T_body(obj.body))
     if panda.finger_contacts(obj.body) == 0:

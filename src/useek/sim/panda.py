@@ -256,11 +256,15 @@ class Panda:
         c.setJointMotorControlArray(self.body, list(ARM_JOINTS), pb.POSITION_CONTROL, targetPositions=list(q), forces=[s.arm_force] * 7, positionGains=[0.3] * 7)
         c.setJointMotorControlArray(self.body, list(FINGER_JOINTS), pb.POSITION_CONTROL, targetPositions=[fingers] * 2, forces=[s.contact.finger_force] * 2)
 
-    def follow(self, path: Sequence[np.ndarray], fingers: float, resolution: float = 0.02, settle_steps: int | None = None, steps_per_waypoint: int = 3) -> None:
-        """Drive the arm along ``path`` with position control, then let it settle."""
-        for q in densify(list(path), resolution):
+    def follow(self, path: Sequence[np.ndarray], fingers: float, settle_steps: int | None = None, holding: bool = False) -> None:
+        """Drive the arm along ``path`` with position control (targets ``joint_step`` apart,
+        each held ``steps_per_waypoint`` steps, or ``carry_steps_per_waypoint`` when
+        ``holding`` the object), then let it settle."""
+        s = self.settings
+        steps = s.carry_steps_per_waypoint if holding else s.steps_per_waypoint
+        for q in densify(list(path), s.joint_step):
             self._command(q, fingers)
-            self.scene.step(steps_per_waypoint)
+            self.scene.step(steps)
         self.scene.step(self.settings.settle_steps if settle_steps is None else settle_steps)
 
     def set_fingers(self, opening: float, steps: int | None = None) -> None:

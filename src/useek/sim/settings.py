@@ -77,6 +77,10 @@ class ExecutionSettings:
         max_joint_step: largest joint change between two such waypoints (rad); a bigger one
             means the IK jumped to another branch and the move is refused.
         arm_force: newtons (newton-metres) of each arm joint motor.
+        joint_step: largest joint change (rad, max norm) between two position targets.
+        steps_per_waypoint, carry_steps_per_waypoint: simulation steps per position target with
+            the hand empty, and while it holds the object (lift, carry, descent): a slower carry
+            loads the grasp less (inertia turns a long object about the fingers).
         close_steps, settle_steps: simulation steps to close the fingers, and to let the arm
             settle after a move.
         grasp_perturbations: seeded small variations of each transferred grasp (and its
@@ -93,6 +97,9 @@ class ExecutionSettings:
     cartesian_angle_step: float = 0.05
     max_joint_step: float = 0.25
     arm_force: float = 240.0
+    joint_step: float = 0.02
+    steps_per_waypoint: int = 3
+    carry_steps_per_waypoint: int = 3
     close_steps: int = 100
     settle_steps: int = 60
     grasp_perturbations: int = 4
