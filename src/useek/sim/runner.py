@@ -112,11 +112,13 @@ def plan_episodes(
         raise ValueError(f"{data_root} has no {category} {split}/train shapes to run episodes on")
     cam = camera or CameraSettings()
     n = len(instances)
+    primaries = {instances[i % n] for i in range(episodes)}
+    pool = [m for m in instances if m not in primaries] or list(instances)
 
     def spares(i: int) -> tuple[str, ...]:
-        # instances no other episode starts with (while there are enough), tried in turn when
-        # the episode's own instance has no feasible pose
-        picked = [instances[(i + j * episodes) % n] for j in range(1, 1 + SPARE_INSTANCES)]
+        # instances no episode starts with (while there are any), a different run of them per
+        # episode, tried in turn when the episode's own instance has no feasible pose
+        picked = [pool[(i * SPARE_INSTANCES + j) % len(pool)] for j in range(SPARE_INSTANCES)]
         return tuple(dict.fromkeys(m for m in picked if m != instances[i % n]))
 
     return [
