@@ -1,15 +1,48 @@
-"""Nearest-neighbour queries through scipy's KD-tree.
+"""Nearest-neighbour queries: scipy's KD-tree on numpy clouds, and the batched torch helpers of
+the networks (gathers, squared distances, sorted k nearest).
 
 Neighbour sets depend only on distances, so they are identical for a cloud in any pose; ties are
 broken by index, which keeps them deterministic.
+
+Batched k nearest (:func:`knn_indices`)
+---------------------------------------
+The networks' neighbour lists are the ``k`` smallest entries of a squared-distance matrix
+(``torch.topk``), sorted. On CPU that top-k costs far more than the arithmetic: about 17 us per
+row of 2048 candidates. :func:`knn_indices` returns exactly the same lists from a KD-tree query
+per cloud (the ``k + 1`` nearest, sorted), which is several times faster for large matrices.
+The two agree whenever no two of the ``k + 1`` nearest squared distances of a query lie within
+the rounding of the formulas (``KNN_TIE_TOLERANCE`` times ``1 + the largest squared norm``, some
+hundred times the float64 rounding of either formula). Where they might not (near-ties,
+duplicate points), the whole batch falls back to the top-k of the full matrix, so the result is
+always that of the brute force. The KD path runs for float64 CPU tensors with more than
+``KNN_TREE_MIN_PAIRS`` query-source pairs.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import torch
 from scipy.spatial import cKDTree
+from torch import Tensor
 
 from useek.geometry.validation import as_cloud, check_count
+
+__all__ = [
+    "KNN_TIE_TOLERANCE",
+    "KNN_TREE_MIN_PAIRS",
+    "gather",
+    "knn",
+    "knn_indices",
+    "nearest_distance",
+    "radius_neighbors",
+    "smallest",
+    "square_distances",
+]
+
+#: Two squared distances closer than this (times 1 + the largest squared norm) count as a tie.
+KNN_TIE_TOLERANCE = 1e-12
+#: Query-source pairs above which :func:`knn_indices` uses a KD-tree (CPU, float64).
+KNN_TREE_MIN_PAIRS = 1 << 16
 
 
 def knn(points: np.ndarray, k: int, queries: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -42,3 +75,84 @@ def nearest_distance(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
     """Distance (M,) from each query to its nearest point."""
     _, dist = knn(points, 1, queries)
     return dist[:, 0]
+
+
+# ----------------------------------------------------------------------------------------------
+# Batched torch helpers (B, N, C)
+# ----------------------------------------------------------------------------------------------
+
+
+def gather(values: Tensor, index: Tensor) -> Tensor:
+    """Rows of ``values`` (B, N, C) at ``index`` (B, ...) -> (B, ..., C); differentiable in ``values``.
+
+    Uses one ``index_select`` on the flattened batch (its backward is an ``index_add``), which is
+    faster on CPU than advanced indexing or ``torch.gather`` with an expanded index.
+    """
+    B, N, C = values.shape
+    offset = (torch.arange(B, device=index.device) * N).view(B, *([1] * (index.ndim - 1)))
+    flat = (index + offset).reshape(-1)
+    return values.reshape(B * N, C).index_select(0, flat).view(*index.shape, C)
+
+
+def square_distances(a: Tensor, b: Tensor) -> Tensor:
+    """Squared Euclidean distances (B, M, N) between ``a`` (B, M, 3) and ``b`` (B, N, 3).
+
+    ``|a|^2 + |b|^2 - 2 a.b`` (one ``baddbmm`` and one in-place add), clamped at 0. For ranking
+    and radius tests, not for gradients (use float64 where near-ties matter).
+    """
+    d = torch.baddbmm((a * a).sum(-1, keepdim=True), a, b.transpose(1, 2), alpha=-2.0)
+    d += (b * b).sum(-1).unsqueeze(1)
+    return d.clamp_min_(0.0)
+
+
+def smallest(d: Tensor, k: int) -> tuple[Tensor, Tensor]:
+    """``(values, indices)`` of the ``k`` smallest entries of the last dimension of ``d``,
+    sorted (``k`` clamped to its size)."""
+    return d.topk(min(int(k), d.shape[-1]), dim=-1, largest=False, sorted=True)
+
+
+def knn_indices(queries: Tensor, sources: Tensor, k: int, distances: Tensor | None = None) -> Tensor:
+    """Indices (B, Q, min(k, S)) of the ``k`` nearest ``sources`` (B, S, 3) of every query
+    (B, Q, 3), sorted by distance. No autograd.
+
+    The result is ``smallest(distances, k).indices``, ``distances`` (B, Q, S) being the squared
+    distances (default: :func:`square_distances`); see the module docstring for how a KD-tree
+    gives the same lists faster.
+    """
+    with torch.no_grad():
+        k = min(int(k), sources.shape[1])
+        if _tree_worthwhile(queries, sources):
+            idx = _knn_tree(queries.detach().numpy(), sources.detach().numpy(), k)
+            if idx is not None:
+                return torch.from_numpy(idx)
+        d = square_distances(queries, sources) if distances is None else distances
+        return smallest(d, k).indices
+
+
+def _tree_worthwhile(queries: Tensor, sources: Tensor) -> bool:
+    return (
+        queries.device.type == "cpu"
+        and sources.device.type == "cpu"
+        and queries.dtype == sources.dtype == torch.float64
+        and queries.shape[1] * sources.shape[1] > KNN_TREE_MIN_PAIRS
+    )
+
+
+def _knn_tree(queries: np.ndarray, sources: np.ndarray, k: int) -> np.ndarray | None:
+    """Sorted k-NN indices (B, Q, k) from one KD-tree per cloud, or None if any query has two of
+    its ``k + 1`` nearest squared distances within the tie tolerance."""
+    B, Q, _ = queries.shape
+    S = sources.shape[1]
+    span = min(k + 1, S)  # the first point left out separates the set from the rest
+    scale = 1.0 + max(float((queries * queries).sum(-1).max()), float((sources * sources).sum(-1).max()))
+    tol = KNN_TIE_TOLERANCE * scale
+    out = np.empty((B, Q, k), dtype=np.int64)
+    for b in range(B):
+        dist, idx = cKDTree(sources[b], balanced_tree=False, compact_nodes=False).query(queries[b], k=span)
+        if span == 1:
+            dist, idx = dist[:, None], idx[:, None]
+        sq = dist * dist
+        if span > 1 and not (np.diff(sq, axis=1) > tol).all():
+            return None
+        out[b] = idx[:, :k]
+    return out
