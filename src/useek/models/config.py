@@ -17,9 +17,12 @@ Lengths (radii) are in the unit-sphere frame of the project: centroid at 0, larg
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
 from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
+
+from useek.checks import as_float, as_int, as_ints, check_config_keys, check_fields
+from useek.models.invariant.config import InvariantNetConfig
 
 __all__ = [
     "PointNet2Config",
@@ -27,27 +30,6 @@ __all__ = [
     "SkeletonLossConfig",
     "SkeletonMergerConfig",
 ]
-
-
-def _ints(values: Any, name: str) -> tuple[int, ...]:
-    try:
-        out = tuple(int(v) for v in values)
-    except TypeError as exc:
-        raise ValueError(f"{name}: expected a sequence of integers, got {values!r}") from exc
-    if any(v < 1 for v in out):
-        raise ValueError(f"{name}: every entry must be >= 1, got {out}")
-    return out
-
-
-def check_config_keys(cls: type, data: Mapping[str, Any]) -> dict[str, Any]:
-    """A copy of ``data`` after checking it is a mapping with only fields of dataclass ``cls``."""
-    if not isinstance(data, Mapping):
-        raise ValueError(f"{cls.__name__}.from_dict: expected a dict, got {type(data).__name__}")
-    known = {f.name for f in fields(cls)}
-    unknown = set(data) - known
-    if unknown:
-        raise ValueError(f"{cls.__name__}.from_dict: unknown keys {sorted(unknown)}")
-    return dict(data)
 
 
 @dataclass(frozen=True)
@@ -69,14 +51,14 @@ class SetAbstractionConfig:
     mlps: tuple[tuple[int, ...], ...]
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "centres", int(self.centres))
-        object.__setattr__(self, "radii", tuple(float(r) for r in self.radii))
-        object.__setattr__(self, "samples", _ints(self.samples, "samples"))
-        object.__setattr__(self, "mlps", tuple(_ints(m, "mlps") for m in self.mlps))
-        if self.centres < 1:
-            raise ValueError(f"centres must be >= 1, got {self.centres}")
-        if not self.radii or any(not (r > 0 and r < float("inf")) for r in self.radii):
-            raise ValueError(f"radii must be positive and finite, got {self.radii}")
+        object.__setattr__(self, "centres", as_int(self.centres, "centres", 1))
+        if isinstance(self.radii, (str, bytes, Mapping)) or not isinstance(self.radii, (tuple, list)) or not self.radii:
+            raise ValueError(f"radii: expected a non-empty sequence of radii, got {self.radii!r}")
+        object.__setattr__(self, "radii", tuple(as_float(r, "radii entry", 0.0, low_open=True) for r in self.radii))
+        object.__setattr__(self, "samples", as_ints(self.samples, "samples"))
+        if isinstance(self.mlps, (str, bytes, Mapping)) or not isinstance(self.mlps, (tuple, list)):
+            raise ValueError(f"mlps: expected a sequence of width sequences, got {self.mlps!r}")
+        object.__setattr__(self, "mlps", tuple(as_ints(m, "mlps") for m in self.mlps))
         if not (len(self.radii) == len(self.samples) == len(self.mlps)):
             raise ValueError(
                 "radii, samples and mlps need one entry per scale, got "
@@ -141,10 +123,10 @@ class PointNet2Config:
             for lv in self.levels
         )
         object.__setattr__(self, "levels", levels)
-        object.__setattr__(self, "fp_mlps", tuple(_ints(m, "fp_mlps") for m in self.fp_mlps))
-        object.__setattr__(self, "num_points", int(self.num_points))
-        object.__setattr__(self, "normalize_offsets", bool(self.normalize_offsets))
-        object.__setattr__(self, "xyz_skip", bool(self.xyz_skip))
+        if isinstance(self.fp_mlps, (str, bytes, Mapping)) or not isinstance(self.fp_mlps, (tuple, list)):
+            raise ValueError(f"fp_mlps: expected a sequence of width sequences, got {self.fp_mlps!r}")
+        object.__setattr__(self, "fp_mlps", tuple(as_ints(m, "fp_mlps") for m in self.fp_mlps))
+        check_fields(self)  # num_points, normalize_offsets, xyz_skip
         if not levels:
             raise ValueError("PointNet2Config needs at least one set-abstraction level")
         counts = [lv.centres for lv in levels]
@@ -207,7 +189,7 @@ class SkeletonMergerConfig:
     Attributes:
         num_keypoints: K (>= 2); there are K(K-1)/2 skeletons, one per keypoint pair.
         encoder: the PointNet++ encoder (the paper's teacher), or an
-            :class:`~useek.models.invariant.InvariantNetConfig`: the "Skeleton Merger w/ SPRIN
+            :class:`~useek.models.invariant.config.InvariantNetConfig`: the "Skeleton Merger w/ SPRIN
             encoder" baseline, whose per-point scores and global feature (hence keypoint
             weights and activations) are SE(3)-invariant, so its keypoints are equivariant.
         head_hidden: widths of the per-point head between the encoder and the K channel scores.
@@ -233,22 +215,12 @@ class SkeletonMergerConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "encoder", _encoder_config(self.encoder))
-        object.__setattr__(self, "num_keypoints", int(self.num_keypoints))
-        object.__setattr__(self, "head_hidden", tuple(int(v) for v in self.head_hidden))
-        object.__setattr__(self, "activation_mlp", tuple(int(v) for v in self.activation_mlp))
-        object.__setattr__(self, "skeleton_samples", int(self.skeleton_samples))
-        object.__setattr__(self, "head_dropout", float(self.head_dropout))
-        object.__setattr__(self, "offset_init_std", float(self.offset_init_std))
-        if self.num_keypoints < 2:
-            raise ValueError(f"num_keypoints must be >= 2 (skeletons join pairs), got {self.num_keypoints}")
-        if any(v < 1 for v in self.head_hidden + self.activation_mlp):
-            raise ValueError("head_hidden and activation_mlp widths must be >= 1")
-        if self.skeleton_samples < 2:
-            raise ValueError(f"skeleton_samples must be >= 2, got {self.skeleton_samples}")
-        if not 0.0 <= self.head_dropout < 1.0:
-            raise ValueError(f"head_dropout must be in [0, 1), got {self.head_dropout}")
-        if not self.offset_init_std >= 0.0:
-            raise ValueError(f"offset_init_std must be >= 0, got {self.offset_init_std}")
+        object.__setattr__(self, "num_keypoints", as_int(self.num_keypoints, "num_keypoints", 2))  # skeletons join pairs
+        object.__setattr__(self, "head_hidden", as_ints(self.head_hidden, "head_hidden"))
+        object.__setattr__(self, "activation_mlp", as_ints(self.activation_mlp, "activation_mlp"))
+        object.__setattr__(self, "skeleton_samples", as_int(self.skeleton_samples, "skeleton_samples", 2))
+        object.__setattr__(self, "head_dropout", as_float(self.head_dropout, "head_dropout", 0.0, 1.0, high_open=True))
+        object.__setattr__(self, "offset_init_std", as_float(self.offset_init_std, "offset_init_std", 0.0))
 
     @property
     def num_pairs(self) -> int:
@@ -264,10 +236,6 @@ class SkeletonMergerConfig:
         """The "w/ SPRIN encoder" baseline: our invariant network as the encoder, in its ``fast``
         configuration (levels N -> 128 -> 32), which halves the CPU training step against the
         student's default (0.63 vs 1.14 s per 16 clouds of 1024 points on one thread)."""
-        from dataclasses import replace
-
-        from useek.models.invariant import InvariantNetConfig
-
         return cls(num_keypoints=num_keypoints, encoder=replace(InvariantNetConfig.fast(num_keypoints), num_points=num_points))
 
     @classmethod
@@ -303,8 +271,6 @@ class SkeletonMergerConfig:
 
 def _encoder_config(value: Any, kind: str = "pointnet2") -> Any:
     """An encoder config object from itself or its dict (``kind`` says which class)."""
-    from useek.models.invariant import InvariantNetConfig
-
     if isinstance(value, (PointNet2Config, InvariantNetConfig)):
         return value
     if not isinstance(value, Mapping):
@@ -332,10 +298,7 @@ class SkeletonLossConfig:
 
     def __post_init__(self) -> None:
         for name in ("coverage_penalty", "offset_weight", "eps"):
-            v = float(getattr(self, name))
-            if not (v >= 0.0 and v < float("inf")):
-                raise ValueError(f"{name} must be finite and >= 0, got {v}")
-            object.__setattr__(self, name, v)
+            object.__setattr__(self, name, as_float(getattr(self, name), name, 0.0))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

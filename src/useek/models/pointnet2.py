@@ -43,10 +43,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from useek.models.indices import BatchedIndices
-
+from useek.geometry.neighbors import gather, smallest, square_distances
 from useek.geometry.sampling import farthest_point_sampling_torch
 from useek.models.config import PointNet2Config, SetAbstractionConfig
+from useek.models.indices import BatchedIndices
+
+#: The batched gather of :mod:`useek.geometry.neighbors` (its name in this module's API).
+gather_points = gather
 
 __all__ = [
     "PointNet2",
@@ -123,29 +126,6 @@ class SharedMLP(nn.Module):
         return self.forward_tail(self.linears[0](x))
 
 
-def gather_points(values: Tensor, index: Tensor) -> Tensor:
-    """Rows of ``values`` (B, N, C) at ``index`` (B, ...) -> (B, ..., C); differentiable in ``values``.
-
-    Uses one ``index_select`` on the flattened batch (its backward is an ``index_add``), which is
-    faster on CPU than advanced indexing or ``torch.gather`` with an expanded index.
-    """
-    B, N, C = values.shape
-    offset = (torch.arange(B, device=index.device) * N).view(B, *([1] * (index.ndim - 1)))
-    flat = (index + offset).reshape(-1)
-    return values.reshape(B * N, C).index_select(0, flat).view(*index.shape, C)
-
-
-def square_distances(a: Tensor, b: Tensor) -> Tensor:
-    """Squared Euclidean distances (B, M, N) between ``a`` (B, M, 3) and ``b`` (B, N, 3).
-
-    ``|a|^2 + |b|^2 - 2 a.b`` (one ``baddbmm`` and one in-place add), clamped at 0. For ranking
-    and radius tests, not for gradients.
-    """
-    d = torch.baddbmm((a * a).sum(-1, keepdim=True), a, b.transpose(1, 2), alpha=-2.0)
-    d += (b * b).sum(-1).unsqueeze(1)
-    return d.clamp_min_(0.0)
-
-
 # ----------------------------------------------------------------------------------------------
 # Neighbour structure
 # ----------------------------------------------------------------------------------------------
@@ -214,12 +194,10 @@ def compute_indices(points: Tensor, config: PointNet2Config) -> PointNet2Indices
             c_idx = farthest_point_sampling_torch(xyz, level.centres)
             c_xyz = gather_points(xyz, c_idx)
             d2 = square_distances(c_xyz, xyz)  # (B, M, N)
-            kmax = min(max(level.samples), xyz.shape[1])
-            d_sorted, i_sorted = d2.topk(kmax, dim=-1, largest=False, sorted=True)
+            d_sorted, i_sorted = smallest(d2, max(level.samples))
             centres.append(c_idx)
             groups.append(_ball_groups(d_sorted, i_sorted, level))
-            k3 = min(3, level.centres)
-            interp.append(d2.transpose(1, 2).topk(k3, dim=-1, largest=False, sorted=True).indices.contiguous())
+            interp.append(smallest(d2.transpose(1, 2), 3).indices.contiguous())
             xyz = c_xyz
     return PointNet2Indices(tuple(centres), tuple(groups), tuple(interp))
 

@@ -27,7 +27,8 @@ import torch
 from torch import Tensor
 
 from useek.models.config import SkeletonLossConfig
-from useek.models.pointnet2 import gather_points, square_distances
+from useek.geometry.neighbors import gather as gather_points
+from useek.geometry.neighbors import square_distances
 
 __all__ = ["SkeletonLossConfig", "composite_chamfer_loss", "skeleton_merger_loss"]
 
