@@ -428,3 +428,30 @@ def test_parameter_and_flop_counters(clouds):
     both = estimate_flops(model, (clouds[:2],), backward=True)
     assert both > 2 * fwd2
     assert all(p.grad is None for p in model.parameters())
+
+
+def test_configs_are_strict_about_integers_and_bools():
+    """One validator (useek.checks) for the teacher's and the student's configs: no silent
+    rounding of 256.7 to 256, no True for 1, and the message names the field."""
+    from useek.models.invariant import InvariantLevelConfig
+
+    level = SetAbstractionConfig(64, (0.2,), (16,), ((32, 64),))
+    assert SetAbstractionConfig(64.0, (0.2,), (16,), ((32, 64),)) == level  # an integral float is an integer
+    with pytest.raises(ValueError, match=r"centres: expected an integer, got 256.7"):
+        SetAbstractionConfig(256.7, (0.2,), (16,), ((32, 64),))
+    with pytest.raises(ValueError, match=r"samples entry: expected an integer, got True"):
+        SetAbstractionConfig(64, (0.2,), (True,), ((32, 64),))
+    with pytest.raises(ValueError, match=r"radii entry must be in \(0, inf\)"):
+        SetAbstractionConfig(64, (0.0,), (16,), ((32, 64),))
+    with pytest.raises(ValueError, match=r"centres: expected an integer, got 256.7"):
+        InvariantLevelConfig.from_dict({"centres": 256.7, "down": {"out": 8}})
+    with pytest.raises(ValueError, match=r"num_points: expected an integer, got True"):
+        PointNet2Config(num_points=True)
+    with pytest.raises(ValueError, match=r"xyz_skip: expected a bool, got 1"):
+        PointNet2Config(xyz_skip=1)
+    with pytest.raises(ValueError, match=r"skeleton_samples: expected an integer"):
+        SkeletonMergerConfig(skeleton_samples="32")
+    with pytest.raises(ValueError, match=r"head_dropout must be in \[0, 1\)"):
+        SkeletonMergerConfig(head_dropout=1.0)
+    with pytest.raises(ValueError, match=r"offset_weight must be in \[0, inf\)"):
+        SkeletonLossConfig(offset_weight=-1.0)

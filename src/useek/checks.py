@@ -28,6 +28,8 @@ from collections.abc import Mapping, Sequence
 from functools import lru_cache
 from typing import Any
 
+import numpy as np
+
 __all__ = [
     "as_bool",
     "as_float",
@@ -71,8 +73,8 @@ def as_float(
     too_low = low is not None and (out <= low if low_open else out < low)
     too_high = high is not None and (out >= high if high_open else out > high)
     if too_low or too_high:
-        left = "(" if low_open else "["
-        right = ")" if high_open else "]"
+        left = "(" if low_open or low is None else "["
+        right = ")" if high_open or high is None else "]"
         lo = "-inf" if low is None else f"{low:g}"
         hi = "inf" if high is None else f"{high:g}"
         raise ValueError(f"{name} must be in {left}{lo}, {hi}{right}, got {out:g}")
@@ -81,7 +83,7 @@ def as_float(
 
 def as_bool(value: Any, name: str) -> bool:
     """``value`` as a bool; only ``True``/``False`` (or numpy bools) are accepted."""
-    if not isinstance(value, bool) and type(value).__name__ != "bool_":
+    if not isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{name}: expected a bool, got {value!r}")
     return bool(value)
 
