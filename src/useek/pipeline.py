@@ -6,11 +6,12 @@ skipped, a training stage interrupted mid-way is resumed from its last epoch.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from rich.console import Console
 
+from useek.checks import check_fields
 from useek.data.categories import get_category
 from useek.training.checkpoints import atomic_write_json
 from useek.training.loop import FitConfig, completed_epochs, fit
@@ -41,7 +42,9 @@ class PipelineSettings:
     max_steps: int | None = None
     evaluate_split: str = "test"
     progress: bool = True
-    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 def _train_stage(task_factory, run_dir: Path, cfg: FitConfig, console: Console, name: str) -> None:

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from useek.checks import check_fields
 from useek.geometry.normalization import normalize_unit_sphere
 from useek.geometry.transforms import make_transform
 from useek.geometry.validation import as_cloud
@@ -65,6 +66,9 @@ class RegistrationSettings:
     batch: int = 1000
     candidates: int = 8
     feature_neighbors: int = 2
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from useek.checks import check_fields
 from useek.data.categories import get_category
 from useek.data.keypointnet import count_shapes
 from useek.evaluation.protocol import EvaluationResult, evaluate_method
@@ -101,6 +102,7 @@ class KeypointBenchmarkSettings:
     progress: bool = True
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for c in self.categories:
             get_category(c)
         unknown = [r for r in self.rows if r not in ROW_LABELS]

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from useek.checks import check_fields
 from useek.data.categories import get_category
 from useek.data.records import KeypointShape
 from useek.evaluation.degradations import AXES
@@ -47,6 +48,7 @@ class RobustnessSettings:
     progress: bool = True
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for c in self.categories:
             get_category(c)
         unknown = [a for a in self.axes if a not in AXES and a != "views"]

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from useek.checks import check_fields
+
 
 @dataclass(frozen=True)
 class CameraSettings:
@@ -33,6 +35,7 @@ class CameraSettings:
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if self.width < 8 or self.height < 8:
             raise ValueError(f"camera images must be at least 8x8, got {self.width}x{self.height}")
         if not 0.0 <= self.dropout < 1.0:

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from useek.checks import check_fields
 from useek.geometry.transforms import make_transform, rotation_angle
 from useek.manipulation.frames import frame_rule, task_frame
 from useek.manipulation.imitation import GraspTransfer, approach_pose
@@ -65,6 +66,9 @@ class EpisodeConfig:
     all_poses: bool = False  # keep the first pose draw, feasible for the ground truth or not
     max_pose_draws: int = 15  # per instance
     spare_models: tuple[str, ...] = ()  # instances tried in turn when instance_model has no feasible pose
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from useek.checks import check_fields
 from useek.sim.cameras import CameraSettings
 
 OBSERVATIONS = ("camera", "complete")
@@ -38,6 +39,9 @@ class PerceptionSettings:
     seed: int = 0
     camera: CameraSettings = field(default_factory=CameraSettings)
     n_points: int = 2048
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 def _complete_cloud(obj, client, n_points: int) -> np.ndarray:

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from useek.checks import check_fields
+
 StateCheck = Callable[[np.ndarray], bool]
 
 
@@ -43,6 +45,7 @@ class PlannerSettings:
     seed: int = 1
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for name in ("time_limit", "resolution", "step"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"planner {name} must be positive, got {getattr(self, name)}")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
+from useek.checks import check_fields
 from useek.sim.planner import PlannerSettings
 
 
@@ -32,6 +33,9 @@ class IKSettings:
     restarts: int = 8
     iterations: int = 200
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,9 @@ class ContactSettings:
     object_spinning_friction: float = 0.05
     object_rolling_friction: float = 0.0001
     friction_anchor: bool = True
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 #: The contact model of the benchmark before it was tuned (kept for the slip comparison): a
@@ -103,6 +110,7 @@ class ExecutionSettings:
     planner: PlannerSettings = field(default_factory=PlannerSettings)
 
     def __post_init__(self) -> None:
+        check_fields(self)
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, (int, float)) and not isinstance(value, bool) and value < 0:

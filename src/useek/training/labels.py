@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from useek.checks import check_fields
 from useek.training.checkpoints import CheckpointError, atomic_write_bytes, atomic_write_json, read_json
 
 LABELS_ARRAYS = "labels.npz"
@@ -55,6 +56,9 @@ class LabelSettings:
     expansion: float
     threshold: float
     n_points: int
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass

@@ -21,6 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from useek.checks import check_fields
 from useek.training.checkpoints import (
     CONFIG_FILE,
     MODEL_FILE,
@@ -53,6 +54,9 @@ class FitConfig:
     seed: int = 0
     progress: bool = True
     max_steps_per_epoch: int | None = None  # for smoke tests and time-boxed runs
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from useek.checks import check_fields
 from useek.models.invariant import InvariantIndices, InvariantNet, InvariantNetConfig
 from useek.training.labels import LabelSet
 from useek.training.student_losses import kl_to_teacher, sampled_bce
@@ -48,6 +49,7 @@ class StudentSettings:
     size: str = "cpu"
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if self.loss not in LOSSES:
             raise ValueError(f"loss must be one of {LOSSES}, got {self.loss!r}")
         if not self.negative_factor > 0:

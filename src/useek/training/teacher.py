@@ -16,6 +16,7 @@ from typing import Any
 
 import torch
 
+from useek.checks import check_fields
 from useek.data.categories import get_category
 from useek.data.keypointnet import load_category
 from useek.models.config import PointNet2Config, SkeletonLossConfig, SkeletonMergerConfig
@@ -55,6 +56,7 @@ class TeacherSettings:
     loss: SkeletonLossConfig = field(default_factory=SkeletonLossConfig)
 
     def __post_init__(self) -> None:
+        check_fields(self)
         get_category(self.category)
         if self.num_keypoints < 2:
             raise ValueError(f"the teacher needs at least 2 keypoints (skeletons join pairs), got {self.num_keypoints}")

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from useek.checks import check_fields
 from useek.training.checkpoints import CheckpointError, atomic_write_bytes, atomic_write_json, read_json
 from useek.training.labels import LabelSet, expand_keypoints, keypoint_masks
 
@@ -106,6 +107,9 @@ class ViewSettings:
     views: int
     kinds: list[str]
     seed: int
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass

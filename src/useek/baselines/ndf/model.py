@@ -24,6 +24,8 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import Tensor, nn
 
+from useek.checks import check_fields
+
 EPS = 1e-6
 
 
@@ -75,6 +77,7 @@ class NDFConfig:
     neighbours: int = 16
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if self.neighbours < 2:
             raise ValueError(f"the NDF encoder needs at least 2 neighbours per point, got {self.neighbours}")
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from useek.checks import check_fields
 from useek.baselines.ndf.model import NDFNet, normalize
 from useek.geometry.transforms import make_transform, random_rotations
 
@@ -27,6 +28,9 @@ class NDFPoseSettings:
     noise: float = 0.02
     box: tuple[float, float, float] = (0.04, 0.08, 0.06)  # query box around the grasp point (m)
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
     @classmethod
     def original(cls) -> NDFPoseSettings:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from useek.checks import check_fields
 from useek.baselines.ndf.model import NDFConfig, NDFNet
 from useek.data.categories import get_category
 from useek.data.keypointnet import load_category
@@ -91,6 +92,7 @@ class NDFSettings:
     model: NDFConfig = field(default_factory=NDFConfig)
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if self.partial_views < 0:
             raise ValueError(f"partial_views must be >= 0, got {self.partial_views}")
         if not get_category(self.category).procedural:
