@@ -211,3 +211,39 @@ def test_rigid_fit_recovers_a_transform_and_survives_wrong_correspondences():
         rigid_fit(np.full((3, 3), np.nan), A[:3])
     with pytest.raises(ValueError, match="same shape"):
         rigid_fit(A, A[:4])
+
+
+def test_knn_indices_equals_the_brute_force_top_k():
+    """The KD-tree path gives exactly the top-k lists of the distance matrix; near-ties (here
+    duplicated points) and float32 take the brute force itself."""
+    from useek.geometry import neighbors
+    from useek.geometry.neighbors import knn_indices, smallest, square_distances
+
+    rng = np.random.default_rng(0)
+    P = torch.from_numpy(rng.normal(size=(2, 1500, 3)) * [1.0, 0.5, 0.2])
+    Q = P[:, ::7].contiguous()
+    assert Q.shape[1] * P.shape[1] > neighbors.KNN_TREE_MIN_PAIRS
+    for k in (1, 4, 33):
+        expect = smallest(square_distances(Q, P), k).indices
+        assert neighbors._knn_tree(Q.numpy(), P.numpy(), k) is not None  # no near-tie here: the tree decides
+        assert torch.equal(knn_indices(Q, P, k), expect)
+        assert torch.equal(knn_indices(P, Q, k), smallest(square_distances(P, Q), k).indices)
+    rows = square_distances(Q, P)
+    assert torch.equal(knn_indices(Q, P, 8, rows), smallest(rows, 8).indices)
+    assert knn_indices(Q[:, :5], Q[:, :5], 9).shape == (2, 5, 5)  # k clamped to the sources
+    dup = P.clone()
+    dup[:, 1] = dup[:, 0]  # an exact tie: the tree gives up, the top-k decides
+    assert neighbors._knn_tree(dup.numpy(), dup.numpy(), 4) is None
+    assert torch.equal(knn_indices(dup, dup, 4), smallest(square_distances(dup, dup), 4).indices)
+    P32 = P.float()
+    assert torch.equal(knn_indices(Q.float(), P32, 4), smallest(square_distances(Q.float(), P32), 4).indices)
+
+
+def test_fps_rows_are_the_squared_distances_of_the_samples():
+    from useek.geometry.sampling import farthest_point_sampling_rows
+
+    P = torch.from_numpy(np.random.default_rng(3).normal(size=(2, 300, 3)))
+    idx, rows = farthest_point_sampling_rows(P, 40)
+    assert torch.equal(idx, g.farthest_point_sampling_torch(P.float(), 40))  # FPS runs in float64 either way
+    expect = ((P[:, None] - P[torch.arange(2)[:, None], idx][:, :, None]) ** 2).sum(-1)
+    assert torch.allclose(rows, expect, atol=1e-12)

@@ -13,7 +13,9 @@ import torch
 import torch.nn.functional as F
 
 from useek.geometry.sampling import farthest_point_sampling_torch
+from useek.geometry.neighbors import gather
 from useek.models.invariant import (
+    ForwardGeometry,
     InvariantConvConfig,
     InvariantIndices,
     InvariantLevelConfig,
@@ -405,6 +407,48 @@ def test_fps_matches_the_geometry_module() -> None:
     idx_t, rows_t = _fps_torch(P, 128)  # the non-CPU code path
     assert torch.equal(idx, idx_t) and torch.allclose(rows, rows_t, atol=1e-12)
     assert farthest_point_sampling_rows(P[:, :10], 50)[0].shape == (2, 10)  # clamped to N
+
+
+def test_forward_geometry_in_parts(net: InvariantNet) -> None:
+    """The geometry of a forward pass, piece by piece: levels, cached neighbourhoods, weights,
+    a convolution, the interpolation, and the pieces composed into the network's output."""
+    cfg = net.config
+    P = torch.from_numpy(np.stack([bumpy_box(300, 0), random_cloud(300, 1)]))
+    g = ForwardGeometry.build(P, cfg, torch.float32)
+    assert g.sizes == [300, 256, 64] and len(g.xyz) == 3
+    assert torch.equal(g.xyz[0], normalize_clouds(P))
+    for level, centres in enumerate(g.indices.centres, start=1):
+        assert torch.equal(g.xyz[level], gather(g.xyz[level - 1], centres))
+    feats = g.input_features()
+    assert feats.shape == (2, 300, 2) and torch.equal(feats[..., 0], torch.ones(2, 300))
+    assert torch.allclose(feats[..., 1].double(), g.xyz[0].norm(dim=-1), atol=1e-6)
+
+    down = cfg.levels[0].down  # k-NN convolution: tapered, normalised weights
+    nb = g.neighbourhood(1, 0, down)
+    assert g.neighbourhood(1, 0, down) is nb  # built once, shared by layers on the same neighbourhood
+    k = down.neighbors
+    assert nb.geo.shape == (2, 256, k, cfg.num_geometric_features) and nb.geo.dtype == torch.float32
+    assert torch.equal(nb.index, g.indices.neighbors["q1s0"][..., :k])
+    assert torch.equal(nb.neighbours, gather(g.xyz[0], nb.index))
+    assert torch.allclose(nb.weights.sum(-1), torch.ones(2, 256))
+    assert torch.all(nb.weights[..., :-1] >= nb.weights[..., 1:] - 1e-6)  # nearest weigh most
+    every = g.neighbourhood(2, 2, cfg.levels[1].convs[0])  # all-point convolution
+    assert every.index is None and every.weights is None and every.neighbours.shape == (2, 64, 64, 3)
+
+    f1 = g.conv(net.downs[0], 1, 0, feats)
+    expect = net.downs[0](nb.geo, feats, nb.index, nb.weights)
+    assert f1.shape == (2, 256, down.out_channels) and torch.equal(f1, expect)
+    up = g.interpolate(f1, 0, 1)
+    assert up.shape == (2, 300, f1.shape[-1])
+    same = g.xyz[0][:, :, None] == g.xyz[1][:, None]  # a level-0 point that is a centre gets ~its features
+    i0, c0 = same[0].all(-1).nonzero()[0].tolist()
+    assert torch.allclose(up[0, i0], f1[0, c0], atol=1e-2)  # weight 1/eps against 1/d of the others
+
+    with torch.no_grad():
+        feats_net, glob_net = net.encode(P, g.indices)
+    assert feats_net.shape == (2, 300, net.point_channels) and glob_net.shape == (2, net.global_channels)
+    with torch.no_grad():
+        assert torch.equal(net(P), net.head_out(net.head_mlp(feats_net)))
 
 
 def test_indices_function_matches_method(net: InvariantNet) -> None:
