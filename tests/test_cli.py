@@ -78,3 +78,43 @@ def test_bad_arguments_give_clear_errors(args, message):
     assert result.exit_code == 2
     assert "error" in result.output.lower()
     assert message in result.output
+
+
+def _all_command_paths():
+    from typer.main import get_command
+
+    def walk(command, path):
+        yield path
+        for name, sub in sorted(getattr(command, "commands", {}).items()):
+            yield from walk(sub, [*path, name])
+
+    return list(walk(get_command(app), []))
+
+
+def test_every_command_and_subcommand_has_help():
+    paths = _all_command_paths()
+    assert ["sim", "benchmark"] in paths and ["ndf", "train"] in paths and len(paths) > 15
+    for path in paths:
+        result = runner.invoke(app, [*path, "--help"])
+        assert result.exit_code == 0, (path, result.output)
+        assert "Usage" in result.output
+
+
+def test_shared_options_are_declared_once():
+    """--threads, --depth-noise, --dropout, ... come from one Annotated alias each, with the
+    default of each command."""
+    import inspect
+    import typing
+
+    from useek import cli
+
+    uses: dict[str, list[str]] = {}
+    for name, fn in vars(cli).items():
+        if callable(fn) and getattr(fn, "__module__", None) == cli.__name__ and not name.startswith("_"):
+            hints = typing.get_type_hints(fn, include_extras=True)
+            for param in inspect.signature(fn).parameters:
+                for alias in ("Threads", "ThreadsPerProcess", "DepthNoise", "Dropout"):
+                    if hints.get(param) == getattr(cli, alias):
+                        uses.setdefault(alias, []).append(name)
+    assert len(uses["Threads"]) + len(uses["ThreadsPerProcess"]) == 10
+    assert len(uses["DepthNoise"]) == len(uses["Dropout"]) == 3

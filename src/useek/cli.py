@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
@@ -25,6 +25,41 @@ sim_app = typer.Typer(help="One-shot pick-and-place in PyBullet (headless).", no
 app.add_typer(sim_app, name="sim")
 ndf_app = typer.Typer(help="Neural Descriptor Fields baseline.", no_args_is_help=True)
 app.add_typer(ndf_app, name="ndf")
+
+
+# Options shared by several commands: declared once, the default stays with each command.
+AllPoses = Annotated[
+    bool,
+    typer.Option(
+        "--all-poses",
+        help="Keep every drawn initial pose, also those where the ground-truth grasp cannot be executed (default: feasible episodes only).",
+    ),
+]
+Categories = Annotated[str, typer.Option(help="Comma-separated categories.")]
+CategoryName = Annotated[str, typer.Option(help="Category.")]
+DepthNoise = Annotated[float, typer.Option(min=0.0, help="Depth-camera noise: standard deviation along each ray (m).")]
+Dropout = Annotated[float, typer.Option(min=0.0, max=0.99, help="Depth-camera pixel dropout fraction.")]
+Epochs = Annotated[int, typer.Option(min=1, help="Epochs.")]
+GlobalBatch = Annotated[int, typer.Option(min=1, help="Global batch size (split over torchrun processes).")]
+KeypointNetRoot = Annotated[Path, typer.Option(help="KeypointNet-format data root.")]
+LabelFolder = Annotated[Path, typer.Option(help="Label folder written by `useek label`.")]
+LearningRate = Annotated[float, typer.Option(help="Adam learning rate.")]
+MaxSteps = Annotated[Optional[int], typer.Option(min=1, help="Cap on steps per epoch (smoke tests).")]
+NdfRuns = Annotated[
+    Optional[Path], typer.Option(help="For --methods ...,ndf: a folder with one `useek ndf train` run per category.")
+]
+ProceduralMeshes = Annotated[Path, typer.Option(help="Procedural data root with meshes.")]
+Progress = Annotated[bool, typer.Option(help="Show a progress bar.")]
+Resume = Annotated[bool, typer.Option("--resume", help="Continue the run in --out from its last epoch.")]
+RunFolder = Annotated[Path, typer.Option(help="Run folder (config.json, model.safetensors, last.ckpt, log.csv).")]
+SimSeed = Annotated[int, typer.Option(help="Seed of poses, sensor noise and planning.")]
+StudentEpochs = Annotated[int, typer.Option(min=1, help="Student epochs.")]
+TaskCategories = Annotated[str, typer.Option(help="Comma-separated task categories.")]
+TeacherEpochs = Annotated[int, typer.Option(min=1, help="Teacher epochs.")]
+Threads = Annotated[int, typer.Option(min=1, help="Torch threads.")]
+ThreadsPerProcess = Annotated[int, typer.Option(min=1, help="Torch threads per process.")]
+TimeLimit = Annotated[float, typer.Option(help="Seconds an episode may run before it is recorded as a timeout.")]
+Workers = Annotated[int, typer.Option(min=1, help="Worker processes.")]
 
 
 def _threads(threads: int) -> None:
@@ -69,7 +104,7 @@ def generate(
     out: Path = typer.Option(..., help="Output data root (KeypointNet layout; other categories there are kept)."),
     seed: int = typer.Option(0, help="Seed; the same seed gives the same data set."),
     points: int = typer.Option(2048, min=16, help="Points per cloud."),
-    workers: int = typer.Option(2, min=1, help="Worker processes."),
+    workers: Workers = 2,
 ) -> None:
     """Generate a procedural data set in KeypointNet format: annotations JSON, PCD clouds,
     train/val/test splits (70/10/20), metric meshes with their convex parts."""
@@ -95,7 +130,7 @@ def evaluate(
     keypoints: Optional[int] = typer.Option(None, "--k", help="Number of keypoints, for methods that take one."),
     channels: Optional[str] = typer.Option(None, help="Teacher channels to output, e.g. 0,2,3 (method teacher)."),
     limit: Optional[int] = typer.Option(None, min=1, help="Evaluate only the first N shapes."),
-    threads: int = typer.Option(2, min=1, help="Torch threads."),
+    threads: Threads = 2,
 ) -> None:
     """Evaluate a keypoint method with the SE(3) KeypointNet protocol: each shape gets a seeded
     random rotation and translation, the method sees only the moved cloud, and mIoU (threshold
@@ -146,13 +181,13 @@ def _fit_and_report(task, out: Path, cfg, resume: bool, what: str) -> None:
 
 @app.command("train-teacher")
 def train_teacher(
-    data: Path = typer.Option(..., help="KeypointNet-format data root."),
+    data: KeypointNetRoot = ...,
     category: str = typer.Option(..., help="Category to train on (its train split; val selects the checkpoint)."),
-    out: Path = typer.Option(..., help="Run folder (config.json, model.safetensors, last.ckpt, log.csv)."),
+    out: RunFolder = ...,
     keypoints: Optional[int] = typer.Option(None, "--keypoints", "-k", help="K (default: the category's, e.g. airplane 5)."),
-    epochs: int = typer.Option(15, min=1, help="Epochs."),
-    batch_size: int = typer.Option(16, min=1, help="Global batch size (split over torchrun processes)."),
-    lr: float = typer.Option(1e-3, help="Adam learning rate."),
+    epochs: Epochs = 15,
+    batch_size: GlobalBatch = 16,
+    lr: LearningRate = 1e-3,
     points: int = typer.Option(1024, min=64, help="Points per cloud after deterministic FPS."),
     size: str = typer.Option(
         "cpu",
@@ -161,10 +196,10 @@ def train_teacher(
     ),
     augment: str = typer.Option("none", help="none, or so3: a fresh random rotation per sample and step."),
     seed: int = typer.Option(0, help="Seed (weights, batch order, augmentation)."),
-    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last epoch."),
-    threads: int = typer.Option(2, min=1, help="Torch threads per process."),
-    max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on steps per epoch (smoke tests)."),
-    progress: bool = typer.Option(True, help="Show a progress bar."),
+    resume: Resume = False,
+    threads: ThreadsPerProcess = 2,
+    max_steps: MaxSteps = None,
+    progress: Progress = True,
 ) -> None:
     """Train the Skeleton Merger teacher self-supervised on canonical clouds of one category.
 
@@ -212,7 +247,7 @@ def label(
 
 @app.command("label-views")
 def label_views(
-    labels: Path = typer.Option(..., help="Label folder written by `useek label`."),
+    labels: LabelFolder = ...,
     data: Path = typer.Option(..., help="The procedural data root (its meshes are rendered)."),
     out: Path = typer.Option(..., help="Output folder (views.npz, views.json)."),
     views: int = typer.Option(3, min=1, help="Partial views per shape."),
@@ -234,20 +269,20 @@ def label_views(
 
 @app.command("train-student")
 def train_student(
-    labels: Path = typer.Option(..., help="Label folder written by `useek label`."),
+    labels: LabelFolder = ...,
     views: Optional[Path] = typer.Option(None, help="Partial-view folder written by `useek label-views` (mixed with the complete clouds)."),
-    out: Path = typer.Option(..., help="Run folder (config.json, model.safetensors, last.ckpt, log.csv)."),
+    out: RunFolder = ...,
     loss: str = typer.Option("bce", help="bce (masks, sampled negatives) or kl (teacher weight distributions)."),
     negatives: float = typer.Option(3.0, help="Sampled negatives per positive, per channel (bce)."),
     size: str = typer.Option("cpu", help="Network size: cpu (default), original (SPRIN-sized, for a GPU) or tiny."),
-    epochs: int = typer.Option(30, min=1, help="Epochs."),
-    batch_size: int = typer.Option(8, min=1, help="Global batch size (split over torchrun processes)."),
-    lr: float = typer.Option(1e-3, help="Adam learning rate."),
+    epochs: Epochs = 30,
+    batch_size: GlobalBatch = 8,
+    lr: LearningRate = 1e-3,
     seed: int = typer.Option(0, help="Seed (weights, batch order, negative sampling)."),
-    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last epoch."),
-    threads: int = typer.Option(2, min=1, help="Torch threads per process."),
-    max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on steps per epoch (smoke tests)."),
-    progress: bool = typer.Option(True, help="Show a progress bar."),
+    resume: Resume = False,
+    threads: ThreadsPerProcess = 2,
+    max_steps: MaxSteps = None,
+    progress: Progress = True,
 ) -> None:
     """Train the SE(3)-invariant student on pseudo-labels (no rotation augmentation: the network
     is invariant by construction); the checkpoint is selected on the validation split."""
@@ -272,7 +307,7 @@ def detect(
     png: Optional[Path] = typer.Option(None, help="Also write a picture of the keypoints on the cloud."),
     html: Optional[Path] = typer.Option(None, help="Also write an interactive 3D view (plotly)."),
     nms_radius: float = typer.Option(0.15, help="Suppression radius in the unit-sphere frame."),
-    threads: int = typer.Option(1, min=1, help="Torch threads."),
+    threads: Threads = 1,
 ) -> None:
     """Detect keypoints on a cloud in any pose; writes
     `{"keypoints": [[x,y,z],...], "indices": [...], "scores": [...], "model": ...}`."""
@@ -323,19 +358,19 @@ def list_models() -> None:
 
 @app.command()
 def pipeline(
-    data: Path = typer.Option(..., help="KeypointNet-format data root."),
-    category: str = typer.Option(..., help="Category."),
+    data: KeypointNetRoot = ...,
+    category: CategoryName = ...,
     out: Path = typer.Option(..., help="Run folder: teacher/, labels/, student/, eval/, summary.json."),
     keypoints: Optional[int] = typer.Option(None, "--keypoints", "-k", help="Teacher K (default: the category's)."),
     channels: Optional[str] = typer.Option(
         None, help="Teacher channels the student keeps (default: all, or for guitar/knife/bathtub the best 4/3/4 on the validation split)."
     ),
-    teacher_epochs: int = typer.Option(15, min=1, help="Teacher epochs."),
-    student_epochs: int = typer.Option(30, min=1, help="Student epochs."),
+    teacher_epochs: TeacherEpochs = 15,
+    student_epochs: StudentEpochs = 30,
     loss: str = typer.Option("bce", help="Student loss: bce or kl."),
     seed: int = typer.Option(0, help="Seed of every stage."),
-    threads: int = typer.Option(2, min=1, help="Torch threads."),
-    max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on steps per epoch (smoke tests)."),
+    threads: Threads = 2,
+    max_steps: MaxSteps = None,
 ) -> None:
     """Teacher -> pseudo-labels -> student -> SE(3) evaluation in one go; re-running resumes
     an interrupted stage and skips finished ones."""
@@ -365,11 +400,11 @@ def methods() -> None:
 @app.command()
 def demo(
     out: Path = typer.Option(Path("outputs/demo"), help="Folder for the pictures and summary.json."),
-    categories: str = typer.Option("airplane,chair,guitar,knife,mug", help="Comma-separated categories."),
+    categories: Categories = "airplane,chair,guitar,knife,mug",
     count: int = typer.Option(8, min=2, help="Unseen shapes per category."),
     method: str = typer.Option("auto", help="Keypoint method; auto: the shipped student where one exists, else ISS."),
     seed: int = typer.Option(0, help="Seed of shapes and poses."),
-    threads: int = typer.Option(2, min=1, help="Torch threads."),
+    threads: Threads = 2,
     sim_episodes: int = typer.Option(8, min=0, help="Airplane pick-and-place episodes after the keypoints (0: none)."),
 ) -> None:
     """The main job: generate unseen procedural shapes, move each by a random SE(3) transform,
@@ -414,14 +449,14 @@ def demo(
 @benchmark_app.command("keypoints")
 def benchmark_keypoints(
     data: Path = typer.Option(..., help="KeypointNet root; a category with enough real clouds there is benchmarked on them."),
-    categories: str = typer.Option("bathtub,airplane,chair,guitar,knife", help="Comma-separated categories."),
+    categories: Categories = "bathtub,airplane,chair,guitar,knife",
     out: Path = typer.Option(..., help="Report folder: table.md, results.json, curves.png, qualitative.png."),
     runs: Path = typer.Option(Path("runs/benchmark"), help="Trained runs (one folder per category; reused when finished)."),
     procedural: Path = typer.Option(Path("data/procedural"), help="Procedural data root (generated when a category is absent)."),
     rows: Optional[str] = typer.Option(None, help="Comma-separated rows (default: all of the paper's table)."),
     seed: int = typer.Option(0, help="Seed of data generation, training and the SE(3) transforms."),
-    teacher_epochs: int = typer.Option(15, min=1, help="Teacher epochs."),
-    student_epochs: int = typer.Option(12, min=1, help="Student epochs."),
+    teacher_epochs: TeacherEpochs = 15,
+    student_epochs: StudentEpochs = 12,
     ablations: bool = typer.Option(True, help="Run USEEK's input-points and NMS-radius ablations."),
     training_ablations: Optional[str] = typer.Option(
         None, help="Categories (comma-separated) on which to train USEEK students with other negative factors, label thresholds and expansions."
@@ -430,7 +465,7 @@ def benchmark_keypoints(
     ablation_epochs: int = typer.Option(6, min=1, help="Epochs of every training-ablation student (the baseline too)."),
     test_limit: Optional[int] = typer.Option(None, min=2, help="Evaluate only the first N test shapes (smoke runs)."),
     max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on training steps per epoch (smoke runs)."),
-    threads: int = typer.Option(2, min=1, help="Torch threads."),
+    threads: Threads = 2,
     progress: bool = typer.Option(True, help="Show progress bars."),
 ) -> None:
     """Reproduce the paper's keypoint table: train what is missing (resumable), evaluate ISS,
@@ -474,7 +509,7 @@ def benchmark_robustness(
     axes: Optional[str] = typer.Option(None, help="Comma-separated axes: noise, outliers, density, points, slab, views (default: all)."),
     test_limit: int = typer.Option(50, min=2, help="Test shapes per category."),
     seed: int = typer.Option(0, help="Seed of transforms and degradations."),
-    threads: int = typer.Option(2, min=1, help="Torch threads."),
+    threads: Threads = 2,
 ) -> None:
     """Keypoint mIoU under SE(3) with degraded input (noise, outliers, density, fewer points, a
     cut-away slab, simulated camera views) for USEEK, USEEK with outlier removal, the teacher and
@@ -502,16 +537,16 @@ def benchmark_robustness(
 @ndf_app.command("train")
 def ndf_train(
     data: Path = typer.Option(..., help="Procedural data root (meshes give the occupancy labels)."),
-    category: str = typer.Option(..., help="Category."),
+    category: CategoryName = ...,
     out: Path = typer.Option(..., help="Run folder (config.json, model.safetensors, last.ckpt, log.csv, occupancy.npz)."),
-    epochs: int = typer.Option(10, min=1, help="Epochs."),
+    epochs: Epochs = 10,
     batch_size: int = typer.Option(8, min=1, help="Clouds per batch."),
-    lr: float = typer.Option(1e-3, help="Adam learning rate."),
+    lr: LearningRate = 1e-3,
     seed: int = typer.Option(0, help="Seed."),
-    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last epoch."),
-    threads: int = typer.Option(2, min=1, help="Torch threads."),
-    max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on steps per epoch (smoke tests)."),
-    progress: bool = typer.Option(True, help="Show a progress bar."),
+    resume: Resume = False,
+    threads: Threads = 2,
+    max_steps: MaxSteps = None,
+    progress: Progress = True,
     partial_views: int = typer.Option(0, min=0, help="Four-camera ring views per shape (cached in views.npz), drawn in turn with the complete cloud."),
 ) -> None:
     """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
@@ -538,12 +573,12 @@ def sim_evaluate(
     episodes: int = typer.Option(100, min=1, help="Episodes (test instances, cycled)."),
     out: Path = typer.Option(..., help="Folder for episodes.jsonl and summary.json."),
     data: Path = typer.Option(Path("data/procedural"), help="Procedural data root with meshes (generated when the category is absent)."),
-    seed: int = typer.Option(0, help="Seed of poses, sensor noise and planning."),
-    workers: int = typer.Option(2, min=1, help="Worker processes."),
+    seed: SimSeed = 0,
+    workers: Workers = 2,
     model: Optional[str] = typer.Option(None, help="--method useek: student name or run folder (default: the shipped one); --method ndf: the NDF run folder."),
-    time_limit: float = typer.Option(60.0, help="Seconds an episode may run before it is recorded as a timeout."),
-    depth_noise: float = typer.Option(0.0, min=0.0, help="Depth-camera noise: standard deviation along each ray (m)."),
-    dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
+    time_limit: TimeLimit = 60.0,
+    depth_noise: DepthNoise = 0.0,
+    dropout: Dropout = 0.0,
     ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150; the paper's 10,500,500)."),
     record: int = typer.Option(0, min=0, help="Record the first N episodes as OUT/episode_XXXX.gif (or .png strips, see --record-as)."),
     scanned: Optional[Path] = typer.Option(
@@ -551,9 +586,7 @@ def sim_evaluate(
     ),
     scanned_scale: float = typer.Option(1.0, min=0.1, max=2.0, help="Uniform scale of the scanned objects (the Panda's fingers open 8 cm)."),
     record_as: str = typer.Option("gif", help="gif (an animation) or png (a strip of the key moments)."),
-    all_poses: bool = typer.Option(
-        False, "--all-poses", help="Keep every drawn initial pose, also those where the ground-truth grasp cannot be executed (default: feasible episodes only)."
-    ),
+    all_poses: AllPoses = False,
 ) -> None:
     """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
     poses observed by four depth cameras, grasps transferred by the method, planned (OMPL) and
@@ -596,18 +629,18 @@ def sim_evaluate(
 @sim_app.command("perception")
 def sim_perception(
     out: Path = typer.Option(..., help="Report folder: table.md, results.json, rows.jsonl."),
-    categories: str = typer.Option("airplane,guitar,knife,mug", help="Comma-separated task categories."),
+    categories: TaskCategories = "airplane,guitar,knife,mug",
     methods: str = typer.Option("useek,icp", help="Comma-separated methods compared with the oracle."),
     instances: int = typer.Option(50, min=1, help="Test instances per category."),
-    data: Path = typer.Option(Path("data/procedural"), help="Procedural data root with meshes."),
+    data: ProceduralMeshes = Path("data/procedural"),
     seed: int = typer.Option(0, help="Seed of the poses and the sensor noise."),
     useek_model: Optional[str] = typer.Option(
         None, help="Student run folder for --methods useek and useek-fit, with {category} standing for the category (default: the shipped students)."
     ),
-    ndf_runs: Optional[Path] = typer.Option(None, help="For --methods ...,ndf: a folder with one `useek ndf train` run per category."),
-    depth_noise: float = typer.Option(0.0, min=0.0, help="Depth-camera noise: standard deviation along each ray (m)."),
-    dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
-    threads: int = typer.Option(1, min=1, help="Torch threads."),
+    ndf_runs: NdfRuns = None,
+    depth_noise: DepthNoise = 0.0,
+    dropout: Dropout = 0.0,
+    threads: Threads = 1,
 ) -> None:
     """Grasp transfer without physics: each method's pick pose against the oracle's, on the
     cameras' partial clouds and on complete clouds of the same objects."""
@@ -639,20 +672,18 @@ def sim_perception(
 @sim_app.command("benchmark")
 def sim_benchmark(
     out: Path = typer.Option(..., help="Report folder: table.md, results.json, per-run episode files."),
-    categories: str = typer.Option("airplane", help="Comma-separated task categories."),
+    categories: TaskCategories = "airplane",
     methods: str = typer.Option("oracle,useek,icp", help="Comma-separated methods."),
     episodes: int = typer.Option(100, min=1, help="Episodes per category and method."),
-    data: Path = typer.Option(Path("data/procedural"), help="Procedural data root with meshes."),
-    seed: int = typer.Option(0, help="Seed of poses, sensor noise and planning."),
-    workers: int = typer.Option(2, min=1, help="Worker processes."),
-    time_limit: float = typer.Option(60.0, help="Seconds an episode may run before it is recorded as a timeout."),
-    depth_noise: float = typer.Option(0.0, min=0.0, help="Depth-camera noise: standard deviation along each ray (m)."),
-    dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Depth-camera pixel dropout fraction."),
-    ndf_runs: Optional[Path] = typer.Option(None, help="For --methods ...,ndf: a folder with one `useek ndf train` run per category."),
+    data: ProceduralMeshes = Path("data/procedural"),
+    seed: SimSeed = 0,
+    workers: Workers = 2,
+    time_limit: TimeLimit = 60.0,
+    depth_noise: DepthNoise = 0.0,
+    dropout: Dropout = 0.0,
+    ndf_runs: NdfRuns = None,
     ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150)."),
-    all_poses: bool = typer.Option(
-        False, "--all-poses", help="Keep every drawn initial pose, also those where the ground-truth grasp cannot be executed (default: feasible episodes only)."
-    ),
+    all_poses: AllPoses = False,
 ) -> None:
     """The paper's manipulation table: every method on the same episodes, success rates with the
     paper's numbers beside ours. Episodes are feasible (the ground-truth grasp is executable)
