@@ -247,3 +247,28 @@ def test_fps_rows_are_the_squared_distances_of_the_samples():
     assert torch.equal(idx, g.farthest_point_sampling_torch(P.float(), 40))  # FPS runs in float64 either way
     expect = ((P[:, None] - P[torch.arange(2)[:, None], idx][:, :, None]) ** 2).sum(-1)
     assert torch.allclose(rows, expect, atol=1e-12)
+
+
+def test_knn_to_centres_equals_the_brute_force_top_k():
+    """k nearest FPS centres of every point, from the centres' own lists, as the top-k says."""
+    from useek.geometry import neighbors
+    from useek.geometry.neighbors import knn_indices, knn_to_centres, smallest, square_distances
+    from useek.geometry.sampling import farthest_point_sampling_rows
+
+    rng = np.random.default_rng(1)
+    P = torch.from_numpy(rng.normal(size=(2, 1200, 3)) * [1.0, 0.5, 0.2])
+    idx, rows = farthest_point_sampling_rows(P, 200)
+    C = torch.stack([P[b, idx[b]] for b in range(2)])
+    down = knn_indices(C, P, 20, rows)
+    expect = smallest(square_distances(P, C), 4).indices
+    assert neighbors._knn_to_centres_np(P.numpy(), C.numpy(), rows.numpy(), down.numpy(), 4, None) is not None
+    assert torch.equal(knn_to_centres(P, C, rows, down, 4), expect)
+    assert torch.equal(knn_to_centres(P, C, rows, down, 4, knn_indices(C, C, 17)), expect)
+    assert torch.equal(knn_to_centres(P, C, rows, down[..., :2], 4), expect)  # few points anchored: KD-tree
+    grid = np.stack(np.meshgrid(np.arange(12.0), np.arange(12.0), np.arange(8.0), indexing="ij"), -1).reshape(1, -1, 3)
+    L = torch.from_numpy(grid / 12.0)  # a lattice: exact ties everywhere
+    i2, r2 = farthest_point_sampling_rows(L, 200)
+    C2 = L[0, i2[0]][None]
+    down2 = knn_indices(C2, L, 20, r2)
+    assert neighbors._knn_to_centres_np(L.numpy(), C2.numpy(), r2.numpy(), down2.numpy(), 4, None) is None
+    assert torch.equal(knn_to_centres(L, C2, r2, down2, 4), smallest(square_distances(L, C2), 4).indices)

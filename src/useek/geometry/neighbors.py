@@ -15,7 +15,7 @@ the rounding of the formulas (``KNN_TIE_TOLERANCE`` times ``1 + the largest squa
 hundred times the float64 rounding of either formula). Where they might not (near-ties,
 duplicate points), the whole batch falls back to the top-k of the full matrix, so the result is
 always that of the brute force. The KD path runs for float64 CPU tensors with more than
-``KNN_TREE_MIN_PAIRS`` query-source pairs.
+``KNN_TREE_MIN_PAIRS`` query-source pairs or more.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ __all__ = [
 
 #: Two squared distances closer than this (times 1 + the largest squared norm) count as a tie.
 KNN_TIE_TOLERANCE = 1e-12
-#: Query-source pairs above which :func:`knn_indices` uses a KD-tree (CPU, float64).
+#: Query-source pairs from which :func:`knn_indices` uses a KD-tree (CPU, float64).
 KNN_TREE_MIN_PAIRS = 1 << 16
 
 
@@ -134,7 +134,7 @@ def _tree_worthwhile(queries: Tensor, sources: Tensor) -> bool:
         queries.device.type == "cpu"
         and sources.device.type == "cpu"
         and queries.dtype == sources.dtype == torch.float64
-        and queries.shape[1] * sources.shape[1] > KNN_TREE_MIN_PAIRS
+        and queries.shape[1] * sources.shape[1] >= KNN_TREE_MIN_PAIRS
     )
 
 
@@ -152,7 +152,84 @@ def _knn_tree(queries: np.ndarray, sources: np.ndarray, k: int) -> np.ndarray | 
         if span == 1:
             dist, idx = dist[:, None], idx[:, None]
         sq = dist * dist
-        if span > 1 and not (np.diff(sq, axis=1) > tol).all():
+        if span > 1 and not (sq[:, 1:] > sq[:, :-1] + tol).all():
             return None
         out[b] = idx[:, :k]
+    return out
+
+
+def knn_to_centres(
+    points: Tensor, centres: Tensor, rows: Tensor, centre_points: Tensor, k: int, centre_centres: Tensor | None = None
+) -> Tensor:
+    """Indices (B, N, min(k, M)) of the ``k`` nearest ``centres`` (B, M, 3) of every point
+    (B, N, 3), sorted: the same lists as ``knn_indices(points, centres, k)``, faster when the
+    centres are an FPS subset of the points whose distance rows are known. No autograd.
+
+    ``rows`` (B, M, N) are the squared distances from every centre to every point (FPS gives
+    them) and ``centre_points`` (B, M, p) the nearest points of every centre (a sorted k-NN
+    list, e.g. that of the level's down convolution). Each point is anchored at a centre whose
+    list holds it; its candidates are the nearest centres of that anchor (``centre_centres``
+    (B, M, c), sorted k-NN lists among the centres, when the caller has them with
+    ``c > k + 1``; else the ``KNN_CENTRE_CANDIDATES`` nearest, from a KD-tree). They are
+    complete when ``d(anchor, farthest candidate) - d(anchor, point)`` exceeds the distance to
+    the point's ``k + 1``-th candidate (triangle inequality). Points where that bound fails, or
+    that no list holds, are searched with a KD-tree; any near-tie sends the batch to
+    :func:`knn_indices`.
+    """
+    with torch.no_grad():
+        k = min(int(k), centres.shape[1])
+        if _tree_worthwhile(points, centres) and rows.dtype == torch.float64 and centres.shape[1] > KNN_CENTRE_CANDIDATES:
+            cc = None if centre_centres is None or centre_centres.shape[-1] <= k + 1 else centre_centres.numpy()
+            args = (points.detach().numpy(), centres.detach().numpy(), rows.detach().numpy(), centre_points.numpy())
+            idx = _knn_to_centres_np(*args, k, cc)
+            if idx is not None:
+                return torch.from_numpy(idx)
+        return knn_indices(points, centres, k)
+
+
+#: Candidate centres per point in :func:`knn_to_centres` (the anchor's nearest centres).
+KNN_CENTRE_CANDIDATES = 18
+
+
+def _knn_to_centres_np(
+    P: np.ndarray, C: np.ndarray, R: np.ndarray, near: np.ndarray, k: int, near_cc: np.ndarray | None
+) -> np.ndarray | None:
+    B, N, _ = P.shape
+    M = C.shape[1]
+    span = min(k + 1, M)
+    scale = 1.0 + max(float((P * P).sum(-1).max()), float((C * C).sum(-1).max()))
+    tol = KNN_TIE_TOLERANCE * scale
+    margin = np.sqrt(tol)  # in distance: (d + margin)^2 - d^2 >= tol
+    cols = np.arange(N)
+    out = np.empty((B, N, k), dtype=np.int64)
+    for b in range(B):
+        tree = cKDTree(C[b], balanced_tree=False, compact_nodes=False)
+        if near_cc is None:
+            reach, lists_cc = tree.query(C[b], k=KNN_CENTRE_CANDIDATES)  # (M, K), each centre first
+            reach = reach[:, -1]
+        else:
+            lists_cc = near_cc[b]
+            reach = np.sqrt(((C[b][lists_cc[:, -1]] - C[b]) ** 2).sum(-1))  # every other centre is as far
+        anchor = np.full(N, -1, dtype=np.int64)
+        lists = near[b]
+        anchor[lists[:, ::-1].T.ravel()] = np.tile(np.arange(M), lists.shape[1])  # nearer ranks written last
+        held = anchor >= 0
+        anchor[~held] = 0
+        cand = lists_cc[anchor]  # (N, K)
+        flat = R[b].ravel()
+        vals = np.take(flat, cand * N + cols[:, None])
+        order = np.argsort(vals, axis=1)[:, :span]
+        top = np.take_along_axis(cand, order, 1)
+        sq = np.take_along_axis(vals, order, 1)
+        d_anchor = np.sqrt(np.maximum(np.take(flat, anchor * N + cols), 0.0))
+        d_last = np.sqrt(np.maximum(sq[:, -1], 0.0))
+        ok = held & (reach[anchor] - d_anchor > d_last + margin) & (sq[:, 1:] > sq[:, :-1] + tol).all(axis=1)
+        if not ok.all():
+            redo = np.flatnonzero(~ok)
+            dist, idx = tree.query(P[b][redo], k=span)
+            dist, idx = dist.reshape(len(redo), span), idx.reshape(len(redo), span)
+            if span > 1 and not (np.diff(dist * dist, axis=1) > tol).all():
+                return None
+            top[redo] = idx
+        out[b] = top[:, :k]
     return out

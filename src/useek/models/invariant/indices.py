@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from useek.geometry.neighbors import gather, knn_indices
+from useek.geometry.neighbors import gather, knn_indices, knn_to_centres
 from useek.geometry.sampling import farthest_point_sampling_rows
 from useek.models.indices import BatchedIndices
 from useek.models.invariant.config import INTERP_NEIGHBORS, InvariantNetConfig
@@ -118,10 +118,12 @@ def _compute_from_normalized(X: Tensor, config: InvariantNetConfig) -> Invariant
         rows[li] = d
         xyz.append(gather(xyz[-1], idx))
     neighbors: dict[str, Tensor] = {}
-    for (q, s), span in sorted(need.items()):
-        # the FPS distance rows are the reference distances of a level to the one below
-        reference = rows[q] if q == s + 1 else None
-        neighbors[_key(q, s)] = knn_indices(xyz[q], xyz[s], span, reference).contiguous()
+    for (q, s), span in sorted(need.items(), key=lambda item: (item[0][0] < item[0][1], item[0])):
+        if q == s - 1:  # a level's points to the centres of the next: those centres' lists anchor them
+            found = knn_to_centres(xyz[q], xyz[s], rows[s], neighbors[_key(s, q)], span, neighbors.get(_key(s, s)))
+        else:  # the FPS distance rows are the reference distances of a level to the one below
+            found = knn_indices(xyz[q], xyz[s], span, rows[q] if q == s + 1 else None)
+        neighbors[_key(q, s)] = found.contiguous()
     return InvariantIndices(tuple(centres), neighbors)
 
 
