@@ -60,8 +60,9 @@ def _fps_numpy(P: np.ndarray, k: int, first: int | np.ndarray, rows: np.ndarray 
         chosen[i] = cur
         d = scratch if rows is None else rows[i]
         # |x - c|^2 = |x|^2 - 2 x.c + |c|^2: one matrix-vector product and two additions
-        # (fewer numpy calls than the component-wise difference)
-        np.dot(P2, P[cur], out=d)
+        # (fewer numpy calls than the component-wise difference; np.matmul calls the same BLAS
+        # product as np.dot at about half of its overhead)
+        np.matmul(P2, P[cur], out=d)
         d += sq
         d += sq[cur]
         np.minimum(nearest, d, out=nearest)
