@@ -106,15 +106,15 @@ def test_shared_options_are_declared_once():
     import inspect
     import typing
 
-    from useek import cli
+    from useek.cli import benchmarks, common, keypoints, sim
 
-    uses: dict[str, list[str]] = {}
-    for name, fn in vars(cli).items():
-        if callable(fn) and getattr(fn, "__module__", None) == cli.__name__ and not name.startswith("_"):
+    aliases = ("Threads", "ThreadsPerProcess", "DepthNoise", "Dropout")
+    uses: dict[str, list[str]] = {alias: [] for alias in aliases}
+    for module in (keypoints, benchmarks, sim):
+        commands = [fn for fn in vars(module).values() if inspect.isfunction(fn) and fn.__module__ == module.__name__]
+        for fn in commands:
             hints = typing.get_type_hints(fn, include_extras=True)
             for param in inspect.signature(fn).parameters:
-                for alias in ("Threads", "ThreadsPerProcess", "DepthNoise", "Dropout"):
-                    if hints.get(param) == getattr(cli, alias):
-                        uses.setdefault(alias, []).append(name)
+                uses.update({a: [*uses[a], fn.__name__] for a in aliases if hints.get(param) == getattr(common, a)})
     assert len(uses["Threads"]) + len(uses["ThreadsPerProcess"]) == 10
     assert len(uses["DepthNoise"]) == len(uses["Dropout"]) == 3

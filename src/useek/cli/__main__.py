@@ -1,0 +1,5 @@
+"""``python -m useek.cli``."""
+
+from useek.cli import app
+
+app()

@@ -1,0 +1,146 @@
+"""``useek benchmark ...`` (the keypoint table, robustness) and ``useek ndf train``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from useek.cli.common import (
+    Categories,
+    CategoryName,
+    Epochs,
+    LearningRate,
+    MaxSteps,
+    Progress,
+    Resume,
+    StudentEpochs,
+    TeacherEpochs,
+    Threads,
+    _command_line,
+    _csv,
+    _fail,
+    _fit_and_report,
+    _threads,
+    benchmark_app,
+    console,
+    ndf_app,
+)
+
+
+@benchmark_app.command("keypoints")
+def benchmark_keypoints(
+    data: Path = typer.Option(..., help="KeypointNet root; a category with enough real clouds there is benchmarked on them."),
+    categories: Categories = "bathtub,airplane,chair,guitar,knife",
+    out: Path = typer.Option(..., help="Report folder: table.md, results.json, curves.png, qualitative.png."),
+    runs: Path = typer.Option(Path("runs/benchmark"), help="Trained runs (one folder per category; reused when finished)."),
+    procedural: Path = typer.Option(Path("data/procedural"), help="Procedural data root (generated when a category is absent)."),
+    rows: Optional[str] = typer.Option(None, help="Comma-separated rows (default: all of the paper's table)."),
+    seed: int = typer.Option(0, help="Seed of data generation, training and the SE(3) transforms."),
+    teacher_epochs: TeacherEpochs = 15,
+    student_epochs: StudentEpochs = 12,
+    ablations: bool = typer.Option(True, help="Run USEEK's input-points and NMS-radius ablations."),
+    training_ablations: Optional[str] = typer.Option(
+        None, help="Categories (comma-separated) on which to train USEEK students with other negative factors, label thresholds and expansions."
+    ),
+    ablation_variants: Optional[str] = typer.Option(None, help="Comma-separated training-ablation variants (default: all; see TRAINING_ABLATIONS)."),
+    ablation_epochs: int = typer.Option(6, min=1, help="Epochs of every training-ablation student (the baseline too)."),
+    test_limit: Optional[int] = typer.Option(None, min=2, help="Evaluate only the first N test shapes (smoke runs)."),
+    max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on training steps per epoch (smoke runs)."),
+    threads: Threads = 2,
+    progress: bool = typer.Option(True, help="Show progress bars."),
+) -> None:
+    """Reproduce the paper's keypoint table: train what is missing (resumable), evaluate ISS,
+    Skeleton Merger (plain, augmented, ICP, SPRIN encoder), USEEK w/ KL, USEEK and the teacher on
+    canonical clouds with the same seeded SE(3) transforms, and write the report."""
+    from useek.benchmark.keypoints import ROW_LABELS, TRAINING_ABLATIONS, KeypointBenchmarkSettings, run_keypoint_benchmark
+
+    _threads(threads)
+    try:
+        settings = KeypointBenchmarkSettings(
+            data=data,
+            categories=_csv(categories),
+            out=out,
+            runs=runs,
+            procedural=procedural,
+            seed=seed,
+            teacher_epochs=teacher_epochs,
+            student_epochs=student_epochs,
+            rows=_csv(rows) or list(ROW_LABELS),
+            ablations=ablations,
+            training_ablations=_csv(training_ablations),
+            training_ablation_variants=_csv(ablation_variants) or list(TRAINING_ABLATIONS),
+            training_ablation_epochs=ablation_epochs,
+            test_limit=test_limit,
+            max_steps=max_steps,
+            progress=progress,
+        )
+        run_keypoint_benchmark(settings, console, command=_command_line())
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    console.print(f"report -> {out / 'table.md'}")
+
+
+@benchmark_app.command("robustness")
+def benchmark_robustness(
+    data: Path = typer.Option(..., help="KeypointNet root (real clouds where it holds enough of a category)."),
+    categories: str = typer.Option("bathtub,airplane,chair,guitar,knife", help="Comma-separated categories with a shipped model."),
+    out: Path = typer.Option(..., help="Report folder: table.md, results.json, one PNG per axis."),
+    runs: Path = typer.Option(Path("runs/benchmark"), help="Benchmark runs (the teacher row reads RUNS/<category>/teacher)."),
+    procedural: Path = typer.Option(Path("data/procedural"), help="Procedural data root (meshes for the camera views)."),
+    axes: Optional[str] = typer.Option(None, help="Comma-separated axes: noise, outliers, density, points, slab, views (default: all)."),
+    test_limit: int = typer.Option(50, min=2, help="Test shapes per category."),
+    seed: int = typer.Option(0, help="Seed of transforms and degradations."),
+    threads: Threads = 2,
+) -> None:
+    """Keypoint mIoU under SE(3) with degraded input (noise, outliers, density, fewer points, a
+    cut-away slab, simulated camera views) for USEEK, USEEK with outlier removal, the teacher and
+    ISS."""
+    from useek.benchmark.robustness import RobustnessSettings, run_robustness_benchmark
+
+    _threads(threads)
+    try:
+        settings = RobustnessSettings(
+            data=data,
+            categories=_csv(categories),
+            out=out,
+            runs=runs,
+            procedural=procedural,
+            seed=seed,
+            test_limit=test_limit,
+            **({"axes": _csv(axes)} if axes else {}),
+        )
+        run_robustness_benchmark(settings, console, command=_command_line())
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    console.print(f"report -> {out / 'table.md'}")
+
+
+@ndf_app.command("train")
+def ndf_train(
+    data: Path = typer.Option(..., help="Procedural data root (meshes give the occupancy labels)."),
+    category: CategoryName = ...,
+    out: Path = typer.Option(..., help="Run folder (config.json, model.safetensors, last.ckpt, log.csv, occupancy.npz)."),
+    epochs: Epochs = 10,
+    batch_size: int = typer.Option(8, min=1, help="Clouds per batch."),
+    lr: LearningRate = 1e-3,
+    seed: int = typer.Option(0, help="Seed."),
+    resume: Resume = False,
+    threads: Threads = 2,
+    max_steps: MaxSteps = None,
+    progress: Progress = True,
+    partial_views: int = typer.Option(0, min=0, help="Four-camera ring views per shape (cached in views.npz), drawn in turn with the complete cloud."),
+) -> None:
+    """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
+    occupancy labels are computed from the meshes once and cached in the run folder."""
+    from useek.baselines.ndf.training import NDFSettings, NDFTask
+    from useek.training.loop import FitConfig
+
+    _threads(threads)
+    try:
+        task = NDFTask(data, NDFSettings(category, partial_views=partial_views), cache_dir=out)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
+    _fit_and_report(task, out, cfg, resume, f"ndf {category}")

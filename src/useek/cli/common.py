@@ -1,0 +1,118 @@
+"""Shared pieces of the command line: the typer apps, the options several commands take
+(declared once, as ``Annotated`` aliases; each command keeps its own default) and helpers."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+
+app = typer.Typer(
+    help="useek: unsupervised SE(3)-equivariant 3D keypoints for one-shot manipulation.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode="markdown",
+)
+console = Console()
+benchmark_app = typer.Typer(help="Long measurements that train what is missing, evaluate and write a report.", no_args_is_help=True)
+app.add_typer(benchmark_app, name="benchmark")
+sim_app = typer.Typer(help="One-shot pick-and-place in PyBullet (headless).", no_args_is_help=True)
+app.add_typer(sim_app, name="sim")
+ndf_app = typer.Typer(help="Neural Descriptor Fields baseline.", no_args_is_help=True)
+app.add_typer(ndf_app, name="ndf")
+
+
+# Options shared by several commands: declared once, the default stays with each command.
+AllPoses = Annotated[
+    bool,
+    typer.Option(
+        "--all-poses",
+        help="Keep every drawn initial pose, also those where the ground-truth grasp cannot be executed (default: feasible episodes only).",
+    ),
+]
+Categories = Annotated[str, typer.Option(help="Comma-separated categories.")]
+CategoryName = Annotated[str, typer.Option(help="Category.")]
+DepthNoise = Annotated[float, typer.Option(min=0.0, help="Depth-camera noise: standard deviation along each ray (m).")]
+Dropout = Annotated[float, typer.Option(min=0.0, max=0.99, help="Depth-camera pixel dropout fraction.")]
+Epochs = Annotated[int, typer.Option(min=1, help="Epochs.")]
+GlobalBatch = Annotated[int, typer.Option(min=1, help="Global batch size (split over torchrun processes).")]
+KeypointNetRoot = Annotated[Path, typer.Option(help="KeypointNet-format data root.")]
+LabelFolder = Annotated[Path, typer.Option(help="Label folder written by `useek label`.")]
+LearningRate = Annotated[float, typer.Option(help="Adam learning rate.")]
+MaxSteps = Annotated[Optional[int], typer.Option(min=1, help="Cap on steps per epoch (smoke tests).")]
+NdfRuns = Annotated[
+    Optional[Path], typer.Option(help="For --methods ...,ndf: a folder with one `useek ndf train` run per category.")
+]
+ProceduralMeshes = Annotated[Path, typer.Option(help="Procedural data root with meshes.")]
+Progress = Annotated[bool, typer.Option(help="Show a progress bar.")]
+Resume = Annotated[bool, typer.Option("--resume", help="Continue the run in --out from its last epoch.")]
+RunFolder = Annotated[Path, typer.Option(help="Run folder (config.json, model.safetensors, last.ckpt, log.csv).")]
+SimSeed = Annotated[int, typer.Option(help="Seed of poses, sensor noise and planning.")]
+StudentEpochs = Annotated[int, typer.Option(min=1, help="Student epochs.")]
+TaskCategories = Annotated[str, typer.Option(help="Comma-separated task categories.")]
+TeacherEpochs = Annotated[int, typer.Option(min=1, help="Teacher epochs.")]
+Threads = Annotated[int, typer.Option(min=1, help="Torch threads.")]
+ThreadsPerProcess = Annotated[int, typer.Option(min=1, help="Torch threads per process.")]
+TimeLimit = Annotated[float, typer.Option(help="Seconds an episode may run before it is recorded as a timeout.")]
+Workers = Annotated[int, typer.Option(min=1, help="Worker processes.")]
+
+
+def _threads(threads: int) -> None:
+    import torch
+
+    os.environ.setdefault("OMP_NUM_THREADS", str(threads))
+    torch.set_num_threads(max(1, threads))
+
+
+def _csv(text: str | None) -> list[str]:
+    """The non-empty, stripped items of a comma-separated option."""
+    return [item.strip() for item in (text or "").split(",") if item.strip()]
+
+
+def _command_line() -> str:
+    """This invocation, as a shell command (recorded in reports)."""
+    import shlex
+    import sys
+
+    return "useek " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def _ndf_settings(text: str | None) -> tuple[int, int, int] | None:
+    """``--ndf STARTS,QUERIES,ITERATIONS`` as a tuple (None when not given)."""
+    if not text:
+        return None
+    values = tuple(int(v) for v in _csv(text))
+    if len(values) != 3:
+        raise ValueError("--ndf takes STARTS,QUERIES,ITERATIONS")
+    return values  # type: ignore[return-value]
+
+
+def _fail(message: str) -> None:
+    console.print(f"[bold red]error:[/] {message}")
+    raise typer.Exit(code=2)
+
+
+def _parse_channels(text: Optional[str]) -> Optional[list[int]]:
+    if text is None or not text.strip():
+        return None
+    try:
+        return [int(c) for c in text.split(",") if c.strip()]
+    except ValueError:
+        _fail(f"--channels must be comma-separated integers, got {text!r}")
+
+
+def _fit_and_report(task, out: Path, cfg, resume: bool, what: str) -> None:
+    """Run the shared training loop and print where the selected checkpoint is."""
+    from useek.training.loop import fit
+
+    try:
+        result = fit(task, out, cfg, resume=resume)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        _fail(str(exc))
+    console.print(
+        f"{what}: best epoch {result.best_epoch + 1} (val loss {result.best_val_loss:.4f}), {result.seconds:.0f} s -> {out}"
+    )

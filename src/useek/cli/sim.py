@@ -1,0 +1,179 @@
+"""``useek sim ...``: pick-and-place episodes, the perception study and the manipulation table."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from useek.cli.common import (
+    AllPoses,
+    DepthNoise,
+    Dropout,
+    NdfRuns,
+    ProceduralMeshes,
+    SimSeed,
+    TaskCategories,
+    Threads,
+    TimeLimit,
+    Workers,
+    _command_line,
+    _csv,
+    _fail,
+    _ndf_settings,
+    _threads,
+    console,
+    sim_app,
+)
+
+
+@sim_app.command("evaluate")
+def sim_evaluate(
+    category: str = typer.Option("airplane", help="Task category (see useek.sim.tasks)."),
+    method: str = typer.Option(
+        "useek",
+        help="useek (shipped student, task-frame rule), useek-fit (its keypoints fitted rigidly to the demo's), oracle (ground-truth keypoints), icp, or ndf (needs --model NDF_RUN).",
+    ),
+    episodes: int = typer.Option(100, min=1, help="Episodes (test instances, cycled)."),
+    out: Path = typer.Option(..., help="Folder for episodes.jsonl and summary.json."),
+    data: Path = typer.Option(Path("data/procedural"), help="Procedural data root with meshes (generated when the category is absent)."),
+    seed: SimSeed = 0,
+    workers: Workers = 2,
+    model: Optional[str] = typer.Option(None, help="--method useek: student name or run folder (default: the shipped one); --method ndf: the NDF run folder."),
+    time_limit: TimeLimit = 60.0,
+    depth_noise: DepthNoise = 0.0,
+    dropout: Dropout = 0.0,
+    ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150; the paper's 10,500,500)."),
+    record: int = typer.Option(0, min=0, help="Record the first N episodes as OUT/episode_XXXX.gif (or .png strips, see --record-as)."),
+    scanned: Optional[Path] = typer.Option(
+        None, help="Mug task: run on the real scanned mug and cups in this folder (e.g. ../shared/data/scanned_objects) instead of procedural instances."
+    ),
+    scanned_scale: float = typer.Option(1.0, min=0.1, max=2.0, help="Uniform scale of the scanned objects (the Panda's fingers open 8 cm)."),
+    record_as: str = typer.Option("gif", help="gif (an animation) or png (a strip of the key moments)."),
+    all_poses: AllPoses = False,
+) -> None:
+    """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
+    poses observed by four depth cameras, grasps transferred by the method, planned (OMPL) and
+    executed by a Franka Panda; writes per-episode results and the success summary. Poses are
+    drawn until the ground-truth grasp is executable there, unless --all-poses."""
+    from dataclasses import replace
+
+    from useek.data.keypointnet import count_shapes
+    from useek.sim.cameras import CameraSettings
+    from useek.sim.runner import plan_episodes, run_episodes
+    from useek.sim.tasks import task_spec
+
+    from useek.sim.methods import METHODS
+
+    try:
+        task_spec(category)
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+        if method == "ndf" and model is None:
+            raise ValueError("--method ndf needs --model NDF_RUN (train one with `useek ndf train`)")
+        if count_shapes(data, category, "test") == 0:
+            from useek.data.synthetic.dataset import generate_dataset
+
+            generate_dataset(category, 1000, data, seed=0)
+        ndf_settings = _ndf_settings(ndf)
+        camera = CameraSettings(depth_noise=depth_noise, dropout=dropout)
+        if record_as not in ("gif", "png"):
+            raise ValueError(f"--record-as must be gif or png, got {record_as!r}")
+        configs = plan_episodes(
+            category, method, data, episodes, seed, model, camera=camera, ndf_settings=ndf_settings, scanned_root=scanned, scanned_scale=scanned_scale
+        )
+        configs = [replace(c, record=str(out / f"episode_{c.episode:04d}.{record_as}")) if c.episode < record else c for c in configs]
+        configs = [replace(c, all_poses=all_poses) for c in configs]
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    summary = run_episodes(configs, out, workers=workers, time_limit=time_limit)
+    console.print_json(json.dumps(summary))
+
+
+@sim_app.command("perception")
+def sim_perception(
+    out: Path = typer.Option(..., help="Report folder: table.md, results.json, rows.jsonl."),
+    categories: TaskCategories = "airplane,guitar,knife,mug",
+    methods: str = typer.Option("useek,icp", help="Comma-separated methods compared with the oracle."),
+    instances: int = typer.Option(50, min=1, help="Test instances per category."),
+    data: ProceduralMeshes = Path("data/procedural"),
+    seed: int = typer.Option(0, help="Seed of the poses and the sensor noise."),
+    useek_model: Optional[str] = typer.Option(
+        None, help="Student run folder for --methods useek and useek-fit, with {category} standing for the category (default: the shipped students)."
+    ),
+    ndf_runs: NdfRuns = None,
+    depth_noise: DepthNoise = 0.0,
+    dropout: Dropout = 0.0,
+    threads: Threads = 1,
+) -> None:
+    """Grasp transfer without physics: each method's pick pose against the oracle's, on the
+    cameras' partial clouds and on complete clouds of the same objects."""
+    from useek.sim.cameras import CameraSettings
+    from useek.sim.perception import PerceptionSettings, run_perception_study
+    from useek.sim.tasks import task_spec
+
+    _threads(threads)
+    cats, chosen = _csv(categories), _csv(methods)
+    models: dict[str, dict[str, str]] = {c: {} for c in cats}
+    try:
+        for c in cats:
+            task_spec(c)
+            if useek_model:
+                models[c]["useek"] = models[c]["useek-fit"] = useek_model.replace("{category}", c)
+            if "ndf" in chosen:
+                if ndf_runs is None:
+                    raise ValueError("--methods ndf needs --ndf-runs DIR")
+                models[c]["ndf"] = str(ndf_runs / c)
+        settings = PerceptionSettings(instances, seed, CameraSettings(depth_noise=depth_noise, dropout=dropout))
+        results = run_perception_study(cats, chosen, data, out, settings, models, _command_line())
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    from useek.sim.perception import perception_table
+
+    typer.echo(perception_table(results))
+
+
+@sim_app.command("benchmark")
+def sim_benchmark(
+    out: Path = typer.Option(..., help="Report folder: table.md, results.json, per-run episode files."),
+    categories: TaskCategories = "airplane",
+    methods: str = typer.Option("oracle,useek,icp", help="Comma-separated methods."),
+    episodes: int = typer.Option(100, min=1, help="Episodes per category and method."),
+    data: ProceduralMeshes = Path("data/procedural"),
+    seed: SimSeed = 0,
+    workers: Workers = 2,
+    time_limit: TimeLimit = 60.0,
+    depth_noise: DepthNoise = 0.0,
+    dropout: Dropout = 0.0,
+    ndf_runs: NdfRuns = None,
+    ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150)."),
+    all_poses: AllPoses = False,
+) -> None:
+    """The paper's manipulation table: every method on the same episodes, success rates with the
+    paper's numbers beside ours. Episodes are feasible (the ground-truth grasp is executable)
+    unless --all-poses."""
+    from useek.sim.benchmark import run_manipulation_benchmark
+    from useek.sim.cameras import CameraSettings
+    from useek.sim.methods import METHODS
+    from useek.sim.tasks import task_spec
+
+    cats = _csv(categories)
+    chosen = _csv(methods)
+    try:
+        for c in cats:
+            task_spec(c)
+        unknown = [m for m in chosen if m not in METHODS]
+        if unknown:
+            raise ValueError(f"unknown methods {unknown}; known: {', '.join(METHODS)}")
+        run_manipulation_benchmark(
+            cats, chosen, data, out, episodes, seed, workers, time_limit, command=_command_line(),
+            camera=CameraSettings(depth_noise=depth_noise, dropout=dropout),
+            ndf_runs=ndf_runs,
+            ndf_settings=_ndf_settings(ndf),
+            all_poses=all_poses,
+        )
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    console.print((out / "table.md").read_text())
