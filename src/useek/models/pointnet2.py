@@ -46,6 +46,7 @@ from torch import Tensor, nn
 from useek.geometry.neighbors import gather, smallest, square_distances
 from useek.geometry.sampling import farthest_point_sampling_torch
 from useek.models.config import PointNet2Config, SetAbstractionConfig
+from useek.models.encoder import PointEncoder
 from useek.models.indices import BatchedIndices
 
 #: The batched gather of :mod:`useek.geometry.neighbors` (its name in this module's API).
@@ -227,13 +228,15 @@ class PointNet2Output(NamedTuple):
     global_features: Tensor
 
 
-class PointNet2(nn.Module):
+class PointNet2(PointEncoder):
     """PointNet++ MSG segmentation encoder: (B, N, 3) -> per-point (B, N, C) and global (B, G).
 
     ``C = config.point_channels``, ``G = config.global_channels``. Input clouds are expected in
     the unit-sphere frame (radii are in those units). Works for any N >= the first level's
     centre count; the sizes are designed for ``config.num_points``.
     """
+
+    indices_function = staticmethod(compute_indices)  # compute_indices(points)
 
     def __init__(self, config: PointNet2Config | None = None):
         super().__init__()
@@ -253,17 +256,6 @@ class PointNet2(nn.Module):
             self.fp.append(SharedMLP(coarse + fine, widths))
             coarse = widths[-1]
 
-    @property
-    def point_channels(self) -> int:
-        return self.config.point_channels
-
-    @property
-    def global_channels(self) -> int:
-        return self.config.global_channels
-
-    def compute_indices(self, points: Tensor) -> PointNet2Indices:
-        """Neighbour structure of ``points`` for this encoder (see :func:`compute_indices`)."""
-        return compute_indices(points, self.config)
 
     def forward(self, points: Tensor, indices: PointNet2Indices | None = None) -> PointNet2Output:
         """Encode ``points`` (B, N, 3); ``indices`` (from :meth:`compute_indices`) are computed when None."""

@@ -11,6 +11,7 @@ import torch
 from torch import Tensor, nn
 
 from useek.geometry.neighbors import gather
+from useek.models.encoder import PointEncoder
 from useek.models.invariant.config import INTERP_NEIGHBORS, InvariantConvConfig, InvariantNetConfig
 from useek.models.invariant.geometry import _safe_norm, _sq, _sub, neighbor_weights, normalize_clouds, pair_invariants
 from useek.models.invariant.indices import (
@@ -130,7 +131,7 @@ class ForwardGeometry:
         return interpolate(coarse_feats, self.xyz[fine], self.xyz[coarse], near, self.config.eps, self.config.taper)
 
 
-class InvariantNet(nn.Module):
+class InvariantNet(PointEncoder):
     """SE(3)-invariant per-point K-channel classifier (the student); see the module docstring.
 
     ``forward(points, indices=None) -> logits (B, N, K)``;
@@ -138,6 +139,7 @@ class InvariantNet(nn.Module):
     """
 
     INPUT_CHANNELS = 2  # [1, |p|]
+    indices_function = staticmethod(compute_invariant_indices)  # compute_indices(points)
 
     def __init__(self, config: InvariantNetConfig | None = None):
         super().__init__()
@@ -183,21 +185,8 @@ class InvariantNet(nn.Module):
     # -- properties -----------------------------------------------------------------------------
 
     @property
-    def point_channels(self) -> int:
-        return self.config.point_channels
-
-    @property
-    def global_channels(self) -> int:
-        return self.config.global_channels
-
-    @property
     def num_keypoints(self) -> int:
         return self.config.num_keypoints
-
-    def compute_indices(self, points: Tensor) -> InvariantIndices:
-        """Neighbour structure of ``points`` (B, N, 3) for this network (see
-        :func:`compute_invariant_indices`)."""
-        return compute_invariant_indices(points, self.config)
 
     # -- forward --------------------------------------------------------------------------------
 
