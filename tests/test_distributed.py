@@ -31,7 +31,10 @@ def _free_port() -> int:
 
 
 def _torchrun(*args: str, timeout: int = 180) -> subprocess.CompletedProcess:
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(HERE)}
+    import useek  # the workers import the same useek as this process (a source tree or a worktree)
+
+    source = Path(useek.__file__).resolve().parents[1]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([str(HERE), str(source)])}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
            "--master_port", str(_free_port()), *args]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)

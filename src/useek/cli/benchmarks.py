@@ -18,13 +18,11 @@ from useek.cli.common import (
     StudentEpochs,
     TeacherEpochs,
     Threads,
-    _command_line,
     _csv,
-    _fail,
-    _fit_and_report,
+    _train,
+    _report,
     _threads,
     benchmark_app,
-    console,
     ndf_app,
 )
 
@@ -57,14 +55,10 @@ def benchmark_keypoints(
     from useek.benchmark.keypoints import ROW_LABELS, TRAINING_ABLATIONS, KeypointBenchmarkSettings, run_keypoint_benchmark
 
     _threads(threads)
-    try:
-        settings = KeypointBenchmarkSettings(
-            data=data,
-            categories=_csv(categories),
-            out=out,
-            runs=runs,
-            procedural=procedural,
-            seed=seed,
+    _report(
+        run_keypoint_benchmark,
+        lambda: KeypointBenchmarkSettings(
+            **_report_inputs(data, categories, out, runs, procedural, seed),
             teacher_epochs=teacher_epochs,
             student_epochs=student_epochs,
             rows=_csv(rows) or list(ROW_LABELS),
@@ -75,11 +69,9 @@ def benchmark_keypoints(
             test_limit=test_limit,
             max_steps=max_steps,
             progress=progress,
-        )
-        run_keypoint_benchmark(settings, console, command=_command_line())
-    except (ValueError, FileNotFoundError) as exc:
-        _fail(str(exc))
-    console.print(f"report -> {out / 'table.md'}")
+        ),
+        out,
+    )
 
 
 @benchmark_app.command("robustness")
@@ -100,21 +92,20 @@ def benchmark_robustness(
     from useek.benchmark.robustness import RobustnessSettings, run_robustness_benchmark
 
     _threads(threads)
-    try:
-        settings = RobustnessSettings(
-            data=data,
-            categories=_csv(categories),
-            out=out,
-            runs=runs,
-            procedural=procedural,
-            seed=seed,
+    _report(
+        run_robustness_benchmark,
+        lambda: RobustnessSettings(
+            **_report_inputs(data, categories, out, runs, procedural, seed),
             test_limit=test_limit,
             **({"axes": _csv(axes)} if axes else {}),
-        )
-        run_robustness_benchmark(settings, console, command=_command_line())
-    except (ValueError, FileNotFoundError) as exc:
-        _fail(str(exc))
-    console.print(f"report -> {out / 'table.md'}")
+        ),
+        out,
+    )
+
+
+def _report_inputs(data: Path, categories: str, out: Path, runs: Path, procedural: Path, seed: int) -> dict:
+    """The settings both benchmark reports take: data, categories, report folder, runs, seed."""
+    return {"data": data, "categories": _csv(categories), "out": out, "runs": runs, "procedural": procedural, "seed": seed}
 
 
 @ndf_app.command("train")
@@ -135,12 +126,9 @@ def ndf_train(
     """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
     occupancy labels are computed from the meshes once and cached in the run folder."""
     from useek.baselines.ndf.training import NDFSettings, NDFTask
-    from useek.training.loop import FitConfig
 
-    _threads(threads)
-    try:
-        task = NDFTask(data, NDFSettings(category, partial_views=partial_views), cache_dir=out)
-    except (ValueError, FileNotFoundError) as exc:
-        _fail(str(exc))
-    cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
-    _fit_and_report(task, out, cfg, resume, f"ndf {category}")
+    def make_task() -> tuple[NDFTask, str]:
+        return NDFTask(data, NDFSettings(category, partial_views=partial_views), cache_dir=out), f"ndf {category}"
+
+    fit_options = dict(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps=max_steps)
+    _train(make_task, out, resume, threads, **fit_options)

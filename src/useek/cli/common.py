@@ -105,14 +105,33 @@ def _parse_channels(text: Optional[str]) -> Optional[list[int]]:
         _fail(f"--channels must be comma-separated integers, got {text!r}")
 
 
-def _fit_and_report(task, out: Path, cfg, resume: bool, what: str) -> None:
-    """Run the shared training loop and print where the selected checkpoint is."""
-    from useek.training.loop import fit
+def _train(make_task, out: Path, resume: bool, threads: int, errors: tuple = (), **fit_options) -> None:
+    """Train ``make_task() -> (task, name)`` with the shared loop, ``FitConfig(**fit_options)``
+    (``max_steps`` is ``max_steps_per_epoch``), and print where the selected checkpoint is.
+    ``ValueError``, ``FileNotFoundError`` and ``errors`` from making the task or training end
+    the command with the message."""
+    from useek.training.loop import FitConfig, fit
 
+    _threads(threads)
+    fit_options["max_steps_per_epoch"] = fit_options.pop("max_steps", None)
     try:
-        result = fit(task, out, cfg, resume=resume)
+        task, what = make_task()
+    except (ValueError, FileNotFoundError, *errors) as exc:
+        _fail(str(exc))
+    try:
+        result = fit(task, out, FitConfig(**fit_options), resume=resume)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         _fail(str(exc))
     console.print(
         f"{what}: best epoch {result.best_epoch + 1} (val loss {result.best_val_loss:.4f}), {result.seconds:.0f} s -> {out}"
     )
+
+
+def _report(run, make_settings, out: Path) -> None:
+    """``run(make_settings(), console, command=...)`` for a benchmark that writes OUT/table.md;
+    bad settings or missing data end the command with the error."""
+    try:
+        run(make_settings(), console, command=_command_line())
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    console.print(f"report -> {out / 'table.md'}")

@@ -29,7 +29,7 @@ from useek.cli.common import (
     Workers,
     _csv,
     _fail,
-    _fit_and_report,
+    _train,
     _parse_channels,
     _threads,
     app,
@@ -126,19 +126,16 @@ def train_teacher(
     (DistributedDataParallel, gloo on CPU).
     """
     from useek.data.categories import get_category
-    from useek.training.loop import FitConfig
     from useek.training.teacher import TeacherSettings, TeacherTask, teacher_model_config
 
-    _threads(threads)
-    try:
+    def make_task() -> tuple[TeacherTask, str]:
         k = keypoints if keypoints is not None else get_category(category).teacher_keypoints
         model_cfg = teacher_model_config(k, size, points)
         settings = TeacherSettings(category=category, num_keypoints=k, n_points=points, augment=augment, model=model_cfg)
-        task = TeacherTask(data, settings)
-    except (ValueError, FileNotFoundError) as exc:
-        _fail(str(exc))
-    cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
-    _fit_and_report(task, out, cfg, resume, f"teacher {category} K={k}")
+        return TeacherTask(data, settings), f"teacher {category} K={k}"
+
+    fit_options = dict(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps=max_steps)
+    _train(make_task, out, resume, threads, **fit_options)
 
 
 @app.command()
@@ -205,16 +202,14 @@ def train_student(
     """Train the SE(3)-invariant student on pseudo-labels (no rotation augmentation: the network
     is invariant by construction); the checkpoint is selected on the validation split."""
     from useek.training.checkpoints import CheckpointError
-    from useek.training.loop import FitConfig
     from useek.training.student import StudentSettings, StudentTask
 
-    _threads(threads)
-    try:
-        task = StudentTask(labels, StudentSettings(loss=loss, negative_factor=negatives, size=size), views)
-    except (ValueError, FileNotFoundError, CheckpointError) as exc:
-        _fail(str(exc))
-    cfg = FitConfig(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps_per_epoch=max_steps)
-    _fit_and_report(task, out, cfg, resume, f"student ({loss})")
+    def make_task() -> tuple[StudentTask, str]:
+        settings = StudentSettings(loss=loss, negative_factor=negatives, size=size)
+        return StudentTask(labels, settings, views), f"student ({loss})"
+
+    fit_options = dict(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps=max_steps)
+    _train(make_task, out, resume, threads, (CheckpointError,), **fit_options)
 
 
 @app.command()
