@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "JsonConfig",
     "as_bool",
     "as_float",
     "as_int",
@@ -107,6 +108,27 @@ def check_config_keys(cls: type, data: Mapping[str, Any]) -> dict[str, Any]:
     if unknown:
         raise ValueError(f"{cls.__name__}.from_dict: unknown keys {sorted(unknown)}")
     return dict(data)
+
+
+class JsonConfig:
+    """Mixin of config dataclasses: ``to_dict`` gives plain JSON types (tuples as lists, nested
+    configs as their dicts, in field order) and ``from_dict`` refuses unknown keys, so that
+    ``Config.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg``."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}  # type: ignore[arg-type]
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Any:
+        return cls(**check_config_keys(cls, data))
+
+
+def _plain(value: Any) -> Any:
+    if hasattr(value, "to_dict"):
+        return value.to_dict()
+    if isinstance(value, (tuple, list)):
+        return [_plain(v) for v in value]
+    return value
 
 
 def set_field(obj: Any, name: str, value: Any) -> None:

@@ -21,7 +21,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
-from useek.checks import as_float, as_int, as_ints, check_config_keys, check_fields
+from useek.checks import JsonConfig, as_float, as_int, as_ints, check_config_keys, check_fields
 from useek.models.invariant.config import InvariantNetConfig
 
 __all__ = [
@@ -33,7 +33,7 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class SetAbstractionConfig:
+class SetAbstractionConfig(JsonConfig):
     """One multi-scale-grouping set-abstraction level.
 
     Attributes:
@@ -72,18 +72,6 @@ class SetAbstractionConfig:
         """Feature width of the level (concatenation of the scales)."""
         return sum(m[-1] for m in self.mlps)
 
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "centres": self.centres,
-            "radii": list(self.radii),
-            "samples": list(self.samples),
-            "mlps": [list(m) for m in self.mlps],
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> SetAbstractionConfig:
-        return cls(**check_config_keys(cls, data))
-
 
 def _default_levels() -> tuple[SetAbstractionConfig, ...]:
     return (
@@ -94,7 +82,7 @@ def _default_levels() -> tuple[SetAbstractionConfig, ...]:
 
 
 @dataclass(frozen=True)
-class PointNet2Config:
+class PointNet2Config(JsonConfig):
     """PointNet++ MSG segmentation encoder.
 
     Attributes:
@@ -164,22 +152,6 @@ class PointNet2Config:
             normalize_offsets=False,
             xyz_skip=False,
         )
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "levels": [lv.to_dict() for lv in self.levels],
-            "fp_mlps": [list(m) for m in self.fp_mlps],
-            "num_points": self.num_points,
-            "normalize_offsets": self.normalize_offsets,
-            "xyz_skip": self.xyz_skip,
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> PointNet2Config:
-        data = check_config_keys(cls, data)
-        if "levels" in data:
-            data["levels"] = tuple(SetAbstractionConfig.from_dict(lv) for lv in data["levels"])
-        return cls(**data)
 
 
 @dataclass(frozen=True)
@@ -283,7 +255,7 @@ def _encoder_config(value: Any, kind: str = "pointnet2") -> Any:
 
 
 @dataclass(frozen=True)
-class SkeletonLossConfig:
+class SkeletonLossConfig(JsonConfig):
     """Weights of the composite Chamfer loss (see :mod:`useek.training.skeleton_loss`).
 
     Attributes:
@@ -299,10 +271,3 @@ class SkeletonLossConfig:
     def __post_init__(self) -> None:
         for name in ("coverage_penalty", "offset_weight", "eps"):
             object.__setattr__(self, name, as_float(getattr(self, name), name, 0.0))
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> SkeletonLossConfig:
-        return cls(**check_config_keys(cls, data))

@@ -10,7 +10,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from useek.checks import as_bool, as_float, as_int, as_ints, check_config_keys
+from useek.checks import JsonConfig, as_bool, as_float, as_int, as_ints
 
 __all__ = [
     "INTERP_NEIGHBORS",
@@ -25,7 +25,7 @@ INTERP_NEIGHBORS = 3
 
 
 @dataclass(frozen=True)
-class InvariantConvConfig:
+class InvariantConvConfig(JsonConfig):
     """One low-rank continuous convolution.
 
     Attributes:
@@ -76,21 +76,6 @@ class InvariantConvConfig:
         outside them (the taper's boundary); 0 means all."""
         return self.neighbors + 1 if self.neighbors else 0
 
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "out": self.out,
-            "neighbors": self.neighbors,
-            "rank": self.rank,
-            "hidden": list(self.hidden),
-            "in_proj": self.in_proj,
-            "glob": self.glob,
-            "anchors": self.anchors,
-        }
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> InvariantConvConfig:
-        return cls(**check_config_keys(cls, data))
-
 
 def _conv(value: Any) -> InvariantConvConfig:
     return value if isinstance(value, InvariantConvConfig) else InvariantConvConfig.from_dict(value)
@@ -103,7 +88,7 @@ def _convs(values: Any, name: str) -> tuple[InvariantConvConfig, ...]:
 
 
 @dataclass(frozen=True)
-class InvariantLevelConfig:
+class InvariantLevelConfig(JsonConfig):
     """One level down: ``centres`` FPS centres of the previous level.
 
     Attributes:
@@ -127,16 +112,9 @@ class InvariantLevelConfig:
     def out_channels(self) -> int:
         return (self.convs[-1] if self.convs else self.down).out_channels
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"centres": self.centres, "down": self.down.to_dict(), "convs": [c.to_dict() for c in self.convs]}
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> InvariantLevelConfig:
-        return cls(**check_config_keys(cls, data))
-
 
 @dataclass(frozen=True)
-class InvariantUpConfig:
+class InvariantUpConfig(JsonConfig):
     """One decoder step, from a level to the next finer one.
 
     The fine points get ``[3-NN interpolation of the coarse features, the fine skip features,
@@ -159,17 +137,6 @@ class InvariantUpConfig:
     def out_channels(self) -> int:
         return self.convs[-1].out_channels if self.convs else self.mlp[-1]
 
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "mlp": list(self.mlp),
-            "conv": None if self.conv is None else self.conv.to_dict(),
-            "convs": [c.to_dict() for c in self.convs],
-        }
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> InvariantUpConfig:
-        return cls(**check_config_keys(cls, data))
-
 
 def _default_levels() -> tuple[InvariantLevelConfig, ...]:
     C = InvariantConvConfig
@@ -189,7 +156,7 @@ def _default_ups() -> tuple[InvariantUpConfig, ...]:
 
 
 @dataclass(frozen=True)
-class InvariantNetConfig:
+class InvariantNetConfig(JsonConfig):
     """Architecture of :class:`InvariantNet` (JSON round trip through ``to_dict``/``from_dict``).
 
     Attributes:
@@ -350,23 +317,3 @@ class InvariantNetConfig:
             head=(128, 256),
             num_points=2048,
         )
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "num_keypoints": self.num_keypoints,
-            "input_convs": [c.to_dict() for c in self.input_convs],
-            "levels": [lv.to_dict() for lv in self.levels],
-            "ups": [u.to_dict() for u in self.ups],
-            "head": list(self.head),
-            "chiral": self.chiral,
-            "eps": self.eps,
-            "local_eps": self.local_eps,
-            "taper": self.taper,
-            "geometry_dtype": self.geometry_dtype,
-            "num_points": self.num_points,
-        }
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> InvariantNetConfig:
-        return cls(**check_config_keys(cls, data))
-
