@@ -28,11 +28,13 @@ from torch import Tensor
 from useek.geometry.validation import as_cloud, check_count
 
 __all__ = [
+    "KNN_CENTRE_CANDIDATES",
     "KNN_TIE_TOLERANCE",
     "KNN_TREE_MIN_PAIRS",
     "gather",
     "knn",
     "knn_indices",
+    "knn_to_centres",
     "nearest_distance",
     "radius_neighbors",
     "smallest",
@@ -43,6 +45,8 @@ __all__ = [
 KNN_TIE_TOLERANCE = 1e-12
 #: Query-source pairs from which :func:`knn_indices` uses a KD-tree (CPU, float64).
 KNN_TREE_MIN_PAIRS = 1 << 16
+#: Candidate centres per point in :func:`knn_to_centres` (the anchor's nearest centres).
+KNN_CENTRE_CANDIDATES = 18
 
 
 def knn(points: np.ndarray, k: int, queries: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -185,10 +189,6 @@ def knn_to_centres(
             if idx is not None:
                 return torch.from_numpy(idx)
         return knn_indices(points, centres, k)
-
-
-#: Candidate centres per point in :func:`knn_to_centres` (the anchor's nearest centres).
-KNN_CENTRE_CANDIDATES = 18
 
 
 def _knn_to_centres_np(

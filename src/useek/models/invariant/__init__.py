@@ -90,19 +90,20 @@ nearest; here the k nearest), FPS starts at the point farthest from the centroid
 Cost on CPU
 -----------
 The CPU default avoids any N x N neighbour search: input points only meet the 256 level-1
-centres (the FPS distance rows give the level-1 k-NN; each input point's 4 nearest centres serve
-both the interpolation and the 3-neighbour up convolution, with the 4th as the taper's edge;
-``torch.topk`` is about 3x faster for k <= 4 than for k >= 5).
-FPS (:func:`useek.geometry.sampling.farthest_point_sampling_rows`) runs in numpy on CPU (a torch
-loop pays several microseconds per operation, ~10x the arithmetic) and in torch elsewhere; the
-k nearest come from :func:`useek.geometry.neighbors.knn_indices`, a KD-tree per cloud on CPU
-that returns exactly the lists of the top-k of the distance matrices (which cost more than
-the rest of the index building together). See ``benchmarks/student_network_speed.py`` for
-measured numbers.
+centres (the FPS distance rows are the reference distances of the level-1 k-NN; each input
+point's 4 nearest centres serve both the interpolation and the 3-neighbour up convolution, with
+the 4th as the taper's edge). FPS (:func:`useek.geometry.sampling.farthest_point_sampling_rows`)
+runs in numpy on CPU (a torch loop pays several microseconds per operation, ~10x the
+arithmetic) and in torch elsewhere. The k nearest come from
+:func:`useek.geometry.neighbors.knn_indices` and, for each point's nearest centres,
+:func:`~useek.geometry.neighbors.knn_to_centres`: on CPU a KD-tree per cloud (and the centres'
+own lists) instead of ``torch.topk`` over distance matrices, which cost more than the rest of
+the index building together; both return exactly the top-k's lists (near-ties go to the
+top-k itself). See ``benchmarks/student_network_speed.py`` for measured numbers.
 
 Neighbour structure comes from :meth:`InvariantNet.compute_indices` as an
-:class:`InvariantIndices` (:mod:`.indices`). It depends only on the shape of a cloud, so a data loader can compute
-it once per shape (``B = 1``), :meth:`InvariantIndices.cat` it into batches and pass it to
+:class:`InvariantIndices` (:mod:`.indices`). It depends only on the shape of a cloud, so a
+data loader can compute it once per shape (``B = 1``), :meth:`InvariantIndices.cat` it into batches and pass it to
 ``forward`` for any pose of that shape.
 
 Train and run the network at the same number of points: centre counts are absolute, so a
