@@ -14,8 +14,9 @@ The two agree whenever no two of the ``k + 1`` nearest squared distances of a qu
 the rounding of the formulas (``KNN_TIE_TOLERANCE`` times ``1 + the largest squared norm``, some
 hundred times the float64 rounding of either formula). Where they might not (near-ties,
 duplicate points), the whole batch falls back to the top-k of the full matrix, so the result is
-always that of the brute force. The KD path runs for float64 CPU tensors with more than
-``KNN_TREE_MIN_PAIRS`` query-source pairs or more.
+always that of the brute force. The KD path runs for float64 CPU tensors with
+``KNN_TREE_MIN_PAIRS`` query-source pairs or more. :func:`knn_to_centres` does the same for
+the nearest FPS centres of every point, from lists the caller already has (see there).
 """
 
 from __future__ import annotations
