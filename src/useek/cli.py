@@ -62,6 +62,12 @@ def _fail(message: str) -> None:
     raise typer.Exit(code=2)
 
 
+EVAL_IDS_HELP = (
+    "Semantic ids to evaluate, e.g. 8,9,10,11 (default: the category's; for a category the registry does not know, "
+    "the ids annotated exactly once on at least 95 % of its shapes)."
+)
+
+
 @app.command()
 def generate(
     category: str = typer.Option(..., help="Procedural category: airplane, chair, guitar, knife or mug."),
@@ -86,7 +92,7 @@ def generate(
 def evaluate(
     method: str = typer.Option(..., help="Registered keypoint method (see `useek methods`)."),
     data: Path = typer.Option(..., help="KeypointNet-format data root (real or generated)."),
-    category: str = typer.Option(..., help="Category name."),
+    category: str = typer.Option(..., help="Category name or ShapeNet synset id (any category annotated under --data)."),
     split: str = typer.Option("test", help="Split: train, val, test or all."),
     out: Path = typer.Option(..., help="Output folder for metrics.json and predictions.npz."),
     seed: int = typer.Option(0, help="Seed of the per-shape random SE(3) transforms."),
@@ -96,6 +102,7 @@ def evaluate(
     channels: Optional[str] = typer.Option(None, help="Teacher channels to output, e.g. 0,2,3 (method teacher)."),
     limit: Optional[int] = typer.Option(None, min=1, help="Evaluate only the first N shapes."),
     threads: int = typer.Option(2, min=1, help="Torch threads."),
+    eval_ids: Optional[str] = typer.Option(None, help=EVAL_IDS_HELP),
 ) -> None:
     """Evaluate a keypoint method with the SE(3) KeypointNet protocol: each shape gets a seeded
     random rotation and translation, the method sees only the moved cloud, and mIoU (threshold
@@ -104,12 +111,16 @@ def evaluate(
     from useek.data.keypointnet import load_category
     from useek.evaluation import build_method, evaluate_method
 
+    from useek.data.categories import resolve_category
+
     _threads(threads)
     try:
+        cat = resolve_category(category, data, _parse_channels(eval_ids))
+        category = cat.name
         options = {"model": model, "k": keypoints, "channels": _parse_channels(channels)}
         options = {k: v for k, v in options.items() if v is not None}
         detector = build_method(method, category, **options)
-        dataset = load_category(data, category, split=split)
+        dataset = load_category(data, category, split=split, semantic_ids=cat.eval_semantic_ids)
         shapes = list(dataset.shapes)[:limit] if limit else list(dataset.shapes)
         result = evaluate_method(detector, shapes, category, split=split, seed=seed, transform=not no_transform, progress=True)
     except (ValueError, FileNotFoundError) as exc:
@@ -172,13 +183,14 @@ def train_teacher(
     at most the epoch in progress. Runs unchanged under `torchrun --nproc_per_node N`
     (DistributedDataParallel, gloo on CPU).
     """
-    from useek.data.categories import get_category
+    from useek.data.categories import resolve_category
     from useek.training.loop import FitConfig
     from useek.training.teacher import TeacherSettings, TeacherTask, teacher_model_config
 
     _threads(threads)
     try:
-        k = keypoints if keypoints is not None else get_category(category).teacher_keypoints
+        category = resolve_category(category, data).name
+        k = keypoints if keypoints is not None else resolve_category(category, data).teacher_keypoints
         model_cfg = teacher_model_config(k, size, points)
         settings = TeacherSettings(category=category, num_keypoints=k, n_points=points, augment=augment, model=model_cfg)
         task = TeacherTask(data, settings)
@@ -324,12 +336,16 @@ def list_models() -> None:
 @app.command()
 def pipeline(
     data: Path = typer.Option(..., help="KeypointNet-format data root."),
-    category: str = typer.Option(..., help="Category."),
-    out: Path = typer.Option(..., help="Run folder: teacher/, labels/, student/, eval/, summary.json."),
-    keypoints: Optional[int] = typer.Option(None, "--keypoints", "-k", help="Teacher K (default: the category's)."),
-    channels: Optional[str] = typer.Option(
-        None, help="Teacher channels the student keeps (default: all, or for guitar/knife/bathtub the best 4/3/4 on the validation split)."
+    category: str = typer.Option(..., help="Category name or ShapeNet synset id: a built-in one, or any category annotated under --data."),
+    out: Path = typer.Option(..., help="Run folder: category.json, teacher/, labels/, student/, eval/, summary.json."),
+    keypoints: Optional[int] = typer.Option(
+        None, "--keypoints", "-k", help="Teacher K (default: the category's tuned one, else twice the evaluated ids, within 4..16)."
     ),
+    channels: Optional[str] = typer.Option(
+        None,
+        help="Teacher channels the student keeps (default: the best as many as there are evaluated ids on the validation split when K is larger, else all).",
+    ),
+    eval_ids: Optional[str] = typer.Option(None, help=EVAL_IDS_HELP),
     teacher_epochs: int = typer.Option(15, min=1, help="Teacher epochs."),
     student_epochs: int = typer.Option(30, min=1, help="Student epochs."),
     loss: str = typer.Option("bce", help="Student loss: bce or kl."),
@@ -343,7 +359,7 @@ def pipeline(
 
     _threads(threads)
     settings = PipelineSettings(
-        data=data, category=category, out=out, seed=seed, keypoints=keypoints, channels=_parse_channels(channels),
+        data=data, category=category, out=out, seed=seed, keypoints=keypoints, eval_ids=_parse_channels(eval_ids), channels=_parse_channels(channels),
         teacher_epochs=teacher_epochs, student_epochs=student_epochs, student_loss=loss, max_steps=max_steps,
     )
     try:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from useek.data.categories import get_category
+from useek.data.categories import Category, resolve_category, save_category
 from useek.training.checkpoints import atomic_write_json
 from useek.training.loop import FitConfig, completed_epochs, fit
 
@@ -25,6 +25,7 @@ class PipelineSettings:
     out: Path
     seed: int = 0
     keypoints: int | None = None
+    eval_ids: list[int] | None = None
     channels: list[int] | None = None
     teacher_epochs: int = 15
     teacher_points: int = 1024
@@ -116,10 +117,10 @@ def labels_stage(
     return labels_dir
 
 
-def kept_channels(teacher_dir: Path, data: Path, category: str, k: int, channels: list[int] | None = None) -> list[int] | None:
+def kept_channels(teacher_dir: Path, data: Path, category: str | Category, k: int, channels: list[int] | None = None) -> list[int] | None:
     """``channels`` if given; else the category's ``student_keypoints`` best channels on the
     validation split when it keeps fewer than ``k``; else None (all)."""
-    cat = get_category(category)
+    cat = category if isinstance(category, Category) else resolve_category(category, data)
     if channels is None and cat.student_keypoints and cat.student_keypoints < k:
         from useek.training.channels import select_channels
 
@@ -127,18 +128,28 @@ def kept_channels(teacher_dir: Path, data: Path, category: str, k: int, channels
     return channels
 
 
+def pipeline_category(s: PipelineSettings) -> Category:
+    """The run's category (registry, or read from the data root), with ``--eval-ids`` and
+    ``--keypoints`` applied; written to ``OUT/category.json``."""
+    cat = resolve_category(s.category, s.data, s.eval_ids, s.keypoints)
+    Path(s.out).mkdir(parents=True, exist_ok=True)
+    save_category(cat, s.out)
+    return cat
+
+
 def train_pipeline_models(s: PipelineSettings, console: Console | None = None) -> PipelineModels:
     """The teacher, label and student stages of the pipeline (each skipped when finished)."""
     from useek.training.labels import LABELS_META, read_json
 
     console = console or Console()
-    k = s.keypoints or get_category(s.category).teacher_keypoints
+    cat = pipeline_category(s)
+    k = cat.teacher_keypoints
     out = Path(s.out)
     teacher_dir, labels_dir, student_dir = out / "teacher", out / "labels", out / "student"
     fit_teacher = FitConfig(s.teacher_epochs, s.teacher_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
     train_teacher_stage(s.data, s.category, teacher_dir, k, s.teacher_size, s.teacher_points, "none", fit_teacher, console)
 
-    channels = kept_channels(teacher_dir, s.data, s.category, k, s.channels)
+    channels = kept_channels(teacher_dir, s.data, cat, k, s.channels)
     if channels is not None and channels != s.channels:
         console.print(f"channels kept for the student (best on the validation split): {channels}")
     labels_stage(teacher_dir, s.data, labels_dir, channels, s.expansion, s.threshold, s.student_points, console, s.progress)
@@ -156,11 +167,13 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
 
     console = console or Console()
     models = train_pipeline_models(s, console)
+    cat = pipeline_category(s)
     eval_dir = Path(s.out) / "eval"
-    shapes = list(load_category(s.data, s.category, split=s.evaluate_split).shapes)
+    shapes = list(load_category(s.data, cat.name, split=s.evaluate_split, semantic_ids=cat.eval_semantic_ids).shapes)
     summary = {"settings": {k2: str(v) if isinstance(v, Path) else v for k2, v in asdict(s).items()}, "results": []}
     kept = models.channels
     summary["channels"] = kept
+    summary["category"] = {"name": cat.name, "class_id": cat.class_id, "eval_semantic_ids": list(cat.eval_semantic_ids), "teacher_keypoints": cat.teacher_keypoints}
     rows = [
         ("useek", {"model": str(models.student)}, True),
         ("teacher", {"model": str(models.teacher), "channels": kept}, True),
@@ -168,8 +181,8 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
         ("iss", {"k": len(kept)}, True),
     ]
     for method, options, transform in rows:
-        detector = build_method(method, s.category, **options)
-        result = evaluate_method(detector, shapes, s.category, s.evaluate_split, s.seed, transform, progress=s.progress)
+        detector = build_method(method, cat.name, **options)
+        result = evaluate_method(detector, shapes, cat.name, s.evaluate_split, s.seed, transform, progress=s.progress)
         name = f"{method}{'' if transform else '_canonical'}"
         result.save(eval_dir / name)
         summary["results"].append({"row": name, **result.metrics()})
@@ -178,4 +191,4 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
     return summary
 
 
-__all__ = ["PipelineModels", "PipelineSettings", "kept_channels", "labels_stage", "run_pipeline", "train_pipeline_models", "train_student_stage", "train_teacher_stage"]
+__all__ = ["PipelineModels", "PipelineSettings", "kept_channels", "pipeline_category", "labels_stage", "run_pipeline", "train_pipeline_models", "train_student_stage", "train_teacher_stage"]

@@ -3,11 +3,27 @@
 One place answers "what does category X mean" for the loaders, the generators, the evaluator
 and the trainers. Semantic ids follow KeypointNet (ShapeNetCore.v2 ``model_normalized`` frame,
 y up); procedural generators use the same ids so that real and generated data mean the same.
+
+The built-in entries hold only what is really known per category (names of ids, tuned K). Any
+other category of a KeypointNet-format root works by name or by synset id, with no code change:
+:func:`category_from_annotations` reads its class id from the data, evaluates the semantic ids
+annotated exactly once on at least :data:`EVAL_ID_COVERAGE` of its shapes, and gives the teacher
+:func:`default_teacher_keypoints` channels, of which the student keeps as many as there are
+evaluated ids (chosen on the validation split). :func:`resolve_category` registers it for the
+process; a run folder stores it (``category.json``) so that later commands find it again.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+#: A semantic id is evaluated when it is annotated exactly once on at least this share of shapes.
+EVAL_ID_COVERAGE = 0.95
+#: File a run folder keeps its category in (for categories the registry does not know).
+CATEGORY_FILE = "category.json"
 
 
 @dataclass(frozen=True)
@@ -155,16 +171,160 @@ CLASS_ID_TO_NAME: dict[str, str] = {c.class_id: c.name for c in CATEGORIES.value
 
 
 def get_category(name: str) -> Category:
-    """Return the :class:`Category` called ``name``.
+    """Return the :class:`Category` called ``name`` (or whose ShapeNet synset id is ``name``).
 
     Raises:
-        ValueError: the name is not a known category (the message lists the known ones).
+        ValueError: not a known category (the message lists the known ones and says how a
+            category of a data root is made known).
     """
-    key = name.strip().lower()
+    key = str(name).strip().lower()
+    key = CLASS_ID_TO_NAME.get(key, key)
     if key not in CATEGORIES:
         known = ", ".join(sorted(CATEGORIES))
-        raise ValueError(f"unknown category {name!r}; known categories: {known}")
+        raise ValueError(
+            f"unknown category {name!r}; known categories: {known} "
+            "(any category of a KeypointNet-format root works once named with --data ROOT)"
+        )
     return CATEGORIES[key]
+
+
+def register_category(category: Category) -> Category:
+    """Make ``category`` known to this process (by name and synset id).
+
+    Raises:
+        ValueError: another category already has this name or synset id with other facts.
+    """
+    for existing in (CATEGORIES.get(category.name), CATEGORIES.get(CLASS_ID_TO_NAME.get(category.class_id, ""))):
+        if existing is not None and existing != category:
+            raise ValueError(f"category {category.name!r} ({category.class_id}) conflicts with the known {existing.name!r} ({existing.class_id})")
+    CATEGORIES[category.name] = category
+    CLASS_ID_TO_NAME[category.class_id] = category.name
+    return category
+
+
+def default_teacher_keypoints(n_eval_ids: int) -> int:
+    """The teacher's K for a category without a tuned one: twice the evaluated ids, within
+    [4, 16] (the student then keeps the ``n_eval_ids`` best channels on the validation split;
+    a teacher with spare channels spreads over the parts more easily: bathtub 8 for 4 ids)."""
+    return int(min(16, max(4, 2 * int(n_eval_ids))))
+
+
+def eval_ids_from_entries(entries: Sequence[dict], coverage: float = EVAL_ID_COVERAGE) -> tuple[int, ...]:
+    """The semantic ids annotated exactly once on at least ``coverage`` of the shapes.
+
+    Raises:
+        ValueError: no entries, or no id meets the rule.
+    """
+    if not entries:
+        raise ValueError("no annotated shapes to choose evaluation ids from")
+    once: Counter[int] = Counter()
+    for entry in entries:
+        counts = Counter(int(k["semantic_id"]) for k in entry["keypoints"])
+        once.update(sid for sid, n in counts.items() if n == 1)
+    ids = tuple(sorted(sid for sid, n in once.items() if n >= coverage * len(entries)))
+    if not ids:
+        raise ValueError(f"no semantic id is annotated exactly once on {100 * coverage:.0f} % of the {len(entries)} shapes; pass --eval-ids")
+    return ids
+
+
+def _annotation_file(root: Path, name_or_id: str) -> tuple[str, list[dict]]:
+    """``(category name, entries)`` of the annotation file for a name or a synset id."""
+    from useek.data.keypointnet import load_annotations
+
+    key = str(name_or_id).strip().lower()
+    if (root / "annotations" / f"{key}.json").is_file():
+        return key, load_annotations(root, key)
+    if key.isdigit():
+        for path in sorted((root / "annotations").glob("*.json")):
+            entries = load_annotations(root, path.stem)
+            if entries and str(entries[0].get("class_id")) == key:
+                return path.stem, entries
+    have = sorted(p.stem for p in (root / "annotations").glob("*.json")) if (root / "annotations").is_dir() else []
+    raise ValueError(f"{root} has no annotations for {name_or_id!r} (by name or synset id); annotated there: {', '.join(have) or 'none'}")
+
+
+def category_from_annotations(root: str | Path, name_or_id: str, eval_ids: Sequence[int] | None = None, keypoints: int | None = None) -> Category:
+    """A :class:`Category` read from a KeypointNet-format root (see the module docstring).
+
+    Raises:
+        ValueError: no annotation file for it, mixed class ids, or no evaluable id.
+    """
+    name, entries = _annotation_file(Path(root), name_or_id)
+    class_ids = {str(e.get("class_id")) for e in entries}
+    if len(class_ids) != 1:
+        raise ValueError(f"{root}/annotations/{name}.json mixes class ids {sorted(class_ids)}")
+    ids = tuple(int(i) for i in eval_ids) if eval_ids else eval_ids_from_entries(entries)
+    k = int(keypoints) if keypoints else default_teacher_keypoints(len(ids))
+    if k < len(ids):
+        raise ValueError(f"the teacher's {k} keypoints cannot cover the {len(ids)} evaluated ids {list(ids)}")
+    return Category(name, class_ids.pop(), ids, teacher_keypoints=k, student_keypoints=len(ids) if len(ids) < k else None)
+
+
+def resolve_category(name_or_id: str, root: str | Path | None = None, eval_ids: Sequence[int] | None = None, keypoints: int | None = None) -> Category:
+    """The category ``name_or_id``: the registry's (with ``eval_ids`` / ``keypoints`` as
+    overrides, in the returned copy only: the registry keeps its facts), else one read from the
+    annotations under ``root`` and registered.
+
+    Raises:
+        ValueError: unknown and not annotated under ``root`` (or no ``root``).
+    """
+    from dataclasses import replace
+
+    try:
+        cat = get_category(name_or_id)
+    except ValueError:
+        if root is None:
+            raise
+        return register_category(category_from_annotations(root, name_or_id, eval_ids, keypoints))
+    if eval_ids or keypoints:
+        ids = tuple(int(i) for i in eval_ids) if eval_ids else cat.eval_semantic_ids
+        k = int(keypoints) if keypoints else cat.teacher_keypoints
+        kept = cat.student_keypoints if (cat.student_keypoints and not eval_ids and cat.student_keypoints < k) else (len(ids) if len(ids) < k else None)
+        cat = replace(cat, eval_semantic_ids=ids, teacher_keypoints=k, student_keypoints=kept)
+    return cat
+
+
+def save_category(category: Category, folder: str | Path) -> Path:
+    """Write ``category`` to ``folder/category.json`` (so commands on a run folder know it)."""
+    from useek.training.checkpoints import atomic_write_json
+
+    path = Path(folder) / CATEGORY_FILE
+    data = asdict(category)
+    data["keypoint_names"] = {str(k): v for k, v in category.keypoint_names.items()}
+    atomic_write_json(path, data)
+    return path
+
+
+def load_category_file(path: str | Path) -> Category:
+    """Read a ``category.json`` and register its category.
+
+    Raises:
+        ValueError: a malformed file (named), or a conflict with a known category.
+    """
+    import json
+
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text())
+        cat = Category(
+            str(d["name"]), str(d["class_id"]), tuple(int(i) for i in d["eval_semantic_ids"]), int(d["teacher_keypoints"]),
+            None if d.get("student_keypoints") is None else int(d["student_keypoints"]), bool(d.get("procedural", False)),
+            {int(k): str(v) for k, v in d.get("keypoint_names", {}).items()},
+        )
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a valid category file ({exc})") from exc
+    known = CATEGORIES.get(cat.name)
+    if known is not None:
+        if known.class_id != cat.class_id:
+            raise ValueError(f"{path}: category {cat.name!r} has class id {cat.class_id}, the registry's has {known.class_id}")
+        return cat  # a known category with a run's overrides: not registered over the registry's
+    return register_category(cat)
+
+
+__all__ = [
+    "CATEGORIES", "CATEGORY_FILE", "CLASS_ID_TO_NAME", "Category", "EVAL_ID_COVERAGE", "category_from_annotations", "default_teacher_keypoints",
+    "eval_ids_from_entries", "get_category", "load_category_file", "procedural_categories", "register_category", "resolve_category", "save_category",
+]
 
 
 def procedural_categories() -> list[str]:
