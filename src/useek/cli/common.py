@@ -36,6 +36,14 @@ AllPoses = Annotated[
 ]
 Categories = Annotated[str, typer.Option(help="Comma-separated categories.")]
 CategoryName = Annotated[str, typer.Option(help="Category.")]
+EvalIds = Annotated[
+    Optional[str],
+    typer.Option(
+        help="Semantic ids to evaluate, e.g. 8,9,10,11 (default: the category's; for a category the registry does not know, "
+        "the ids annotated exactly once on at least 95 % of its shapes)."
+    ),
+]
+DataCategory = Annotated[str, typer.Option(help="Category name or ShapeNet synset id: a built-in one, or any category annotated under --data.")]
 DepthNoise = Annotated[float, typer.Option(min=0.0, help="Depth-camera noise: standard deviation along each ray (m).")]
 Dropout = Annotated[float, typer.Option(min=0.0, max=0.99, help="Depth-camera pixel dropout fraction.")]
 Epochs = Annotated[int, typer.Option(min=1, help="Epochs.")]

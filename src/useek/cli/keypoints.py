@@ -11,8 +11,9 @@ import typer
 from rich.table import Table
 
 from useek.cli.common import (
+    DataCategory,
+    EvalIds,
     Categories,
-    CategoryName,
     Epochs,
     GlobalBatch,
     KeypointNetRoot,
@@ -61,7 +62,7 @@ def generate(
 def evaluate(
     method: str = typer.Option(..., help="Registered keypoint method (see `useek methods`)."),
     data: Path = typer.Option(..., help="KeypointNet-format data root (real or generated)."),
-    category: str = typer.Option(..., help="Category name."),
+    category: DataCategory = ...,
     split: str = typer.Option("test", help="Split: train, val, test or all."),
     out: Path = typer.Option(..., help="Output folder for metrics.json and predictions.npz."),
     seed: int = typer.Option(0, help="Seed of the per-shape random SE(3) transforms."),
@@ -71,20 +72,24 @@ def evaluate(
     channels: Optional[str] = typer.Option(None, help="Teacher channels to output, e.g. 0,2,3 (method teacher)."),
     limit: Optional[int] = typer.Option(None, min=1, help="Evaluate only the first N shapes."),
     threads: Threads = 2,
+    eval_ids: EvalIds = None,
 ) -> None:
     """Evaluate a keypoint method with the SE(3) KeypointNet protocol: each shape gets a seeded
     random rotation and translation, the method sees only the moved cloud, and mIoU (threshold
     0.1 x the longest canonical span), its threshold curve and the dual alignment score are
     written to OUT/metrics.json, with predictions in OUT/predictions.npz."""
+    from useek.data.categories import resolve_category
     from useek.data.keypointnet import load_category
     from useek.evaluation import build_method, evaluate_method
 
     _threads(threads)
     try:
+        cat = resolve_category(category, data, _parse_channels(eval_ids))
+        category = cat.name
         options = {"model": model, "k": keypoints, "channels": _parse_channels(channels)}
         options = {k: v for k, v in options.items() if v is not None}
         detector = build_method(method, category, **options)
-        dataset = load_category(data, category, split=split)
+        dataset = load_category(data, category, split=split, semantic_ids=cat.eval_semantic_ids)
         shapes = list(dataset.shapes)[:limit] if limit else list(dataset.shapes)
         result = evaluate_method(detector, shapes, category, split=split, seed=seed, transform=not no_transform, progress=True)
     except (ValueError, FileNotFoundError) as exc:
@@ -125,13 +130,14 @@ def train_teacher(
     at most the epoch in progress. Runs unchanged under `torchrun --nproc_per_node N`
     (DistributedDataParallel, gloo on CPU).
     """
-    from useek.data.categories import get_category
+    from useek.data.categories import resolve_category
     from useek.training.teacher import TeacherSettings, TeacherTask, teacher_model_config
 
     def make_task() -> tuple[TeacherTask, str]:
-        k = keypoints if keypoints is not None else get_category(category).teacher_keypoints
+        cat = resolve_category(category, data)
+        k = keypoints if keypoints is not None else cat.teacher_keypoints
         model_cfg = teacher_model_config(k, size, points)
-        settings = TeacherSettings(category=category, num_keypoints=k, n_points=points, augment=augment, model=model_cfg)
+        settings = TeacherSettings(category=cat.name, num_keypoints=k, n_points=points, augment=augment, model=model_cfg)
         return TeacherTask(data, settings), f"teacher {category} K={k}"
 
     fit_options = dict(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps=max_steps)
@@ -272,12 +278,16 @@ def list_models() -> None:
 @app.command()
 def pipeline(
     data: KeypointNetRoot = ...,
-    category: CategoryName = ...,
-    out: Path = typer.Option(..., help="Run folder: teacher/, labels/, student/, eval/, summary.json."),
-    keypoints: Optional[int] = typer.Option(None, "--keypoints", "-k", help="Teacher K (default: the category's)."),
-    channels: Optional[str] = typer.Option(
-        None, help="Teacher channels the student keeps (default: all, or for guitar/knife/bathtub the best 4/3/4 on the validation split)."
+    category: DataCategory = ...,
+    out: Path = typer.Option(..., help="Run folder: category.json, teacher/, labels/, student/, eval/, summary.json."),
+    keypoints: Optional[int] = typer.Option(
+        None, "--keypoints", "-k", help="Teacher K (default: the category's tuned one, else twice the evaluated ids, within 4..16)."
     ),
+    channels: Optional[str] = typer.Option(
+        None,
+        help="Teacher channels the student keeps (default: the best as many as there are evaluated ids on the validation split when K is larger, else all).",
+    ),
+    eval_ids: EvalIds = None,
     teacher_epochs: TeacherEpochs = 15,
     student_epochs: StudentEpochs = 30,
     loss: str = typer.Option("bce", help="Student loss: bce or kl."),
@@ -291,7 +301,7 @@ def pipeline(
 
     _threads(threads)
     settings = PipelineSettings(
-        data=data, category=category, out=out, seed=seed, keypoints=keypoints, channels=_parse_channels(channels),
+        data=data, category=category, out=out, seed=seed, keypoints=keypoints, eval_ids=_parse_channels(eval_ids), channels=_parse_channels(channels),
         teacher_epochs=teacher_epochs, student_epochs=student_epochs, student_loss=loss, max_steps=max_steps,
     )
     try:
