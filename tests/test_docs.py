@@ -38,3 +38,23 @@ def test_the_checker_sees_a_changed_number(tmp_path):
     (tmp_path / "docs" / "empty.md").write_text("no table here\n")
     with pytest.raises(ValueError, match="no markdown table"):
         tables.first_table(tmp_path / "docs" / "empty.md")
+
+
+def test_committed_reports_record_no_absolute_paths():
+    spec = importlib.util.spec_from_file_location("portable_reports", ROOT / "scripts" / "portable_reports.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    files = module.report_files(ROOT / "docs" / "results")
+    assert files, "no reports found"
+    bad = {str(f.relative_to(ROOT)): module.absolute_paths(f)[:3] for f in files if module.absolute_paths(f)}
+    assert bad == {}, "run `python scripts/portable_reports.py`"
+
+
+def test_commands_are_recorded_with_portable_paths(tmp_path):
+    from useek.provenance import portable_command, portable_path, portable_text
+
+    root = tmp_path / "repo"
+    argv = ["benchmark", "--data", str(tmp_path / "shared" / "data"), "--out", str(root / "docs" / "r"), "--url", "https://x.org/a/b", "runs/rel"]
+    assert portable_command(argv, root) == "benchmark --data ../shared/data --out docs/r --url https://x.org/a/b runs/rel"
+    assert portable_path("runs/rel", root) == "runs/rel"
+    assert portable_text("grasp / overall 0.5/0.4 at /abs/x", Path("/abs")) == "grasp / overall 0.5/0.4 at x"

@@ -12,6 +12,7 @@ from pathlib import Path
 from rich.console import Console
 
 from useek.checks import check_fields
+from useek.provenance import portable_path
 from useek.data.categories import Category, resolve_category, save_category
 from useek.training.checkpoints import atomic_write_json
 from useek.training.loop import FitConfig, completed_epochs, fit
@@ -173,7 +174,7 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
     cat = pipeline_category(s)
     eval_dir = Path(s.out) / "eval"
     shapes = list(load_category(s.data, cat.name, split=s.evaluate_split, semantic_ids=cat.eval_semantic_ids).shapes)
-    summary = {"settings": {k2: str(v) if isinstance(v, Path) else v for k2, v in asdict(s).items()}, "results": []}
+    summary = {"settings": {k2: portable_path(v) if isinstance(v, Path) else v for k2, v in asdict(s).items()}, "results": []}
     kept = models.channels
     summary["channels"] = kept
     summary["category"] = {"name": cat.name, "class_id": cat.class_id, "eval_semantic_ids": list(cat.eval_semantic_ids), "teacher_keypoints": cat.teacher_keypoints}

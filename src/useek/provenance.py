@@ -3,9 +3,17 @@ decide the numbers. Reports record these beside the command line."""
 
 from __future__ import annotations
 
+import os
+import re
 import subprocess
+from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
+
+#: The checkout this package runs from (src/useek/provenance.py -> the repository root).
+REPO_ROOT = Path(__file__).resolve().parents[2]
+#: An absolute path inside text: not preceded by a word character, ':' or '/' (so URLs are left).
+ABSOLUTE_PATH = re.compile(r"(?<![\w:/.~-])/[\w.@+-]+(?:/[\w.@+-]+)*/?")
 
 #: Packages whose versions a report records (those absent are skipped).
 TRACKED_PACKAGES = ("numpy", "scipy", "torch", "open3d-cpu", "pybullet", "ompl", "trimesh")
@@ -31,9 +39,31 @@ def package_versions(names: tuple[str, ...] = TRACKED_PACKAGES) -> dict[str, str
     return versions
 
 
+def portable_path(path: str | os.PathLike[str], root: Path = REPO_ROOT) -> str:
+    """``path`` as a report records it: an absolute path becomes relative to the repository
+    (``/home/u/useek/data/x`` -> ``data/x``, the shared data beside it -> ``../shared/data``);
+    a relative one is kept as given."""
+    text = os.fspath(path)
+    if not os.path.isabs(text):
+        return text
+    return os.path.relpath(text, root)
+
+
+def portable_text(text: str, root: Path = REPO_ROOT) -> str:
+    """``text`` with every absolute path in it made :func:`portable_path` (commands, notes)."""
+    return ABSOLUTE_PATH.sub(lambda m: portable_path(m.group(0), root), text)
+
+
+def portable_command(argv: Sequence[str], root: Path = REPO_ROOT) -> str:
+    """A shell command line from ``argv``, absolute paths made relative to the repository."""
+    import shlex
+
+    return " ".join(shlex.quote(portable_text(str(a), root)) for a in argv)
+
+
 def provenance() -> dict[str, object]:
     """``{"code_version": ..., "packages": {...}}`` for a report."""
     return {"code_version": code_version(), "packages": package_versions()}
 
 
-__all__ = ["TRACKED_PACKAGES", "code_version", "package_versions", "provenance"]
+__all__ = ["ABSOLUTE_PATH", "REPO_ROOT", "TRACKED_PACKAGES", "code_version", "package_versions", "portable_command", "portable_path", "portable_text", "provenance"]

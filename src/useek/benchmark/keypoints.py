@@ -21,6 +21,7 @@ import numpy as np
 from rich.console import Console
 
 from useek.checks import check_fields
+from useek.provenance import portable_path
 from useek.data.categories import get_category
 from useek.data.keypointnet import count_shapes
 from useek.evaluation.protocol import EvaluationResult, evaluate_method
@@ -287,7 +288,7 @@ def run_keypoint_benchmark(s: KeypointBenchmarkSettings, console: Console | None
     started = time.perf_counter()
     results: dict[str, Any] = {
         "command": command,
-        "settings": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(s).items()},
+        "settings": {k: portable_path(v) if isinstance(v, Path) else v for k, v in asdict(s).items()},
         "code_version": code_version(),
         "package_version": __version__,
         "paper_miou": PAPER_MIOU,

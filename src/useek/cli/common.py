@@ -82,11 +82,13 @@ def _csv(text: str | None) -> list[str]:
 
 
 def _command_line() -> str:
-    """This invocation, as a shell command (recorded in reports)."""
-    import shlex
+    """This invocation, as a shell command (recorded in reports; absolute paths made relative
+    to the repository)."""
     import sys
 
-    return "useek " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    from useek.provenance import portable_command
+
+    return "useek " + portable_command(sys.argv[1:])
 
 
 def _ndf_settings(text: str | None) -> tuple[int, int, int] | None:
