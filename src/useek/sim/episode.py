@@ -100,11 +100,10 @@ class EpisodeResult:
 
 @dataclass(frozen=True)
 class DemoGrasp:
-    """One scripted demo grasp: the method built from it and its gripper pose."""
+    """One scripted demo grasp and the method built from it."""
 
     name: str
     method: FrameMethod
-    gripper: np.ndarray
 
 
 _DEMO_CACHE: dict[tuple, list[DemoGrasp]] = {}
@@ -131,7 +130,7 @@ def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[DemoGrasp]:
     out = []
     for grasp in task.grasps:
         gripper = demo_gripper_pose(grasp, truth, task.demo_rotation)
-        out.append(DemoGrasp(grasp.name, build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings), gripper))
+        out.append(DemoGrasp(grasp.name, build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings)))
     _DEMO_CACHE[key] = out
     return out
 
@@ -364,13 +363,11 @@ def score_placement(keypoints, surface: np.ndarray, target, task: TaskSpec, cate
 def _add_instance(scene, cfg: EpisodeConfig, model_id: str, rotation: np.ndarray, position_for_lift):
     """Put a test instance (procedural, or scanned when ``cfg.scanned_root`` is set) with
     ``rotation`` at ``position_for_lift(lift)``, where ``lift`` puts its lowest point on the table."""
-    from useek.sim.scene import lift_for, lowest_point_lift
+    from useek.sim.scene import lift_for
 
+    position = position_for_lift(lift_for(_vertices_of(cfg, model_id), rotation, clearance=0.0))
     if cfg.scanned_root is not None:
-        scanned = _scanned(cfg.scanned_root, model_id, cfg.scanned_scale)
-        position = position_for_lift(lift_for(scanned.vertices, rotation, clearance=0.0))
-        return scene.add_scanned_object(scanned, make_transform(rotation, position))
-    position = position_for_lift(lowest_point_lift(Path(cfg.data_root), cfg.category, model_id, rotation, clearance=0.0))
+        return scene.add_scanned_object(_scanned(cfg.scanned_root, model_id, cfg.scanned_scale), make_transform(rotation, position))
     return scene.add_procedural_object(Path(cfg.data_root), cfg.category, model_id, make_transform(rotation, position))
 
 
@@ -407,13 +404,11 @@ def _poses(scene, panda, task: TaskSpec, cfg: EpisodeConfig, rng: np.random.Gene
 
 def _vertices_of(cfg: EpisodeConfig, model_id: str) -> np.ndarray:
     """The mesh vertices of a test instance in its body frame (for the lift onto the table)."""
-    from useek.data.categories import get_category
-    from useek.sim.scene import _procedural_parts
+    from useek.sim.scene import procedural_vertices
 
     if cfg.scanned_root is not None:
         return np.asarray(_scanned(cfg.scanned_root, model_id, cfg.scanned_scale).vertices)
-    parts, _ = _procedural_parts(str(cfg.data_root), get_category(cfg.category).class_id, model_id)
-    return np.concatenate([p.vertices for p in parts])
+    return procedural_vertices(Path(cfg.data_root), cfg.category, model_id)
 
 
 def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene, recorder: _Recorder) -> EpisodeResult:

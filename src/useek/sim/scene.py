@@ -251,13 +251,18 @@ def _procedural_parts(root: str, class_id: str, model_id: str):
     return tuple(parts), meta
 
 
-def lowest_point_lift(root: Path, category: str, model_id: str, rotation: np.ndarray, clearance: float = 0.03) -> float:
-    """The height at which an object with ``rotation`` has its lowest mesh point ``clearance``
-    above the table."""
+def procedural_vertices(root: Path, category: str, model_id: str) -> np.ndarray:
+    """The vertices of a generated shape's parts, in its body frame."""
     from useek.data.categories import get_category
 
     parts, _ = _procedural_parts(str(root), get_category(category).class_id, model_id)
-    return lift_for(np.concatenate([p.vertices for p in parts]), rotation, clearance)
+    return np.concatenate([p.vertices for p in parts])
+
+
+def lowest_point_lift(root: Path, category: str, model_id: str, rotation: np.ndarray, clearance: float = 0.03) -> float:
+    """The height at which an object with ``rotation`` has its lowest mesh point ``clearance``
+    above the table."""
+    return lift_for(procedural_vertices(root, category, model_id), rotation, clearance)
 
 
 def lift_for(vertices: np.ndarray, rotation: np.ndarray, clearance: float = 0.03) -> float:
@@ -266,4 +271,4 @@ def lift_for(vertices: np.ndarray, rotation: np.ndarray, clearance: float = 0.03
     return float(clearance - (np.asarray(vertices) @ np.asarray(rotation).T)[:, 2].min())
 
 
-__all__ = ["Scene", "SimObject", "TIME_STEP", "lowest_point_lift", "pose_from_pybullet", "pose_to_pybullet"]
+__all__ = ["Scene", "SimObject", "TIME_STEP", "lowest_point_lift", "procedural_vertices", "pose_from_pybullet", "pose_to_pybullet"]
