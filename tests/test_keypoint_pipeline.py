@@ -281,3 +281,22 @@ def test_cli_evaluate_teacher_canonical_and_se3(trained, tmp_path):
         assert metrics["n_shapes"] > 0 and 0.0 <= metrics["miou"] <= 1.0
         with np.load(tmp_path / name / "predictions.npz") as z:
             assert z["pred"].shape[1:] == (4, 3) and z["gt"].shape[0] == metrics["n_shapes"]
+
+
+def test_teacher_logs_validation_keypoint_metrics_every_epoch(trained):
+    from useek.training.curves import curve_summary, plot_training_curves, read_log
+
+    hist = trained["teacher"].history
+    for row in hist:
+        assert 0.0 <= row["val_miou"] <= row["val_miou_kept"] + 1e-9 <= 1.0 + 1e-9
+        assert row["separation"] >= 0.0
+    # the curve report comes from the log alone: no model, no retraining
+    log = read_log(trained["runs"] / "teacher")
+    assert [r["epoch"] for r in log] == [0.0, 1.0, 2.0]
+    assert [r["val_miou_kept"] for r in log] == pytest.approx([r["val_miou_kept"] for r in hist])
+    summary = curve_summary(log)
+    best = min(range(3), key=lambda i: hist[i]["val_loss"])
+    assert summary["best_epoch"] == best + 1 and summary["separation"] == pytest.approx(hist[best]["separation"])
+    assert summary["seconds"] == pytest.approx(sum(r["seconds"] for r in hist))
+    png = plot_training_curves({"tiny": trained["runs"] / "teacher"}, ["val_miou_kept", "separation", "val_loss"], trained["runs"] / "curves.png")
+    assert png.stat().st_size > 1000

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from useek.evaluation.protocol import THRESHOLD_FACTOR
+from useek.training.teacher_metrics import best_channels, hit_rates
 
 
 def channel_hit_rates(teacher_run: Path, data_root: Path, split: str = "val") -> np.ndarray:
@@ -26,18 +27,11 @@ def channel_hit_rates(teacher_run: Path, data_root: Path, split: str = "val") ->
     shapes = list(load_category(Path(data_root), detector.config["category"], split=split).shapes)
     if not shapes:
         raise ValueError(f"no annotated {split} shapes under {data_root} to choose teacher channels on")
-    hits = np.zeros(int(detector.config["num_keypoints"]))
-    for shape in shapes:
-        kp = detector.detect(shape.points)
-        d = np.linalg.norm(kp[:, None, :] - shape.keypoints_xyz[None], axis=-1).min(axis=1)
-        hits += d <= THRESHOLD_FACTOR * shape.canonical_span()
-    return hits / len(shapes)
+    keypoints = [detector.detect(shape.points) for shape in shapes]
+    thresholds = np.asarray([THRESHOLD_FACTOR * shape.canonical_span() for shape in shapes])
+    return hit_rates(keypoints, [shape.keypoints_xyz for shape in shapes], thresholds)
 
 
 def select_channels(teacher_run: Path, data_root: Path, count: int, split: str = "val") -> list[int]:
     """The ``count`` channels with the highest validation hit rate, in increasing order."""
-    rates = channel_hit_rates(teacher_run, data_root, split)
-    if not 1 <= count <= len(rates):
-        raise ValueError(f"cannot keep {count} of {len(rates)} teacher channels")
-    order = sorted(range(len(rates)), key=lambda c: (-rates[c], c))
-    return sorted(order[:count])
+    return best_channels(channel_hit_rates(teacher_run, data_root, split), count)

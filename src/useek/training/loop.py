@@ -83,6 +83,9 @@ class TrainingTask(Protocol):
 
     def run_config(self) -> dict[str, Any]: ...
 
+    # Optional: ``epoch_metrics(model) -> dict[str, float]``, measured after every epoch on the
+    # main process and added to the log row (e.g. the teacher's validation keypoint metrics).
+
 
 @dataclass
 class FitResult:
@@ -208,6 +211,8 @@ def fit(task: TrainingTask, run_dir: Path, cfg: FitConfig, resume: bool = False)
                 "seconds": time.perf_counter() - epoch_t0,
                 **{f"train_{k}": v / max(1, len(losses)) for k, v in parts_sum.items()},
             }
+            if ctx.is_main and hasattr(task, "epoch_metrics"):
+                row.update(task.epoch_metrics(unwrap(ddp_model)))
             history.append(row)
             if ctx.is_main:
                 if improved:

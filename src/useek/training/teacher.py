@@ -26,6 +26,7 @@ from useek.models.skeleton_merger import SkeletonMerger
 from useek.training.checkpoints import array_fingerprint
 from useek.training.clouds import random_rotations_torch, resampled_clouds, unit_sphere_batch
 from useek.training.skeleton_loss import skeleton_merger_loss
+from useek.training.teacher_metrics import TeacherValidation, teacher_validation
 
 AUGMENTATIONS = ("none", "so3")
 TEACHER_SIZES = ("cpu", "original", "sprin")
@@ -78,7 +79,7 @@ class TeacherTask:
 
     kind = "teacher"
 
-    def __init__(self, data_root: Path, settings: TeacherSettings) -> None:
+    def __init__(self, data_root: Path, settings: TeacherSettings, keep: int | None = None) -> None:
         self.data_root = Path(data_root)
         self.settings = settings
         splits = {s: load_category(self.data_root, settings.category, split=s, semantic_ids=None) for s in ("train", "val")}
@@ -94,9 +95,31 @@ class TeacherTask:
             raise ValueError(f"no training shapes of {settings.category!r} under {self.data_root}")
         probe = SkeletonMerger(settings.model)
         self.indices = {s: _indices_for(probe, c) if len(c) else None for s, c in self.clouds.items()}
+        self.validation = self._validation(keep)
         self.fingerprint = array_fingerprint(
             "|".join(self.model_ids["train"]), self.clouds["train"].numpy(), "|".join(self.model_ids["val"])
         )
+
+    def _validation(self, keep: int | None) -> TeacherValidation | None:
+        """The annotated validation shapes (the category's evaluated ids), or None when the
+        split has none: then no keypoint metrics are logged."""
+        cat = get_category(self.settings.category)
+        try:
+            shapes = list(load_category(self.data_root, cat.name, split="val").shapes)
+        except (ValueError, KeyError):
+            return None
+        if not shapes:
+            return None
+        k = self.settings.num_keypoints
+        keep = min(k, keep or cat.student_keypoints or len(cat.eval_semantic_ids))
+        validation = teacher_validation(shapes, resampled_clouds(shapes, self.settings.n_points), keep)
+        validation.indices = _indices_for(SkeletonMerger(self.settings.model), validation.clouds)
+        return validation
+
+    def epoch_metrics(self, model: SkeletonMerger) -> dict[str, float]:
+        """Keypoint metrics of the validation split (:class:`TeacherValidation`), logged per
+        epoch; empty without annotated validation shapes."""
+        return self.validation.metrics(model) if self.validation is not None else {}
 
     def build_model(self) -> SkeletonMerger:
         return SkeletonMerger(self.settings.model)

@@ -1,0 +1,76 @@
+"""The teacher's validation keypoint metrics: channel separation (collapse), hit rates, the kept
+channels, and mIoU of a teacher whose weights put each channel on a known point."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from useek.training.curves import read_log
+from useek.training.teacher_metrics import (
+    COLLAPSE_SEPARATION,
+    TeacherValidation,
+    best_channels,
+    channel_separation,
+    hit_rates,
+)
+
+
+def test_channel_separation_finds_the_collapsed_pair():
+    rng = np.random.default_rng(0)
+    kp = rng.normal(size=(20, 4, 3))
+    kp[:, 3] = kp[:, 1] + 0.01 * rng.normal(size=(20, 3))  # channels 1 and 3 on one part
+    separation, pair = channel_separation(kp)
+    assert pair == (1, 3) and separation < COLLAPSE_SEPARATION
+    spread = np.eye(3)[None].repeat(5, axis=0)  # three channels on the unit axes of every shape
+    assert channel_separation(spread)[0] == pytest.approx(np.sqrt(2))
+    with pytest.raises(ValueError, match=r"\(S, K>=2, 3\)"):
+        channel_separation(np.zeros((5, 1, 3)))
+
+
+def test_hit_rates_and_best_channels():
+    gts = [np.array([[0.0, 0, 0], [1, 0, 0]])] * 4
+    kp = [np.array([[0.0, 0, 0.05], [5, 5, 5], [1, 0, 0.2 if i % 2 else 0.0]]) for i in range(4)]
+    rates = hit_rates(kp, gts, np.full(4, 0.1))
+    assert rates.tolist() == [1.0, 0.0, 0.5]
+    assert best_channels(rates, 2) == [0, 2]
+    assert best_channels(np.array([0.5, 0.5, 0.5]), 1) == [0]  # ties: the lower channel
+    with pytest.raises(ValueError, match="cannot keep 4 of 3"):
+        best_channels(rates, 4)
+
+
+class _PointingTeacher(torch.nn.Module):
+    """Channel c puts all its weight on point ``targets[c]`` of every cloud."""
+
+    def __init__(self, targets: list[int], n: int) -> None:
+        super().__init__()
+        self.targets, self.n = targets, n
+
+    def keypoint_weights(self, points, indices=None):
+        w = torch.zeros(points.shape[0], len(self.targets), self.n)
+        for c, t in enumerate(self.targets):
+            w[:, c, t] = 1.0
+        return w, None, None
+
+
+def test_validation_metrics_of_a_teacher_on_known_points():
+    rng = np.random.default_rng(1)
+    clouds = rng.normal(size=(6, 50, 3)).astype(np.float32)
+    centers, scales = rng.normal(size=(6, 3)), rng.uniform(0.5, 2.0, size=6)
+    gts = [c[[3, 7]].astype(np.float64) * s + m for c, s, m in zip(clouds, scales, centers, strict=True)]
+    val = TeacherValidation(torch.from_numpy(clouds), centers, scales, gts, np.full(6, 1e-6), keep=2)
+    # channels 0 and 2 on the annotated points, channel 1 elsewhere: kept [0, 2] are exact
+    m = val.metrics(_PointingTeacher([3, 20, 7], 50))
+    assert m["val_miou_kept"] == pytest.approx(1.0)
+    assert m["val_miou"] == pytest.approx(2 / 3)
+    collapsed = val.metrics(_PointingTeacher([3, 3], 50))
+    assert collapsed["separation"] == 0.0 and collapsed["val_miou_kept"] == pytest.approx(0.5)  # one of two annotated points found, no false positive
+
+
+def test_read_log_names_the_bad_line(tmp_path):
+    (tmp_path / "log.csv").write_text("epoch,train_loss,val_loss,seconds\n0,1.0,1.0,2.0\n1,oops,1.0,2.0\n")
+    with pytest.raises(ValueError, match=r"log.csv, line 3: not a number"):
+        read_log(tmp_path)
+    with pytest.raises(FileNotFoundError, match="no training log"):
+        read_log(tmp_path / "missing")
