@@ -108,6 +108,35 @@ def test_unknown_category_goes_through_the_whole_pipeline(unknown_root, tmp_path
         load_category_file(tmp_path / "bad.json")
 
 
+def test_teacher_with_more_channels_than_ids_and_two_seeds(unknown_root, tmp_path, forget_new_category):
+    """K = 8 teacher channels, 4 evaluated ids, 2 teacher seeds: the choice and the kept channels
+    are written to the run folder and are what the labels, the student and the detector use."""
+    from rich.console import Console
+
+    from useek.detector import Detector
+    from useek.pipeline import CHANNELS_FILE, PipelineSettings, train_pipeline_models
+    from useek.training.teacher_selection import SELECTION_FILE
+
+    out = tmp_path / "run"
+    s = PipelineSettings(
+        data=unknown_root, category=NEW_NAME, out=out, teacher_epochs=1, teacher_points=256, teacher_batch=4, teacher_seeds=2,
+        student_epochs=1, student_batch=4, student_points=256, student_size="tiny", max_steps=2, progress=False,
+    )
+    models = train_pipeline_models(s, Console(quiet=True))
+    selection = json.loads((out / SELECTION_FILE).read_text())
+    assert [c["seed"] for c in selection["candidates"]][:2] == [0, 1]
+    assert {c["run"] for c in selection["candidates"]} >= {"teacher", "teacher_seed1"} and models.teacher.name == selection["chosen"]
+    chosen = json.loads((out / CHANNELS_FILE).read_text())
+    assert chosen["teacher"] == selection["chosen"] and len(chosen["channels"]) == 4 and all(0 <= c < 8 for c in chosen["channels"])
+    assert models.channels == chosen["channels"]
+    assert json.loads((out / "labels" / "labels.json").read_text())["settings"]["channels"] == chosen["channels"]
+    assert json.loads((out / "student" / "config.json").read_text())["channels"] == chosen["channels"]
+    assert Detector.load(out / "student", category=NEW_NAME).detect(json_cloud(unknown_root)).xyz.shape == (4, 3)
+    # re-running reuses every finished stage and makes the same choice
+    again = train_pipeline_models(s, Console(quiet=True))
+    assert again == models
+
+
 def json_cloud(root):
     from useek.data.keypointnet import load_category
 

@@ -74,3 +74,30 @@ def test_read_log_names_the_bad_line(tmp_path):
         read_log(tmp_path)
     with pytest.raises(FileNotFoundError, match="no training log"):
         read_log(tmp_path / "missing")
+
+
+def _cand(seed, miou, separation, val_loss=1.0):
+    from useek.training.teacher_selection import TeacherCandidate
+
+    return TeacherCandidate(seed, f"run{seed}", val_loss, miou, separation)
+
+
+def test_teacher_choice_rejects_collapses_and_keeps_the_best_validation_channels():
+    from useek.training.teacher_selection import choose_teacher, seeds_to_train
+
+    ok_low, collapsed_high, ok_high = _cand(0, 0.5, 0.3), _cand(1, 0.9, 0.01), _cand(2, 0.7, 0.2)
+    assert collapsed_high.collapsed and not ok_low.collapsed
+    assert choose_teacher([ok_low, collapsed_high, ok_high]).seed == 2  # the collapsed seed is out, whatever its mIoU
+    assert choose_teacher([collapsed_high, _cand(3, 0.4, 0.02)]).seed == 1  # all collapsed: the best of them
+    unlabelled = [_cand(0, None, 0.3, val_loss=0.2), _cand(1, None, 0.3, val_loss=0.1)]
+    assert choose_teacher(unlabelled).seed == 1  # no validation annotations: the lowest validation loss
+    # 2 seeds wanted from seed 10; each collapse earns one more, at most 2 more
+    assert seeds_to_train(10, 2, 2, []) == 10
+    assert seeds_to_train(10, 2, 2, [ok_low, ok_high]) is None
+    assert seeds_to_train(10, 2, 2, [ok_low, collapsed_high]) == 12
+    three_collapses = [collapsed_high] * 4
+    assert seeds_to_train(10, 2, 2, three_collapses) is None
+    with pytest.raises(ValueError, match="no teacher candidates"):
+        choose_teacher([])
+    with pytest.raises(ValueError, match="seeds >= 1"):
+        seeds_to_train(0, 0, 2, [])

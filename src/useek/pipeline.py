@@ -17,6 +17,9 @@ from useek.data.categories import Category, resolve_category, save_category
 from useek.training.checkpoints import atomic_write_json
 from useek.training.loop import FitConfig, completed_epochs, fit
 
+CHANNELS_FILE = "channels.json"
+"""``OUT/channels.json``: which teacher run labelled the student, and which of its channels it kept."""
+
 
 @dataclass
 class PipelineSettings:
@@ -33,6 +36,8 @@ class PipelineSettings:
     teacher_points: int = 1024
     teacher_batch: int = 16
     teacher_size: str = "cpu"
+    teacher_seeds: int = 1
+    teacher_restarts: int = 2
     student_epochs: int = 30
     student_batch: int = 8
     student_points: int = 2048
@@ -121,6 +126,34 @@ def labels_stage(
     return labels_dir
 
 
+def teacher_candidates_stage(s: PipelineSettings, k: int, console: Console) -> Path:
+    """Train the teacher seeds of :mod:`useek.training.teacher_selection` (``OUT/teacher`` with
+    ``s.seed``, ``OUT/teacher_seed<N>`` for the others; finished ones are reused), choose one,
+    write ``OUT/teacher_selection.json``; returns the chosen run folder."""
+    from useek.training.teacher_selection import SELECTION_FILE, TeacherCandidate, choose_teacher, seeds_to_train
+
+    out = Path(s.out)
+    candidates: list[TeacherCandidate] = []
+    while (seed := seeds_to_train(s.seed, s.teacher_seeds, s.teacher_restarts, candidates)) is not None:
+        run = out / ("teacher" if seed == s.seed else f"teacher_seed{seed}")
+        fit_cfg = FitConfig(s.teacher_epochs, s.teacher_batch, 1e-3, seed=seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
+        name = "teacher" if seed == s.seed else f"teacher (seed {seed})"
+        train_teacher_stage(s.data, s.category, run, k, s.teacher_size, s.teacher_points, "none", fit_cfg, console, name)
+        candidates.append(TeacherCandidate.from_run(seed, run))
+        c = candidates[-1]
+        if c.collapsed:
+            console.print(f"[yellow]{name}: two channels collapsed onto one part (separation {c.separation:.3f}); another seed follows")
+    if len(candidates) == 1:
+        return out / "teacher"
+    chosen = choose_teacher(candidates)
+    console.print(f"teacher kept: seed {chosen.seed} ({Path(chosen.run).name}) of {[c.seed for c in candidates]}")
+    atomic_write_json(
+        out / SELECTION_FILE,
+        {"chosen": Path(chosen.run).name, "candidates": [{**c.to_dict(), "run": Path(c.run).name} for c in candidates]},
+    )
+    return Path(chosen.run)
+
+
 def kept_channels(teacher_dir: Path, data: Path, category: str | Category, k: int, channels: list[int] | None = None) -> list[int] | None:
     """``channels`` if given; else the category's ``student_keypoints`` best channels on the
     validation split when it keeps fewer than ``k``; else None (all)."""
@@ -149,13 +182,14 @@ def train_pipeline_models(s: PipelineSettings, console: Console | None = None) -
     cat = pipeline_category(s)
     k = cat.teacher_keypoints
     out = Path(s.out)
-    teacher_dir, labels_dir, student_dir = out / "teacher", out / "labels", out / "student"
-    fit_teacher = FitConfig(s.teacher_epochs, s.teacher_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
-    train_teacher_stage(s.data, s.category, teacher_dir, k, s.teacher_size, s.teacher_points, "none", fit_teacher, console)
+    labels_dir, student_dir = out / "labels", out / "student"
+    teacher_dir = teacher_candidates_stage(s, k, console)
 
     channels = kept_channels(teacher_dir, s.data, cat, k, s.channels)
     if channels is not None and channels != s.channels:
         console.print(f"channels kept for the student (best on the validation split): {channels}")
+    kept_list = channels if channels is not None else list(range(k))
+    atomic_write_json(out / CHANNELS_FILE, {"teacher": teacher_dir.name, "channels": kept_list})
     labels_stage(teacher_dir, s.data, labels_dir, channels, s.expansion, s.threshold, s.student_points, console, s.progress)
 
     fit_student = FitConfig(s.student_epochs, s.student_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
@@ -195,4 +229,4 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
     return summary
 
 
-__all__ = ["PipelineModels", "PipelineSettings", "kept_channels", "pipeline_category", "labels_stage", "run_pipeline", "train_pipeline_models", "train_student_stage", "train_teacher_stage"]
+__all__ = ["CHANNELS_FILE", "PipelineModels", "teacher_candidates_stage", "PipelineSettings", "kept_channels", "pipeline_category", "labels_stage", "run_pipeline", "train_pipeline_models", "train_student_stage", "train_teacher_stage"]

@@ -279,7 +279,9 @@ def list_models() -> None:
 def pipeline(
     data: KeypointNetRoot = ...,
     category: DataCategory = ...,
-    out: Path = typer.Option(..., help="Run folder: category.json, teacher/, labels/, student/, eval/, summary.json."),
+    out: Path = typer.Option(
+        ..., help="Run folder: category.json, teacher/ (and teacher_seed<N>/, teacher_selection.json), channels.json, labels/, student/, eval/, summary.json."
+    ),
     keypoints: Optional[int] = typer.Option(
         None, "--keypoints", "-k", help="Teacher K (default: the category's tuned one, else twice the evaluated ids, within 4..16)."
     ),
@@ -289,6 +291,10 @@ def pipeline(
     ),
     eval_ids: EvalIds = None,
     teacher_epochs: TeacherEpochs = 15,
+    teacher_seeds: int = typer.Option(
+        1, min=1, help="Teacher seeds to train (seed, seed+1, ...); the one with the best kept channels on the validation split is used. "
+        "A seed whose channels collapse onto one part earns another seed (at most 2 more).",
+    ),
     student_epochs: StudentEpochs = 30,
     loss: str = typer.Option("bce", help="Student loss: bce or kl."),
     seed: int = typer.Option(0, help="Seed of every stage."),
@@ -302,7 +308,7 @@ def pipeline(
     _threads(threads)
     settings = PipelineSettings(
         data=data, category=category, out=out, seed=seed, keypoints=keypoints, eval_ids=_parse_channels(eval_ids), channels=_parse_channels(channels),
-        teacher_epochs=teacher_epochs, student_epochs=student_epochs, student_loss=loss, max_steps=max_steps,
+        teacher_epochs=teacher_epochs, teacher_seeds=teacher_seeds, student_epochs=student_epochs, student_loss=loss, max_steps=max_steps,
     )
     try:
         run_pipeline(settings, console)

@@ -1,0 +1,74 @@
+"""Several teacher seeds, collapses rejected, the best kept.
+
+Skeleton Merger's result varies from seed to seed far more than from epoch to epoch (see
+``docs/results/teacher/diagnosis``): some seeds put two channels on one part (a *collapse*),
+others land consistently between the annotated parts. The pipeline therefore trains ``seeds``
+candidates and keeps one:
+
+1. a candidate whose channel separation at its kept epoch is under
+   :data:`~useek.training.teacher_metrics.COLLAPSE_SEPARATION` has collapsed; each collapse
+   earns one extra seed, up to ``restarts`` extra seeds;
+2. among the candidates that did not collapse (all of them, if every one did), the one with the
+   highest validation mIoU of its kept channels wins; a category without annotated validation
+   shapes (no mIoU logged) falls back to the lowest validation loss, which needs no labels.
+
+The validation annotations are the ones :mod:`useek.training.channels` already uses to pick the
+kept channels; the test split is never read. The choice is written to
+``teacher_selection.json`` beside the chosen ``teacher/`` folder.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from useek.training.curves import curve_summary, read_log
+from useek.training.teacher_metrics import COLLAPSE_SEPARATION
+
+SELECTION_FILE = "teacher_selection.json"
+
+
+@dataclass(frozen=True)
+class TeacherCandidate:
+    """One trained teacher seed, summarised from its log at its kept (best validation loss) epoch."""
+
+    seed: int
+    run: str
+    val_loss: float
+    val_miou_kept: float | None
+    separation: float | None
+
+    @property
+    def collapsed(self) -> bool:
+        return self.separation is not None and self.separation < COLLAPSE_SEPARATION
+
+    @classmethod
+    def from_run(cls, seed: int, run: Path) -> "TeacherCandidate":
+        s = curve_summary(read_log(run))
+        return cls(seed, str(run), s["val_loss"], s.get("val_miou_kept"), s.get("separation"))
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "collapsed": self.collapsed}
+
+
+def choose_teacher(candidates: list[TeacherCandidate]) -> TeacherCandidate:
+    """The candidate to keep (see the module docstring, step 2)."""
+    if not candidates:
+        raise ValueError("no teacher candidates to choose from")
+    pool = [c for c in candidates if not c.collapsed] or list(candidates)
+    if all(c.val_miou_kept is not None and not math.isnan(c.val_miou_kept) for c in pool):
+        return max(pool, key=lambda c: (c.val_miou_kept, -c.seed))
+    return min(pool, key=lambda c: (c.val_loss, c.seed))
+
+
+def seeds_to_train(base_seed: int, seeds: int, restarts: int, trained: list[TeacherCandidate]) -> int | None:
+    """The next seed to train, or None when done: ``seeds`` candidates, plus one per collapse
+    among them, at most ``restarts`` extra (step 1)."""
+    if seeds < 1 or restarts < 0:
+        raise ValueError(f"need seeds >= 1 and restarts >= 0, got {seeds} and {restarts}")
+    wanted = seeds + min(restarts, sum(c.collapsed for c in trained))
+    return base_seed + len(trained) if len(trained) < wanted else None
+
+
+__all__ = ["SELECTION_FILE", "TeacherCandidate", "choose_teacher", "seeds_to_train"]
