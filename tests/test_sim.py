@@ -302,12 +302,12 @@ def test_sim_cli_refuses_bad_methods(tmp_path):
 
 
 def test_scanned_mugs_are_annotated_in_the_mug_frame(scanned_objects_root):
-    from useek.sim.scanned import SCANNED_MUGS, canonical_rotation, load_scanned
+    from useek.sim.scanned import axes_rotation, declared_objects, load_scanned
 
-    for sign in (-1.0, 1.0):
-        R = canonical_rotation(sign)
+    for front in ("+x", "-x"):
+        R = axes_rotation("+z", front)
         assert np.allclose(R @ R.T, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
-    for name in SCANNED_MUGS:
+    for name in declared_objects(base=scanned_objects_root, category="mug"):
         obj = load_scanned(scanned_objects_root, name)
         kp = obj.keypoints
         assert set(kp) == set(range(11))
@@ -329,7 +329,7 @@ def test_scanned_mug_episode_runs(scanned_objects_root, tmp_path_factory):
     assert [c.instance_model for c in configs] == ["blue_cup", "green_cup", "mug"]
     summary = run_episodes(configs, tmp_path_factory.mktemp("out"), workers=1, progress=False)
     assert summary["episodes"] == 3 and summary["grasp_success"] >= 1 / 3, summary
-    with pytest.raises(ValueError, match="mug task"):
+    with pytest.raises(ValueError, match="no declared objects of category 'airplane'"):
         plan_episodes("airplane", "oracle", root, 1, scanned_root=scanned_objects_root)
 
 
@@ -365,3 +365,66 @@ def test_keypoint_fit_method_recovers_the_motion_of_the_demo_object(sim_data):
         T = random_transform(seed, translation_range=1.0)
         frame, seconds = method.frame(apply_transform(T, cloud), {})
         assert np.allclose(frame, T, atol=1e-4) and seconds > 0  # the demo object itself, moved
+
+
+def test_declared_object_and_declared_task_run_an_oracle_episode(tmp_path_factory):
+    """A generated mug mesh declared in a YAML object file (as a user's scan would be, with its
+    keypoints written out) and the mug task overridden by a YAML task file run one oracle episode."""
+    import yaml
+
+    from useek.data.synthetic.dataset import generate_dataset, mesh_dir
+    from useek.data.keypointnet import load_category
+    from useek.sim.runner import plan_episodes, run_episodes
+    from useek.sim.scanned import load_declarations
+    from useek.sim.tasks import TASKS, TASKS_FILE, load_tasks
+
+    root = tmp_path_factory.mktemp("declared")
+    generate_dataset("mug", 6, root, seed=3, workers=1, progress=False)
+    model = sorted(s.model_id for s in load_category(root, "mug", split="test", semantic_ids=None).shapes)[0]
+    folder = mesh_dir(root, "03797390", model)
+    meta = json.loads((folder / "meta.json").read_text())
+    objects = {"objects": [{
+        "name": "my_mug", "category": "mug", "folder": str(folder), "visual": "mesh.obj", "collision": "mesh.obj",
+        "up": "+y", "front": "+z", "keypoints": {int(k): v for k, v in meta["keypoints"].items()},
+    }]}
+    (root / "objects.yaml").write_text(yaml.safe_dump(objects))
+    shipped = yaml.safe_load(TASKS_FILE.read_text())["mug"]
+    task = {"mug": {**shipped, "initial": "yaw", "target_low": [0.45, -0.25, 0.06], "target_high": [0.46, -0.24, 0.07]}}
+    (root / "tasks.yaml").write_text(yaml.safe_dump(task))
+    assert load_declarations(root / "objects.yaml")["my_mug"].keypoints[9] == tuple(meta["keypoints"]["9"])
+    assert load_tasks(root / "tasks.yaml")["mug"].target_low == (0.45, -0.25, 0.06)
+    configs = plan_episodes("mug", "oracle", root, 1, seed=0, scanned_root=root, objects_file=root / "objects.yaml")
+    configs = [dataclasses.replace(c, tasks_file=str(root / "tasks.yaml")) for c in configs]
+    saved = dict(TASKS)
+    try:
+        summary = run_episodes(configs, root / "out", workers=1, progress=False)
+    finally:
+        TASKS.clear()
+        TASKS.update(saved)
+    record = json.loads((root / "out" / "episodes.jsonl").read_text().splitlines()[0])
+    assert record["instance"] == "my_mug" and summary["episodes"] == 1
+    assert record["grasp_success"], record
+    # the episode really runs the declared task: a target out of the arm's reach makes it fail
+    (root / "far.yaml").write_text(yaml.safe_dump({"mug": {**task["mug"], "target_low": [1.6, 1.6, 0.06], "target_high": [1.61, 1.61, 0.07]}}))
+    far = [dataclasses.replace(c, tasks_file=str(root / "far.yaml")) for c in configs]
+    try:
+        run_episodes(far, root / "far", workers=1, progress=False)
+    finally:
+        TASKS.clear()
+        TASKS.update(saved)
+    failed = json.loads((root / "far" / "episodes.jsonl").read_text().splitlines()[0])
+    assert not failed["overall_success"] and failed["failure"], failed
+    # bad declarations are refused, naming the problem
+    bad = root / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"objects": [{**objects["objects"][0], "up": "+y", "front": "-y"}]}))
+    with pytest.raises(ValueError, match=r"must be different axes"):
+        load_declarations(bad)
+    bad.write_text(yaml.safe_dump({"objects": [{**objects["objects"][0], "keypoints": "rule:teapot"}]}))
+    with pytest.raises(ValueError, match=r"unknown rule 'rule:teapot'"):
+        load_declarations(bad)
+    bad.write_text(yaml.safe_dump({"mug": {**shipped, "target_base": [[1, 0, 0], [0, 2, 0], [0, 0, 1]]}}))
+    with pytest.raises(ValueError, match=r"mug.target_base: expected a rotation name or a 3x3 rotation"):
+        load_tasks(bad)
+    bad.write_text(yaml.safe_dump({"mug": {**shipped, "grasps": [{"name": "g", "start": [0], "end": [1]}]}}))
+    with pytest.raises(ValueError, match=r"grasps\[0\]: missing \['fraction'\]"):
+        load_tasks(bad)

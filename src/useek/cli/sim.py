@@ -48,8 +48,13 @@ def sim_evaluate(
     ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150; the paper's 10,500,500)."),
     record: int = typer.Option(0, min=0, help="Record the first N episodes as OUT/episode_XXXX.gif (or .png strips, see --record-as)."),
     scanned: Optional[Path] = typer.Option(
-        None, help="Mug task: run on the real scanned mug and cups in this folder (e.g. ../shared/data/scanned_objects) instead of procedural instances."
+        None,
+        help="Run on declared objects whose folders are in this folder instead of procedural instances: by default the real scanned mug and cups "
+        "(e.g. ../shared/data/scanned_objects, mug task); see --objects.",
     ),
+    objects: Optional[Path] = typer.Option(None, help="With --scanned: a YAML file declaring the objects (format: useek.sim.scanned)."),
+    tasks: Optional[Path] = typer.Option(None, help="A YAML task file adding or overriding tasks (format of useek/sim/tasks.yaml)."),
+    rules: Optional[Path] = typer.Option(None, help="A YAML frame-rule file adding or overriding rules (format of useek/manipulation/frame_rules.yaml)."),
     scanned_scale: float = typer.Option(1.0, min=0.1, max=2.0, help="Uniform scale of the scanned objects (the Panda's fingers open 8 cm)."),
     record_as: str = typer.Option("gif", help="gif (an animation) or png (a strip of the key moments)."),
     all_poses: AllPoses = False,
@@ -68,6 +73,9 @@ def sim_evaluate(
     from useek.sim.methods import METHODS
 
     try:
+        from useek.sim.episode import register_user_files
+
+        register_user_files(None if tasks is None else str(tasks.resolve()), None if rules is None else str(rules.resolve()))
         task_spec(category)
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
@@ -82,10 +90,12 @@ def sim_evaluate(
         if record_as not in ("gif", "png"):
             raise ValueError(f"--record-as must be gif or png, got {record_as!r}")
         configs = plan_episodes(
-            category, method, data, episodes, seed, model, camera=camera, ndf_settings=ndf_settings, scanned_root=scanned, scanned_scale=scanned_scale
+            category, method, data, episodes, seed, model, camera=camera, ndf_settings=ndf_settings, scanned_root=scanned, scanned_scale=scanned_scale,
+            objects_file=objects,
         )
         configs = [replace(c, record=str(out / f"episode_{c.episode:04d}.{record_as}")) if c.episode < record else c for c in configs]
-        configs = [replace(c, all_poses=all_poses) for c in configs]
+        files = {"tasks_file": None if tasks is None else str(tasks.resolve()), "rules_file": None if rules is None else str(rules.resolve())}
+        configs = [replace(c, all_poses=all_poses, **files) for c in configs]
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     summary = run_episodes(configs, out, workers=workers, time_limit=time_limit)

@@ -154,25 +154,33 @@ def parse_frame_rules(data: Mapping) -> dict[str, FrameRule]:
 @lru_cache(maxsize=4)
 def load_frame_rules(path: str | None = None) -> dict[str, FrameRule]:
     """The rules of ``path`` (default: the shipped ``frame_rules.yaml``)."""
-    import yaml
+    from useek.config_files import read_yaml_mapping
 
-    file = Path(path) if path is not None else RULES_FILE
-    try:
-        data = yaml.safe_load(file.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{file}: not valid YAML: {exc}") from exc
-    if not isinstance(data, dict):
-        raise ValueError(f"{file}: expected a mapping of categories to rules")
-    return parse_frame_rules(data)
+    return parse_frame_rules(read_yaml_mapping(Path(path) if path is not None else RULES_FILE, "categories to rules"))
+
+
+_USER_RULES: dict[str, FrameRule] = {}
+
+
+def register_frame_rules(path: str | Path) -> list[str]:
+    """Add (or override) the rules of a user's YAML file, in the format of ``frame_rules.yaml``;
+    returns the categories it declares.
+
+    Raises:
+        FileNotFoundError, ValueError: a missing file, or a malformed rule (named).
+    """
+    rules = load_frame_rules(str(Path(path).resolve()))
+    _USER_RULES.update(rules)
+    return sorted(rules)
 
 
 def frame_rule(category: str) -> FrameRule:
-    """The shipped rule of ``category``.
+    """The rule of ``category``: a registered user rule, else the shipped one.
 
     Raises:
         ValueError: no rule for this category (the message lists those with one).
     """
-    rules = load_frame_rules()
+    rules = {**load_frame_rules(), **_USER_RULES}
     if category not in rules:
         raise ValueError(f"no frame rule for category {category!r}; rules exist for {', '.join(sorted(rules))}")
     return rules[category]
@@ -331,5 +339,6 @@ __all__ = [
     "frame_rule",
     "load_frame_rules",
     "parse_frame_rules",
+    "register_frame_rules",
     "task_frame",
 ]

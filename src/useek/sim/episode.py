@@ -60,8 +60,11 @@ class EpisodeConfig:
     n_points: int = 2048
     record: str | None = None  # a picture strip of the episode (.png) or an animation (.gif)
     ndf_settings: tuple[int, int, int] | None = None  # NDF (starts, queries, iterations)
-    scanned_root: str | None = None  # instance and target are scanned objects under it (mug task)
+    scanned_root: str | None = None  # instance and target are declared objects under it
     scanned_scale: float = 1.0
+    objects_file: str | None = None  # their declarations (None: the shipped scanned mug and cups)
+    tasks_file: str | None = None  # a user task file registered before the episode (useek.sim.tasks)
+    rules_file: str | None = None  # a user frame-rule file registered before the episode
     execution: ExecutionSettings = field(default_factory=ExecutionSettings)
     all_poses: bool = False  # keep the first pose draw, feasible for the ground truth or not
     max_pose_draws: int = 15  # per instance
@@ -140,11 +143,23 @@ def _gt_frame(keypoints: dict[int, np.ndarray], surface: np.ndarray, category: s
     return task_frame(frame_rule(category), keypoints, surface, EVAL_ORIGIN_FRACTION)
 
 
+def register_user_files(tasks_file: str | None, rules_file: str | None) -> None:
+    """Register a user's task and frame-rule files (in this process: episode workers call it too)."""
+    from useek.manipulation.frames import register_frame_rules
+    from useek.sim.tasks import register_tasks
+
+    if tasks_file is not None:
+        register_tasks(tasks_file)
+    if rules_file is not None:
+        register_frame_rules(rules_file)
+
+
 def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
     """Run one episode; failures (IK, planning, a dropped object) are recorded, not raised."""
     from useek.sim.scene import Scene
 
     start = time.perf_counter()
+    register_user_files(cfg.tasks_file, cfg.rules_file)
     task = task_spec(cfg.category)
     rng = np.random.default_rng([cfg.seed, cfg.episode])  # poses; sensing and candidates have their own streams
     result = EpisodeResult(cfg.episode, cfg.instance_model)
@@ -367,16 +382,16 @@ def _add_instance(scene, cfg: EpisodeConfig, model_id: str, rotation: np.ndarray
 
     position = position_for_lift(lift_for(_vertices_of(cfg, model_id), rotation, clearance=0.0))
     if cfg.scanned_root is not None:
-        return scene.add_scanned_object(_scanned(cfg.scanned_root, model_id, cfg.scanned_scale), make_transform(rotation, position))
+        return scene.add_scanned_object(_scanned(cfg.scanned_root, model_id, cfg.scanned_scale, cfg.objects_file), make_transform(rotation, position))
     return scene.add_procedural_object(Path(cfg.data_root), cfg.category, model_id, make_transform(rotation, position))
 
 
 @lru_cache(maxsize=16)
-def _scanned(root: str, name: str, scale: float):
-    """A scanned object, loaded once per process (every episode of a run reuses it)."""
+def _scanned(root: str, name: str, scale: float, objects_file: str | None = None):
+    """A declared object, loaded once per process (every episode of a run reuses it)."""
     from useek.sim.scanned import load_scanned
 
-    return load_scanned(root, name, scale)
+    return load_scanned(root, name, scale, objects_file)
 
 
 def _poses(scene, panda, task: TaskSpec, cfg: EpisodeConfig, rng: np.random.Generator):
@@ -407,7 +422,7 @@ def _vertices_of(cfg: EpisodeConfig, model_id: str) -> np.ndarray:
     from useek.sim.scene import procedural_vertices
 
     if cfg.scanned_root is not None:
-        return np.asarray(_scanned(cfg.scanned_root, model_id, cfg.scanned_scale).vertices)
+        return np.asarray(_scanned(cfg.scanned_root, model_id, cfg.scanned_scale, cfg.objects_file).vertices)
     return procedural_vertices(Path(cfg.data_root), cfg.category, model_id)
 
 

@@ -86,25 +86,33 @@ def plan_episodes(
     ndf_settings: tuple[int, int, int] | None = None,
     scanned_root: Path | None = None,
     scanned_scale: float = 1.0,
+    objects_file: Path | None = None,
 ) -> list[EpisodeConfig]:
     """Episode ``i`` uses test instance ``i`` (cycling when there are fewer), the first
     training shape as the demo, and the same instance as the target (its cloud at the target
-    pose gives the place frame). With ``scanned_root`` (mug task only) the instances are the
-    scanned mugs and cups there, scaled by ``scanned_scale``; the demo stays procedural.
+    pose gives the place frame). With ``scanned_root`` the instances are the declared objects of
+    ``category`` in ``objects_file`` (default: the shipped scanned mug and cups,
+    :mod:`useek.sim.scanned`), their folders under ``scanned_root``, scaled by
+    ``scanned_scale``; the demo stays procedural.
 
     Raises:
-        ValueError: no shapes to run on, or scanned objects asked for another task than mug.
+        ValueError: no shapes to run on, or no declared objects of this category (or some
+            without keypoints to score them).
     """
     from useek.data.keypointnet import load_category
-    from useek.sim.scanned import SCANNED_MUGS
+    from useek.sim.scanned import declared_objects
 
     if scanned_root is not None:
-        if category != "mug":
-            raise ValueError(f"scanned objects are mugs and cups: they run on the mug task, not {category!r}")
-        missing = [n for n in SCANNED_MUGS if not (Path(scanned_root) / n).is_dir()]
+        declared = declared_objects(objects_file, scanned_root, category)
+        if not declared:
+            raise ValueError(f"no declared objects of category {category!r} in {objects_file or 'the shipped scanned objects'}")
+        missing = [n for n, d in declared.items() if not d.folder.is_dir()]
         if missing:
-            raise ValueError(f"{scanned_root} lacks the scanned objects {missing}")
-        instances = sorted(SCANNED_MUGS)
+            raise ValueError(f"{scanned_root} lacks the declared objects {missing}")
+        unscored = [n for n, d in declared.items() if d.keypoint_rule is None and not d.keypoints]
+        if unscored:
+            raise ValueError(f"declared objects {unscored} have no keypoints: episodes could not be scored")
+        instances = sorted(declared)
     else:
         instances = sorted(s.model_id for s in load_category(data_root, category, split=split, semantic_ids=None).shapes)
     demos = sorted(s.model_id for s in load_category(data_root, category, split="train", semantic_ids=None).shapes)
@@ -125,6 +133,7 @@ def plan_episodes(
         EpisodeConfig(
             category, method, str(data_root), demos[0], instances[i % n], instances[i % n], i, seed, model, cam,
             ndf_settings=ndf_settings, scanned_root=None if scanned_root is None else str(scanned_root), scanned_scale=float(scanned_scale),
+            objects_file=None if objects_file is None else str(objects_file),
             spare_models=spares(i),
         )
         for i in range(episodes)

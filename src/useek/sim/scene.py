@@ -213,7 +213,7 @@ class Scene:
         )
         pos, base_quat = pose_to_pybullet(pose)
         body = c.createMultiBody(scanned.mass, shape, visual, basePosition=pos, baseOrientation=base_quat)
-        obj = SimObject(body, dict(scanned.keypoints), "mug", scanned.name, scanned.mass, np.asarray(scanned.surface))
+        obj = SimObject(body, dict(scanned.keypoints), scanned.category, scanned.name, scanned.mass, np.asarray(scanned.surface))
         return self._held_object(obj, 0)
 
     def _held_object(self, obj: SimObject, links: int) -> SimObject:

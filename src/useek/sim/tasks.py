@@ -1,10 +1,13 @@
 """Task definitions: the scripted demo grasps, how initial and target poses are drawn, and the
 success thresholds. Pure numpy (poses are 4x4 ``world_T_object``; world z is up; object frames
-are the canonical ShapeNet frames, y up)."""
+are the canonical ShapeNet frames, y up). The tasks themselves are data: the shipped
+``tasks.yaml``, plus any user file given to :func:`register_tasks`."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -107,44 +110,107 @@ class TaskSpec:
         return make_transform(R, rng.uniform(self.target_low, self.target_high))
 
 
-TASKS: dict[str, TaskSpec] = {
-    # the paper's two airplane demos: a grasp on the fuselage ahead of the wings and one behind
-    # them, from above; any initial pose, placed upright at a target
-    "airplane": TaskSpec("airplane", (GraspSpec("front", (0,), (2,), 0.15), GraspSpec("rear", (0,), (2,), 0.72))),
-    # guitar: from one stand to another (upright, any heading), held by the neck from the front
-    # (the neck sits on the front face of the body: the grasp centre is 12 mm in front of the
-    # joint-head keypoint line)
-    "guitar": TaskSpec(
-        "guitar",
-        (GraspSpec("neck", (1,), (0,), 0.45, approach=(0.0, 0.0, 1.0), offset=(0.0, 0.0, 0.012)),),
-        initial="yaw",
-        initial_clearance=(0.05, 0.08),
-        target_low=(0.35, -0.35, 0.12),
-        target_high=(0.5, -0.2, 0.16),
-    ),
-    # knife: picked from the table by the handle, from above; placed blade-down to chop
-    "knife": TaskSpec(
-        "knife",
-        (GraspSpec("handle", (1,), (0,), 0.22, approach=(-1.0, 0.0, 0.0), close_axis=(0.0, 0.0, 1.0)),),
-        demo_rotation=LYING,
-        initial="yaw",
-        initial_base=LYING,
-        initial_clearance=(0.01, 0.02),
-        target_base=CHOPPING,
-        target_low=(0.4, -0.3, 0.12),
-        target_high=(0.55, -0.15, 0.18),
-    ),
-    # mug (beyond the paper): the body grasped across its diameter from the side opposite the
-    # handle, from poses tilted up to 45 degrees; placed upright (a pinch at the rim let the mug
-    # swing about the fingers in 8 of 8 oracle trials)
-    "mug": TaskSpec(
-        "mug",
-        (GraspSpec("body", (4, 6), (0, 2), 0.5, approach=(0.0, 0.0, -1.0)),),
-        initial="tilted",
-        target_low=(0.4, -0.3, 0.06),
-        target_high=(0.55, -0.15, 0.1),
-    ),
-}
+TASKS_FILE = Path(__file__).with_name("tasks.yaml")
+#: Rotations a task file may name instead of writing a 3x3 list.
+NAMED_ROTATIONS = {"upright": UPRIGHT, "lying": LYING, "chopping": CHOPPING}
+_ROTATION_FIELDS = ("demo_rotation", "initial_base", "target_base")
+_VECTOR_FIELDS = {"initial_clearance": 2, "position_low": 2, "position_high": 2, "target_low": 3, "target_high": 3}
+_SCALAR_FIELDS = ("max_tilt", "target_yaw", "lift", "success_lift", "position_tolerance", "angle_tolerance")
+_GRASP_VECTORS = ("approach", "close_axis", "offset")
+
+
+def _numbers(value: Any, length: int, where: str) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) != length or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise ValueError(f"{where}: expected a list of {length} numbers, got {value!r}")
+    if not all(np.isfinite(value)):
+        raise ValueError(f"{where}: values must be finite, got {value!r}")
+    return tuple(float(v) for v in value)
+
+
+def _ids(value: Any, where: str) -> tuple[int, ...]:
+    if not isinstance(value, list) or not value or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value):
+        raise ValueError(f"{where}: expected a non-empty list of keypoint ids (integers >= 0), got {value!r}")
+    return tuple(value)
+
+
+def _rotation(value: Any, where: str) -> np.ndarray:
+    if isinstance(value, str):
+        if value not in NAMED_ROTATIONS:
+            raise ValueError(f"{where}: unknown rotation {value!r}; named ones: {', '.join(NAMED_ROTATIONS)}")
+        return NAMED_ROTATIONS[value].copy()
+    R = np.asarray(value, dtype=np.float64) if isinstance(value, list) else np.zeros(0)
+    if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or not np.isclose(np.linalg.det(R), 1.0, atol=1e-6):
+        raise ValueError(f"{where}: expected a rotation name or a 3x3 rotation matrix (orthonormal, det +1), got {value!r}")
+    return R
+
+
+def _grasp(d: Any, where: str) -> GraspSpec:
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: expected a mapping, got {d!r}")
+    unknown = set(d) - {"name", "start", "end", "fraction", *_GRASP_VECTORS}
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {sorted(unknown)}")
+    missing = [k for k in ("name", "start", "end", "fraction") if k not in d]
+    if missing:
+        raise ValueError(f"{where}: missing {missing}")
+    fraction = d["fraction"]
+    if not isinstance(fraction, (int, float)) or isinstance(fraction, bool) or not np.isfinite(fraction):
+        raise ValueError(f"{where}.fraction: expected a number, got {fraction!r}")
+    vectors = {k: _numbers(d[k], 3, f"{where}.{k}") for k in _GRASP_VECTORS if k in d}
+    for k in ("approach", "close_axis"):
+        if k in vectors and np.linalg.norm(vectors[k]) < 1e-9:
+            raise ValueError(f"{where}.{k}: must not be the zero vector")
+    return GraspSpec(str(d["name"]), _ids(d["start"], f"{where}.start"), _ids(d["end"], f"{where}.end"), float(fraction), **vectors)
+
+
+def parse_task(category: str, d: Any, source: str = "task") -> TaskSpec:
+    """One task from its mapping in a task file (see ``tasks.yaml``).
+
+    Raises:
+        ValueError: a malformed field, named with the category and the source.
+    """
+    where = f"{source}: {category}"
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: expected a mapping, got {d!r}")
+    known = {"grasps", "initial", *_ROTATION_FIELDS, *_VECTOR_FIELDS, *_SCALAR_FIELDS}
+    unknown = set(d) - known
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {sorted(unknown)}; known: {', '.join(sorted(known))}")
+    grasps = d.get("grasps")
+    if not isinstance(grasps, list) or not grasps:
+        raise ValueError(f"{where}.grasps: expected a non-empty list of grasps")
+    fields: dict[str, Any] = {k: _rotation(d[k], f"{where}.{k}") for k in _ROTATION_FIELDS if k in d}
+    fields.update({k: _numbers(d[k], n, f"{where}.{k}") for k, n in _VECTOR_FIELDS.items() if k in d})
+    for k in _SCALAR_FIELDS:
+        if k in d:
+            fields[k] = _numbers([d[k]], 1, f"{where}.{k}")[0]
+    if "initial" in d:
+        fields["initial"] = str(d["initial"])
+    try:
+        return TaskSpec(category, tuple(_grasp(g, f"{where}.grasps[{i}]") for i, g in enumerate(grasps)), **fields)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from exc
+
+
+def load_tasks(path: str | Path = TASKS_FILE) -> dict[str, TaskSpec]:
+    """Every task of a task file (default: the shipped ``tasks.yaml``).
+
+    Raises:
+        FileNotFoundError, ValueError: a missing file, or a malformed task (named).
+    """
+    from useek.config_files import read_yaml_mapping
+
+    return {str(c): parse_task(str(c), d, str(path)) for c, d in read_yaml_mapping(path, "categories to tasks").items()}
+
+
+TASKS: dict[str, TaskSpec] = load_tasks()
+
+
+def register_tasks(path: str | Path) -> list[str]:
+    """Add (or override) the tasks of a user's task file; returns the categories it declares."""
+    tasks = load_tasks(path)
+    TASKS.update(tasks)
+    return sorted(tasks)
 
 
 def task_spec(category: str) -> TaskSpec:
@@ -182,4 +248,4 @@ def rotation_errors(achieved: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.abs(Rotation.from_matrix(rel).as_euler("xyz"))
 
 
-__all__ = ["CHOPPING", "LYING", "GraspSpec", "TASKS", "TaskSpec", "UPRIGHT", "demo_gripper_pose", "rotation_errors", "task_spec", "yaw"]
+__all__ = ["CHOPPING", "LYING", "NAMED_ROTATIONS", "GraspSpec", "TASKS", "TASKS_FILE", "TaskSpec", "UPRIGHT", "demo_gripper_pose", "load_tasks", "parse_task", "register_tasks", "rotation_errors", "task_spec", "yaw"]
