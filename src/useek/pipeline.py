@@ -49,6 +49,8 @@ class PipelineSettings:
     max_steps: int | None = None
     evaluate_split: str = "test"
     progress: bool = True
+    objects: Path | None = None  # a folder of the user's objects, written as a root at ``data`` first
+    align: str = "none"
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -165,6 +167,23 @@ def kept_channels(teacher_dir: Path, data: Path, category: str | Category, k: in
     return channels
 
 
+def objects_stage(s: PipelineSettings, console: Console) -> None:
+    """With ``s.objects``: write its objects as a KeypointNet-format root at ``s.data``
+    (:func:`useek.data.objects_folder.build_objects_root`), or reuse the one written there from the
+    same folder with the same settings."""
+    from useek.data.objects_folder import OBJECTS_META, build_objects_root, read_objects_meta
+
+    meta_path = Path(s.data) / OBJECTS_META
+    if meta_path.is_file():
+        meta = read_objects_meta(s.data)
+        if (meta["source"], meta["align"], meta["n_points"], meta["seed"]) == (str(s.objects), s.align, s.student_points, s.seed):
+            console.print(f"[green]objects: written earlier from {s.objects}, reusing {s.data}")
+            return
+    console.print(f"[bold]objects[/] {s.objects} -> {s.data}")
+    root = build_objects_root(s.objects, s.category, s.data, s.student_points, s.align, s.seed, keypoints=s.keypoints, progress=s.progress)
+    console.print(f"  {sum(len(v) for v in root.splits.values())} objects: " + ", ".join(f"{k} {len(v)}" for k, v in root.splits.items()))
+
+
 def pipeline_category(s: PipelineSettings) -> Category:
     """The run's category (registry, or read from the data root), with ``--eval-ids`` and
     ``--keypoints`` applied; written to ``OUT/category.json``."""
@@ -179,6 +198,8 @@ def train_pipeline_models(s: PipelineSettings, console: Console | None = None) -
     from useek.training.labels import LABELS_META, read_json
 
     console = console or Console()
+    if s.objects is not None:
+        objects_stage(s, console)
     cat = pipeline_category(s)
     k = cat.teacher_keypoints
     out = Path(s.out)
@@ -207,6 +228,8 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
     models = train_pipeline_models(s, console)
     cat = pipeline_category(s)
     eval_dir = Path(s.out) / "eval"
+    if not cat.eval_semantic_ids:
+        return _label_free_summary(s, cat, models, console)
     shapes = list(load_category(s.data, cat.name, split=s.evaluate_split, semantic_ids=cat.eval_semantic_ids).shapes)
     summary = {"settings": {k2: portable_path(v) if isinstance(v, Path) else v for k2, v in asdict(s).items()}, "results": []}
     kept = models.channels
@@ -229,4 +252,29 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
     return summary
 
 
-__all__ = ["CHANNELS_FILE", "PipelineModels", "teacher_candidates_stage", "PipelineSettings", "kept_channels", "pipeline_category", "labels_stage", "run_pipeline", "train_pipeline_models", "train_student_stage", "train_teacher_stage"]
+def _label_free_summary(s: PipelineSettings, cat: Category, models: PipelineModels, console: Console) -> dict:
+    """The evaluation of a category without annotations (:mod:`useek.evaluation.label_free`)."""
+    from useek.data.keypointnet import load_category
+    from useek.evaluation import build_method
+    from useek.evaluation.label_free import label_free_metrics
+
+    train = list(load_category(s.data, cat.name, split="train", semantic_ids=None).shapes)
+    test = list(load_category(s.data, cat.name, split=s.evaluate_split, semantic_ids=None).shapes)
+    summary = {
+        "settings": {k2: portable_path(v) if isinstance(v, Path) else v for k2, v in asdict(s).items()},
+        "channels": models.channels,
+        "category": {"name": cat.name, "class_id": cat.class_id, "eval_semantic_ids": [], "teacher_keypoints": cat.teacher_keypoints},
+        "label_free": [],
+    }
+    for method, options in (("useek", {"model": str(models.student)}), ("teacher", {"model": str(models.teacher), "channels": models.channels})):
+        result = label_free_metrics(build_method(method, cat.name, **options), train, test, s.seed).to_dict()
+        summary["label_free"].append(result)
+        console.print(
+            f"  {method:8s} equivariance error {100 * result['equivariance_error']:6.2f} % of the diagonal, "
+            f"channel consistency {100 * result['mean_consistency']:5.1f} % (mean distance from the channel's mean position)"
+        )
+    atomic_write_json(Path(s.out) / "summary.json", summary)
+    return summary
+
+
+__all__ = ["CHANNELS_FILE", "objects_stage", "PipelineModels", "teacher_candidates_stage", "PipelineSettings", "kept_channels", "pipeline_category", "labels_stage", "run_pipeline", "train_pipeline_models", "train_student_stage", "train_teacher_stage"]

@@ -277,8 +277,17 @@ def list_models() -> None:
 
 @app.command()
 def pipeline(
-    data: KeypointNetRoot = ...,
-    category: DataCategory = ...,
+    data: Optional[Path] = typer.Option(None, help="KeypointNet-format data root (or --objects)."),
+    category: Optional[str] = typer.Option(
+        None, help="Category name or ShapeNet synset id: a built-in one, or any category annotated under --data (with --objects: use --name)."
+    ),
+    objects: Optional[Path] = typer.Option(
+        None,
+        help="A folder of your own objects instead of --data: meshes (.obj .ply .stl .off .glb) or clouds (.ply .pcd .npy .xyz), no annotations, "
+        "consistently aligned (same up and front; else --align pca). Written as a data root to OUT/objects; evaluation is label-free.",
+    ),
+    name: Optional[str] = typer.Option(None, help="With --objects: the category's name."),
+    align: str = typer.Option("none", help="With --objects: none (the objects are aligned) or pca (put each on its principal axes)."),
     out: Path = typer.Option(
         ..., help="Run folder: category.json, teacher/ (and teacher_seed<N>/, teacher_selection.json), channels.json, labels/, student/, eval/, summary.json."
     ),
@@ -306,8 +315,16 @@ def pipeline(
     from useek.pipeline import PipelineSettings, run_pipeline
 
     _threads(threads)
+    if objects is not None:
+        if data is not None or category is not None:
+            _fail("--objects replaces --data and --category: give --objects DIR --name NAME")
+        if not name:
+            _fail("--objects needs --name NAME (the category's name)")
+        data, category = out / "objects", name
+    elif data is None or category is None:
+        _fail("give --data ROOT --category NAME, or --objects DIR --name NAME")
     settings = PipelineSettings(
-        data=data, category=category, out=out, seed=seed, keypoints=keypoints, eval_ids=_parse_channels(eval_ids), channels=_parse_channels(channels),
+        objects=objects, align=align, data=data, category=category, out=out, seed=seed, keypoints=keypoints, eval_ids=_parse_channels(eval_ids), channels=_parse_channels(channels),
         teacher_epochs=teacher_epochs, teacher_seeds=teacher_seeds, student_epochs=student_epochs, student_loss=loss, max_steps=max_steps,
     )
     try:

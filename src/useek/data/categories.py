@@ -202,6 +202,10 @@ def register_category(category: Category) -> Category:
     return category
 
 
+LABEL_FREE_KEYPOINTS = 8
+"""The teacher's K for a category with no annotation at all (a folder of the user's objects)."""
+
+
 def default_teacher_keypoints(n_eval_ids: int) -> int:
     """The teacher's K for a category without a tuned one: twice the evaluated ids, within
     [4, 16] (the student then keeps the ``n_eval_ids`` best channels on the validation split;
@@ -253,6 +257,8 @@ def category_from_annotations(root: str | Path, name_or_id: str, eval_ids: Seque
     class_ids = {str(e.get("class_id")) for e in entries}
     if len(class_ids) != 1:
         raise ValueError(f"{root}/annotations/{name}.json mixes class ids {sorted(class_ids)}")
+    if not eval_ids and not any(e.get("keypoints") for e in entries):  # a label-free category (useek pipeline --objects)
+        return Category(name, class_ids.pop(), (), teacher_keypoints=int(keypoints) if keypoints else LABEL_FREE_KEYPOINTS)
     ids = tuple(int(i) for i in eval_ids) if eval_ids else eval_ids_from_entries(entries)
     k = int(keypoints) if keypoints else default_teacher_keypoints(len(ids))
     if k < len(ids):
@@ -322,7 +328,7 @@ def load_category_file(path: str | Path) -> Category:
 
 
 __all__ = [
-    "CATEGORIES", "CATEGORY_FILE", "CLASS_ID_TO_NAME", "Category", "EVAL_ID_COVERAGE", "category_from_annotations", "default_teacher_keypoints",
+    "CATEGORIES", "CATEGORY_FILE", "CLASS_ID_TO_NAME", "Category", "EVAL_ID_COVERAGE", "LABEL_FREE_KEYPOINTS", "category_from_annotations", "default_teacher_keypoints",
     "eval_ids_from_entries", "get_category", "load_category_file", "procedural_categories", "register_category", "resolve_category", "save_category",
 ]
 

@@ -104,6 +104,8 @@ class TeacherTask:
         """The annotated validation shapes (the category's evaluated ids), or None when the
         split has none: then no keypoint metrics are logged."""
         cat = get_category(self.settings.category)
+        if not cat.eval_semantic_ids:  # a label-free category
+            return None
         try:
             shapes = list(load_category(self.data_root, cat.name, split="val").shapes)
         except (ValueError, KeyError):
