@@ -428,3 +428,47 @@ def test_declared_object_and_declared_task_run_an_oracle_episode(tmp_path_factor
     bad.write_text(yaml.safe_dump({"mug": {**shipped, "grasps": [{"name": "g", "start": [0], "end": [1]}]}}))
     with pytest.raises(ValueError, match=r"grasps\[0\]: missing \['fraction'\]"):
         load_tasks(bad)
+
+
+def test_a_new_category_runs_from_declared_files_only(tmp_path_factory):
+    """A category with no procedural shapes, no task and no frame rule in the package ("cup"):
+    two declared objects (the first is the demo), a declared task and a declared frame rule."""
+    import yaml
+
+    from useek.data.synthetic.dataset import generate_dataset, mesh_dir
+    from useek.data.keypointnet import load_category
+    from useek.manipulation.frames import RULES_FILE, _USER_RULES
+    from useek.sim.runner import plan_episodes, run_episodes
+    from useek.sim.tasks import TASKS, TASKS_FILE
+
+    root = tmp_path_factory.mktemp("cups")
+    generate_dataset("mug", 6, root, seed=3, workers=1, progress=False)
+    # the instance (cup1): the mug of the test above, narrow enough for the Panda's 8 cm hand
+    instance = sorted(s.model_id for s in load_category(root, "mug", split="test", semantic_ids=None).shapes)[0]
+    demo = sorted(s.model_id for s in load_category(root, "mug", split="train", semantic_ids=None).shapes)[0]
+    models = [demo, instance]
+    declared = []
+    for i, m in enumerate(models):
+        folder = mesh_dir(root, "03797390", m)
+        kp = {int(k): v for k, v in json.loads((folder / "meta.json").read_text())["keypoints"].items()}
+        declared.append({"name": f"cup{i}", "category": "cup", "folder": str(folder), "visual": "mesh.obj", "collision": "mesh.obj", "up": "+y", "front": "+z", "keypoints": kp})
+    (root / "objects.yaml").write_text(yaml.safe_dump({"objects": declared}))
+    (root / "tasks.yaml").write_text(yaml.safe_dump({"cup": {**yaml.safe_load(TASKS_FILE.read_text())["mug"], "initial": "yaw"}}))
+    (root / "rules.yaml").write_text(yaml.safe_dump({"cup": yaml.safe_load(RULES_FILE.read_text())["mug"]}))
+    empty = tmp_path_factory.mktemp("no_procedural")
+    with pytest.raises(ValueError, match="no manipulation task for 'cup'"):
+        from useek.sim.tasks import task_spec
+
+        task_spec("cup")
+    configs = plan_episodes("cup", "oracle", empty, 1, seed=0, scanned_root=root, objects_file=root / "objects.yaml")
+    assert configs[0].demo_declared and configs[0].demo_model == "cup0" and configs[0].instance_model == "cup1"
+    configs = [dataclasses.replace(c, tasks_file=str(root / "tasks.yaml"), rules_file=str(root / "rules.yaml")) for c in configs]
+    saved = dict(TASKS)
+    try:
+        summary = run_episodes(configs, root / "out", workers=1, progress=False)
+    finally:
+        TASKS.clear()
+        TASKS.update(saved)
+        _USER_RULES.clear()
+    record = json.loads((root / "out" / "episodes.jsonl").read_text().splitlines()[0])
+    assert summary["episodes"] == 1 and record["instance"] == "cup1" and record["grasp_success"], record

@@ -65,6 +65,7 @@ class EpisodeConfig:
     objects_file: str | None = None  # their declarations (None: the shipped scanned mug and cups)
     tasks_file: str | None = None  # a user task file registered before the episode (useek.sim.tasks)
     rules_file: str | None = None  # a user frame-rule file registered before the episode
+    demo_declared: bool = False  # the demo is a declared object too (a category with no procedural shapes)
     execution: ExecutionSettings = field(default_factory=ExecutionSettings)
     all_poses: bool = False  # keep the first pose draw, feasible for the ground truth or not
     max_pose_draws: int = 15  # per instance
@@ -118,14 +119,10 @@ def _observe(scene, body: int, cfg: EpisodeConfig, rng: np.random.Generator) -> 
 
 def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[DemoGrasp]:
     """One :class:`DemoGrasp` per scripted demo grasp of the task (cached per process)."""
-    from useek.sim.scene import lowest_point_lift
-
-    key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings, cfg.seed)
+    key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.demo_declared, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings, cfg.seed)
     if key in _DEMO_CACHE:
         return _DEMO_CACHE[key]
-    z = lowest_point_lift(Path(cfg.data_root), cfg.category, cfg.demo_model, task.demo_rotation, clearance=0.0)
-    pose = make_transform(task.demo_rotation, np.asarray(DEMO_POSITION) + [0, 0, z])
-    demo = scene.add_procedural_object(Path(cfg.data_root), cfg.category, cfg.demo_model, pose)
+    demo = _add_instance(scene, cfg, cfg.demo_model, task.demo_rotation, lambda lift: np.asarray(DEMO_POSITION) + [0, 0, lift], cfg.demo_declared)
     cloud = _observe(scene, demo.body, cfg, np.random.default_rng([cfg.seed, 10**6]))
     truth = demo.world_keypoints(scene.client)
     scene.client.removeBody(demo.body)
@@ -375,13 +372,15 @@ def score_placement(keypoints, surface: np.ndarray, target, task: TaskSpec, cate
     result.failure = None if result.overall_success else f"placed off target ({result.pos_err_m:.3f} m, {np.round(errs, 3).tolist()} rad)"
 
 
-def _add_instance(scene, cfg: EpisodeConfig, model_id: str, rotation: np.ndarray, position_for_lift):
-    """Put a test instance (procedural, or scanned when ``cfg.scanned_root`` is set) with
-    ``rotation`` at ``position_for_lift(lift)``, where ``lift`` puts its lowest point on the table."""
+def _add_instance(scene, cfg: EpisodeConfig, model_id: str, rotation: np.ndarray, position_for_lift, declared: bool | None = None):
+    """Put an object (procedural, or declared when ``declared``, by default when
+    ``cfg.scanned_root`` is set) with ``rotation`` at ``position_for_lift(lift)``, where ``lift``
+    puts its lowest point on the table."""
     from useek.sim.scene import lift_for
 
-    position = position_for_lift(lift_for(_vertices_of(cfg, model_id), rotation, clearance=0.0))
-    if cfg.scanned_root is not None:
+    declared = cfg.scanned_root is not None if declared is None else declared
+    position = position_for_lift(lift_for(_vertices_of(cfg, model_id, declared), rotation, clearance=0.0))
+    if declared:
         return scene.add_scanned_object(_scanned(cfg.scanned_root, model_id, cfg.scanned_scale, cfg.objects_file), make_transform(rotation, position))
     return scene.add_procedural_object(Path(cfg.data_root), cfg.category, model_id, make_transform(rotation, position))
 
@@ -417,11 +416,11 @@ def _poses(scene, panda, task: TaskSpec, cfg: EpisodeConfig, rng: np.random.Gene
     )
 
 
-def _vertices_of(cfg: EpisodeConfig, model_id: str) -> np.ndarray:
-    """The mesh vertices of a test instance in its body frame (for the lift onto the table)."""
+def _vertices_of(cfg: EpisodeConfig, model_id: str, declared: bool | None = None) -> np.ndarray:
+    """The mesh vertices of an object in its body frame (for the lift onto the table)."""
     from useek.sim.scene import procedural_vertices
 
-    if cfg.scanned_root is not None:
+    if cfg.scanned_root is not None if declared is None else declared:
         return np.asarray(_scanned(cfg.scanned_root, model_id, cfg.scanned_scale, cfg.objects_file).vertices)
     return procedural_vertices(Path(cfg.data_root), cfg.category, model_id)
 

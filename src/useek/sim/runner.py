@@ -93,7 +93,9 @@ def plan_episodes(
     pose gives the place frame). With ``scanned_root`` the instances are the declared objects of
     ``category`` in ``objects_file`` (default: the shipped scanned mug and cups,
     :mod:`useek.sim.scanned`), their folders under ``scanned_root``, scaled by
-    ``scanned_scale``; the demo stays procedural.
+    ``scanned_scale``; the demo stays procedural, unless ``data_root`` has no shapes of this
+    category: then the first declared object is the demo (and, when there are others, not an
+    instance).
 
     Raises:
         ValueError: no shapes to run on, or no declared objects of this category (or some
@@ -115,7 +117,16 @@ def plan_episodes(
         instances = sorted(declared)
     else:
         instances = sorted(s.model_id for s in load_category(data_root, category, split=split, semantic_ids=None).shapes)
-    demos = sorted(s.model_id for s in load_category(data_root, category, split="train", semantic_ids=None).shapes)
+    try:
+        demos = sorted(s.model_id for s in load_category(data_root, category, split="train", semantic_ids=None).shapes)
+    except (ValueError, FileNotFoundError):
+        if scanned_root is None:
+            raise
+        demos = []
+    demo_declared = not demos and scanned_root is not None
+    if demo_declared:  # a category with no procedural shapes: the first declared object is the demo
+        demos = instances[:1]
+        instances = instances[1:] or instances
     if not instances or not demos:
         raise ValueError(f"{data_root} has no {category} {split}/train shapes to run episodes on")
     cam = camera or CameraSettings()
@@ -133,7 +144,7 @@ def plan_episodes(
         EpisodeConfig(
             category, method, str(data_root), demos[0], instances[i % n], instances[i % n], i, seed, model, cam,
             ndf_settings=ndf_settings, scanned_root=None if scanned_root is None else str(scanned_root), scanned_scale=float(scanned_scale),
-            objects_file=None if objects_file is None else str(objects_file),
+            objects_file=None if objects_file is None else str(objects_file), demo_declared=demo_declared,
             spare_models=spares(i),
         )
         for i in range(episodes)
