@@ -38,7 +38,9 @@ def sim_evaluate(
     ),
     episodes: int = typer.Option(100, min=1, help="Episodes (test instances, cycled)."),
     out: Path = typer.Option(..., help="Folder for episodes.jsonl and summary.json."),
-    data: Path = typer.Option(Path("data/procedural"), help="Procedural data root with meshes (generated when the category is absent)."),
+    data: Path = typer.Option(
+        Path("data/procedural"), help="Procedural data root with meshes (generated when a procedural category is absent; not needed with --scanned for other categories)."
+    ),
     seed: SimSeed = 0,
     workers: Workers = 2,
     model: Optional[str] = typer.Option(None, help="--method useek: student name or run folder (default: the shipped one); --method ndf: the NDF run folder."),
@@ -81,7 +83,9 @@ def sim_evaluate(
             raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
         if method == "ndf" and model is None:
             raise ValueError("--method ndf needs --model NDF_RUN (train one with `useek ndf train`)")
-        if count_shapes(data, category, "test") == 0:
+        from useek.data.categories import procedural_categories
+
+        if count_shapes(data, category, "test") == 0 and category in procedural_categories():
             from useek.data.synthetic.dataset import generate_dataset
 
             generate_dataset(category, 1000, data, seed=0)
