@@ -86,7 +86,10 @@ def evaluate_run(run: Path, data: Path, category: str) -> dict:
     for shape, kp in zip(shapes, all_channels.pred, strict=True):
         _, norm = normalize_unit_sphere(shape.points)
         normed.append(norm.apply(kp))
-    separation, pair = channel_separation(np.stack(normed))
+    normed = np.stack(normed)
+    separation_all, _ = channel_separation(normed)
+    separation, pair = channel_separation(normed[:, kept]) if len(kept) > 1 else (float("nan"), (0, 0))
+    pair = (kept[pair[0]], kept[pair[1]])
     log = read_log(run)
     summary = curve_summary(log)
     return {
@@ -98,6 +101,7 @@ def evaluate_run(run: Path, data: Path, category: str) -> dict:
         "test_das": result.das,
         "test_miou_all_channels": all_channels.miou,
         "test_separation": separation,
+        "test_separation_all": separation_all,
         "closest_pair": list(pair),
         "epochs": len(log),
         "best_epoch": int(summary["best_epoch"]) - 1,
@@ -196,7 +200,7 @@ def _plot_channels(best: dict[str, tuple[Path, Path, list[int]]], path: Path, sh
 
 def _table(results: dict) -> list[str]:
     lines = [
-        "| category | K | seed | epochs | kept channels | test canonical mIoU / DAS | all channels mIoU | separation (closest pair) | best epoch | wall s |",
+        "| category | K | seed | epochs | kept channels | test canonical mIoU / DAS | all channels mIoU | separation: kept (closest pair) / all | best epoch | wall s |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for cat in sorted(results):
@@ -204,7 +208,7 @@ def _table(results: dict) -> list[str]:
             seed = r["run"].split("_")[1][1:]
             lines.append(
                 f"| {cat} | {r['k']} | {seed} | {r['epochs']} | {r['kept']} | {100 * r['test_miou']:.1f} / {100 * r['test_das']:.1f} | "
-                f"{100 * r['test_miou_all_channels']:.1f} | {r['test_separation']:.3f} {tuple(r['closest_pair'])} | {r['best_epoch'] + 1} | {r['seconds']:.0f} |"
+                f"{100 * r['test_miou_all_channels']:.1f} | {r['test_separation']:.3f} {tuple(r['closest_pair'])} / {r['test_separation_all']:.3f} | {r['best_epoch'] + 1} | {r['seconds']:.0f} |"
             )
     return lines
 
@@ -249,8 +253,8 @@ def report(args: argparse.Namespace) -> None:
         "",
         f"Command: `{meta['command']}`  ",
         f"Code version {meta['code_version']}. Test split, canonical clouds, seed 0 protocol; the kept channels are the best "
-        "on the validation split by hit rate. Separation: the smallest mean distance between two channels' keypoints on the "
-        f"test clouds, unit-sphere units; below {COLLAPSE_SEPARATION} two channels share one part. Wall time: logged epoch seconds, one thread.",
+        "on the validation split by hit rate. Separation: the smallest mean distance between two kept channels' keypoints (and "
+        f"between any two channels) on the test clouds, unit-sphere units; below {COLLAPSE_SEPARATION} two channels share one part. Wall time: logged epoch seconds, one thread.",
         "",
         *_table(results),
         "",

@@ -64,8 +64,15 @@ def test_validation_metrics_of_a_teacher_on_known_points():
     m = val.metrics(_PointingTeacher([3, 20, 7], 50))
     assert m["val_miou_kept"] == pytest.approx(1.0)
     assert m["val_miou"] == pytest.approx(2 / 3)
+    assert m["separation_all"] <= m["separation"]
     collapsed = val.metrics(_PointingTeacher([3, 3], 50))
     assert collapsed["separation"] == 0.0 and collapsed["val_miou_kept"] == pytest.approx(0.5)  # one of two annotated points found, no false positive
+    # a spare channel next to a kept one is no collapse: only the kept channels' separation counts
+    spare = val.metrics(_PointingTeacher([3, 7, 3], 50))  # kept: channels 0 and 1 (ties go to the lower)
+    assert spare["separation_all"] == 0.0 and spare["separation"] > COLLAPSE_SEPARATION
+    # without annotations every channel is kept, and only the separation is measured
+    label_free = TeacherValidation(torch.from_numpy(clouds), centers, scales, None, np.zeros(6), keep=2).metrics(_PointingTeacher([3, 3], 50))
+    assert set(label_free) == {"separation", "separation_all"} and label_free["separation"] == 0.0
 
 
 def test_read_log_names_the_bad_line(tmp_path):

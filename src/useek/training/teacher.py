@@ -101,20 +101,19 @@ class TeacherTask:
         )
 
     def _validation(self, keep: int | None) -> TeacherValidation | None:
-        """The annotated validation shapes (the category's evaluated ids), or None when the
-        split has none: then no keypoint metrics are logged."""
+        """The validation shapes (with the category's evaluated ids when it has any), or None
+        when the split has none: then no keypoint metrics are logged."""
         cat = get_category(self.settings.category)
-        if not cat.eval_semantic_ids:  # a label-free category
-            return None
+        annotated = bool(cat.eval_semantic_ids)
         try:
-            shapes = list(load_category(self.data_root, cat.name, split="val").shapes)
+            shapes = list(load_category(self.data_root, cat.name, split="val", semantic_ids="eval" if annotated else None).shapes)
         except (ValueError, KeyError):
             return None
         if not shapes:
             return None
         k = self.settings.num_keypoints
-        keep = min(k, keep or cat.student_keypoints or len(cat.eval_semantic_ids))
-        validation = teacher_validation(shapes, resampled_clouds(shapes, self.settings.n_points), keep)
+        keep = min(k, keep or cat.student_keypoints or len(cat.eval_semantic_ids)) if annotated else k
+        validation = teacher_validation(shapes, resampled_clouds(shapes, self.settings.n_points), keep, annotated)
         validation.indices = _indices_for(SkeletonMerger(self.settings.model), validation.clouds)
         return validation
 

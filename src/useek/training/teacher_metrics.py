@@ -10,9 +10,9 @@ on distinct semantic parts. Two failure modes only show up on keypoints:
 :class:`TeacherValidation` measures both on the canonical validation clouds (the same clouds,
 sampling and normalisation as training): the pooled mIoU of all channels, the mIoU of the best
 ``keep`` channels (chosen by validation hit rate, as :mod:`useek.training.channels` does), and
-the channel separation (the smallest mean distance between two channels' keypoints, in the
-unit-sphere frame). The label-free separation alone decides a collapse
-(:data:`COLLAPSE_SEPARATION`).
+the channel separation (the smallest mean distance between two kept channels' keypoints, in the
+unit-sphere frame; every channel is kept in a category without annotations). The separation
+decides a collapse (:data:`COLLAPSE_SEPARATION`).
 """
 
 from __future__ import annotations
@@ -68,15 +68,15 @@ class TeacherValidation:
     Attributes:
         clouds: (S, n, 3) normalised clouds, as the teacher sees them.
         centers, scales: each cloud's normalisation (original = normalised * scale + center).
-        gts: each shape's annotated keypoints (original frame).
-        thresholds: each shape's evaluation threshold (original frame).
+        gts: each shape's annotated keypoints (original frame), or None for a label-free category.
+        thresholds: each shape's evaluation threshold (original frame; unused without ``gts``).
         keep: how many channels the student keeps.
     """
 
     clouds: torch.Tensor
     centers: np.ndarray
     scales: np.ndarray
-    gts: list[np.ndarray]
+    gts: list[np.ndarray] | None
     thresholds: np.ndarray
     keep: int
     indices: object = None  # the encoder's cached neighbour indices of ``clouds``
@@ -96,22 +96,27 @@ class TeacherValidation:
         return np.concatenate(out)
 
     def metrics(self, model: torch.nn.Module) -> dict[str, float]:
-        """``val_miou`` (all channels), ``val_miou_kept`` (best ``keep`` channels),
-        ``separation`` (see :func:`channel_separation`)."""
+        """``separation_all`` (every channel, :func:`channel_separation`) and ``separation``
+        (the kept channels: a teacher with spare channels may have two close ones it does not
+        keep); with annotations also ``val_miou`` (all channels) and ``val_miou_kept`` (the best
+        ``keep`` channels). Without annotations every channel is kept."""
         normed = self.keypoints(model)
+        separation_all = channel_separation(normed)[0]
+        if self.gts is None:
+            return {"separation_all": separation_all, "separation": separation_all}
         kp = [k * s + c for k, s, c in zip(normed, self.scales, self.centers, strict=True)]
         kept = best_channels(hit_rates(kp, self.gts, self.thresholds), self.keep)
-        separation, _ = channel_separation(normed)
         return {
             "val_miou": pooled_miou(kp, self.gts, self.thresholds),
             "val_miou_kept": pooled_miou([k[kept] for k in kp], self.gts, self.thresholds),
-            "separation": separation,
+            "separation_all": separation_all,
+            "separation": channel_separation(normed[:, kept])[0] if len(kept) > 1 else float("nan"),
         }
 
 
-def teacher_validation(shapes: list, clouds: np.ndarray, keep: int) -> TeacherValidation:
-    """A :class:`TeacherValidation` of annotated ``shapes`` and their resampled clouds (S, n, 3)
-    in the shapes' own frame."""
+def teacher_validation(shapes: list, clouds: np.ndarray, keep: int, annotated: bool = True) -> TeacherValidation:
+    """A :class:`TeacherValidation` of ``shapes`` (annotated unless ``annotated`` is False) and
+    their resampled clouds (S, n, 3) in the shapes' own frame."""
     from useek.geometry.normalization import normalize_unit_sphere
 
     normed, centers, scales = [], [], []
@@ -124,8 +129,8 @@ def teacher_validation(shapes: list, clouds: np.ndarray, keep: int) -> TeacherVa
         clouds=torch.from_numpy(np.stack(normed).astype(np.float32)),
         centers=np.asarray(centers),
         scales=np.asarray(scales),
-        gts=[np.asarray(s.keypoints_xyz, dtype=np.float64) for s in shapes],
-        thresholds=np.asarray([THRESHOLD_FACTOR * s.canonical_span() for s in shapes]),
+        gts=[np.asarray(s.keypoints_xyz, dtype=np.float64) for s in shapes] if annotated else None,
+        thresholds=np.asarray([THRESHOLD_FACTOR * s.canonical_span() for s in shapes]) if annotated else np.zeros(len(shapes)),
         keep=keep,
     )
 
