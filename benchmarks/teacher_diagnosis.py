@@ -90,6 +90,13 @@ def evaluate_run(run: Path, data: Path, category: str) -> dict:
     separation_all, _ = channel_separation(normed)
     separation, pair = channel_separation(normed[:, kept]) if len(kept) > 1 else (float("nan"), (0, 0))
     pair = (kept[pair[0]], kept[pair[1]])
+    # per annotated id: how often some kept channel is within the threshold (recall), and the
+    # median distance of the nearest kept channel, in units of the shape's longest span
+    d = np.stack([np.linalg.norm(p[:, None] - g[None], axis=-1).min(axis=0) / s.canonical_span() for p, g, s in zip(result.pred, result.gt, shapes, strict=True)])
+    from useek.evaluation.protocol import THRESHOLD_FACTOR
+
+    id_recall = {int(i): float(np.mean(d[:, j] <= THRESHOLD_FACTOR)) for j, i in enumerate(cat.eval_semantic_ids)}
+    id_distance = {int(i): float(np.median(d[:, j])) for j, i in enumerate(cat.eval_semantic_ids)}
     log = read_log(run)
     summary = curve_summary(log)
     return {
@@ -108,6 +115,8 @@ def evaluate_run(run: Path, data: Path, category: str) -> dict:
         "seconds": summary["seconds"],
         "log": log,
         "n_test": len(shapes),
+        "id_recall": id_recall,
+        "id_median_distance": id_distance,
     }
 
 
@@ -190,7 +199,7 @@ def _plot_channels(best: dict[str, tuple[Path, Path, list[int]]], path: Path, sh
             ax.scatter(gt[:, 0], gt[:, 2], gt[:, 1], s=40, marker="x", c="k", label="annotated")
             for c, point in zip(kept, kp, strict=True):
                 ax.scatter([point[0]], [point[2]], [point[1]], s=50, label=f"ch {c}")
-            ax.set_title(f"{cat} {shape.model_id[:8]}", fontsize=8)
+            ax.set_title(f"{cat} {shape.model_id[-12:]}", fontsize=8)
             ax.set_axis_off()
         row[0].legend(fontsize=6, loc="upper left")
     fig.tight_layout()
@@ -222,6 +231,18 @@ def _seed_spread(results: dict) -> list[str]:
         for (k, e), values in sorted(groups.items()):
             if len(values) > 1:
                 lines.append(f"| {cat} | {k} | {e} | {len(values)} | {np.mean(values):.1f} | {min(values):.1f} | {max(values):.1f} |")
+    return lines
+
+
+def _id_table(results: dict) -> list[str]:
+    from useek.data.categories import get_category
+
+    lines = ["| category | best run | annotated id: recall % (median distance of the nearest kept channel, % of span) |", "|---|---|---|"]
+    for cat in sorted(results):
+        r = max(results[cat], key=lambda x: x["test_miou"])
+        names = get_category(cat).keypoint_names
+        cells = ", ".join(f"{i} {names.get(int(i), '')}: {100 * v:.0f} ({100 * r['id_median_distance'][i]:.0f})" for i, v in r["id_recall"].items())
+        lines.append(f"| {cat} | {r['run']} | {cells} |")
     return lines
 
 
@@ -261,6 +282,10 @@ def report(args: argparse.Namespace) -> None:
         "## Run-to-run spread",
         "",
         *_seed_spread(results),
+        "",
+        "## Which annotated parts the best run finds (test split, canonical)",
+        "",
+        *_id_table(results),
         "",
         "Curves: `curves.png` (validation mIoU of the kept channels, separation, validation loss per epoch); "
         "`loss_terms.png` (Skeleton Merger loss terms of the longest run); `channels.png` (where the best run's kept "
