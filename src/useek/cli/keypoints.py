@@ -305,6 +305,8 @@ def pipeline(
         "A seed whose channels collapse onto one part earns another seed (at most 2 more).",
     ),
     student_epochs: StudentEpochs = 30,
+    teacher_batch: int = typer.Option(16, min=1, help="Teacher batch size (at most the training shapes)."),
+    student_batch: int = typer.Option(8, min=1, help="Student batch size (at most the training shapes)."),
     loss: str = typer.Option("bce", help="Student loss: bce or kl."),
     seed: int = typer.Option(0, help="Seed of every stage."),
     threads: Threads = 2,
@@ -326,6 +328,7 @@ def pipeline(
     settings = PipelineSettings(
         objects=objects, align=align, data=data, category=category, out=out, seed=seed, keypoints=keypoints, eval_ids=_parse_channels(eval_ids), channels=_parse_channels(channels),
         teacher_epochs=teacher_epochs, teacher_seeds=teacher_seeds, student_epochs=student_epochs, student_loss=loss, max_steps=max_steps,
+        teacher_batch=teacher_batch, student_batch=student_batch,
     )
     try:
         run_pipeline(settings, console)

@@ -148,7 +148,7 @@ def fit(task: TrainingTask, run_dir: Path, cfg: FitConfig, resume: bool = False)
     if task.n_train < global_batch:
         raise TrainingError(
             f"the training split has {task.n_train} shapes, fewer than the batch size {global_batch}; "
-            "lower --batch-size or add data"
+            "lower the batch size (--batch-size; --teacher-batch or --student-batch for useek pipeline) or add data"
         )
     if global_batch % ctx.world_size:
         raise TrainingError(f"batch size {global_batch} is not divisible by the {ctx.world_size} processes")
