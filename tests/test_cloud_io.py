@@ -104,6 +104,44 @@ def test_pcd_binary_compressed_from_open3d(tmp_path):
     np.testing.assert_allclose(np.asarray(o3d.io.read_point_cloud(str(tmp_path / "ours.pcd")).points), pts)
 
 
+def test_pcd_binary_compressed_without_pypcd4_names_it(tmp_path, monkeypatch):
+    import sys
+
+    path = _write(tmp_path / "c.pcd", HEADER.format(n=1, data="binary_compressed").encode() + b"\0" * 8)
+    monkeypatch.setitem(sys.modules, "pypcd4", None)  # import pypcd4 -> ImportError
+    with pytest.raises(DataFormatError, match="pypcd4") as info:
+        read_pcd(path)
+    assert str(path) in str(info.value) and "useek[pcd]" in info.value.reason
+
+
+def test_pcd_binary_compressed_through_pypcd4(tmp_path):
+    pypcd4 = pytest.importorskip("pypcd4")
+    pts = np.repeat(_cloud(9, 30), 10, axis=0)  # compressible (pypcd4 falls back to binary otherwise)
+    rgb = np.zeros(300, dtype=np.float32)
+    cloud = pypcd4.PointCloud.from_xyzrgb_points(np.column_stack([pts, rgb]))
+    path = tmp_path / "p.pcd"
+    cloud.save(path, encoding=pypcd4.Encoding.BINARY_COMPRESSED)
+    assert read_pcd_header(path).data == "binary_compressed"
+    np.testing.assert_array_equal(read_pcd(path), pts)
+    raw = path.read_bytes()
+    err = _bad_pcd(tmp_path, raw[:-10])
+    assert "truncated" in err.reason
+
+
+def test_off_through_trimesh(tmp_path):
+    trimesh = pytest.importorskip("trimesh")
+    pts = _cloud(10, 30)
+    write_cloud(tmp_path / "a.off", pts)
+    np.testing.assert_array_equal(read_cloud(tmp_path / "a.off"), pts)
+    mesh = trimesh.creation.box()
+    path = _write(tmp_path / "box.off", mesh.export(file_type="off"))
+    np.testing.assert_allclose(read_cloud(path), mesh.vertices.astype(np.float32))
+    with pytest.raises(DataFormatError, match="bad.off"):
+        read_cloud(_write(tmp_path / "bad.off", "OFF\n3 1 0\n0 0\n"))
+    with pytest.raises(ValueError, match="text format"):
+        write_cloud(tmp_path / "e.off", pts, binary=True)
+
+
 def _bad_pcd(tmp_path, text) -> DataFormatError:
     path = _write(tmp_path / "bad.pcd", text)
     with pytest.raises(DataFormatError, match=re.escape(str(path))) as info:

@@ -286,7 +286,7 @@ def resolve_category(name_or_id: str, root: str | Path | None = None, eval_ids: 
 
 def save_category(category: Category, folder: str | Path) -> Path:
     """Write ``category`` to ``folder/category.json`` (so commands on a run folder know it)."""
-    from useek.training.checkpoints import atomic_write_json
+    from useek.io import atomic_write_json
 
     path = Path(folder) / CATEGORY_FILE
     data = asdict(category)
@@ -301,11 +301,11 @@ def load_category_file(path: str | Path) -> Category:
     Raises:
         ValueError: a malformed file (named), or a conflict with a known category.
     """
-    import json
+    from useek.io import read_json
 
     path = Path(path)
     try:
-        d = json.loads(path.read_text())
+        d = read_json(path)
         cat = Category(
             str(d["name"]), str(d["class_id"]), tuple(int(i) for i in d["eval_semantic_ids"]), int(d["teacher_keypoints"]),
             None if d.get("student_keypoints") is None else int(d["student_keypoints"]), bool(d.get("procedural", False)),

@@ -3,17 +3,20 @@
 =========== ===================================================================================
 extension   format
 =========== ===================================================================================
-``.pcd``    PCD (ascii, binary, binary_compressed), :mod:`useek.data.pcd`
+``.pcd``    PCD (ascii, binary; binary_compressed with ``pypcd4``), :mod:`useek.data.pcd`
 ``.ply``    PLY (ascii, binary little/big endian): the ``x y z`` of the ``vertex`` element;
             faces and other properties are ignored (a mesh gives its vertices, not a sampling)
+``.off``    OFF mesh (through trimesh): its vertices; written as vertices without faces
 ``.npy``    numpy array (N, 3) or (N, >= 3) (first three columns); pickles are refused
 ``.xyz``    text, one point a line, whitespace- or comma-separated, first three columns used,
 ``.txt``    ``#`` starts a comment
 =========== ===================================================================================
 
 Every reader returns a float32 (N, 3) array with N >= 1 and finite values; anything else raises
-:class:`~useek.data.errors.DataFormatError` naming the file (and line for text formats).
-Writers are atomic and exact: reading a written file gives back the same float32 values.
+:class:`~useek.io.DataFormatError` naming the file (and line for text formats and headers).
+Binary PLY bodies and OFF files are decoded by trimesh; headers and text rows are parsed here,
+so that an error can name its line. Writers are atomic and exact: reading a written file gives
+back the same float32 values.
 """
 
 from __future__ import annotations
@@ -23,16 +26,18 @@ import os
 import re
 import struct
 import warnings
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from useek.data.errors import DataFormatError
-from useek.data.pcd import atomic_write_bytes, checked_points, format_float32, read_pcd, write_pcd
+from useek.data.pcd import read_pcd, write_pcd
+from useek.data.tables import checked_points, data_rows, finite_cloud, format_float32, header_lines, parse_rows
+from useek.io import DataFormatError, atomic_write_bytes, read_text
 
 __all__ = ["CLOUD_EXTENSIONS", "read_cloud", "write_cloud"]
 
-CLOUD_EXTENSIONS: tuple[str, ...] = (".pcd", ".ply", ".npy", ".xyz", ".txt")
+CLOUD_EXTENSIONS: tuple[str, ...] = (".pcd", ".ply", ".off", ".npy", ".xyz", ".txt")
 _TEXT_SPLIT = re.compile(r"\s*,\s*|\s+")
 
 
@@ -62,235 +67,123 @@ def read_cloud(path: str | os.PathLike[str]) -> np.ndarray:
     ext = _extension(path)
     if not path.is_file():
         raise DataFormatError("not a regular file", path)
+    readers = {".pcd": read_pcd, ".ply": _read_ply, ".off": _read_off, ".npy": _read_npy}
     try:
-        if ext == ".pcd":
-            xyz = read_pcd(path)
-        elif ext == ".ply":
-            xyz = _read_ply(path)
-        elif ext == ".npy":
-            xyz = _read_npy(path)
-        else:
-            xyz = _read_text(path)
+        xyz = readers.get(ext, _read_text)(path)
     except DataFormatError:
         raise
     except (ValueError, OverflowError, MemoryError, struct.error, EOFError, UnicodeError) as exc:
         raise DataFormatError(f"cannot read {ext} file: {exc}", path) from None
-    return _final(xyz, path)
-
-
-def _final(xyz: np.ndarray, path: Path, row_to_line=None) -> np.ndarray:
-    xyz = np.asarray(xyz)
-    if xyz.ndim != 2 or xyz.shape[1] != 3:  # pragma: no cover - readers guarantee it
-        raise DataFormatError(f"expected (N, 3) coordinates, got shape {xyz.shape}", path)
-    if xyz.shape[0] == 0:
+    if len(xyz) == 0:
         raise DataFormatError("the cloud is empty (0 points)", path)
-    with np.errstate(over="ignore", invalid="ignore"):
-        out = np.ascontiguousarray(xyz, dtype=np.float32)
-    bad = ~np.isfinite(out).all(axis=1)
-    if bad.any():
-        first = int(np.flatnonzero(bad)[0])
-        line = None if row_to_line is None else row_to_line(first)
-        raise DataFormatError(
-            f"{int(bad.sum())} point(s) have NaN, infinite or out-of-float32-range coordinates "
-            f"(first: point {first})",
-            path,
-            line,
-        )
-    return out
+    return xyz
+
+
+def _read_off(path: Path) -> np.ndarray:
+    return finite_cloud(_trimesh_vertices(path.read_bytes(), "off", path), path)
 
 
 # ----------------------------------------------------------------------------------------------
-# PLY
+# PLY: the header is checked here (located errors), ascii vertices are parsed by the shared row
+# reader (located errors), binary bodies are decoded by trimesh.
 
 _PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+    "char", "int8", "uchar", "uint8", "short", "int16", "ushort", "uint16",
+    "int", "int32", "uint", "uint32", "float", "float32", "double", "float64",
 }  # fmt: skip
-_PLY_FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
+_PLY_FORMATS = ("ascii", "binary_little_endian", "binary_big_endian")
 
 
+@dataclass
 class _PlyElement:
-    def __init__(self, name: str, count: int, line: int) -> None:
-        self.name = name
-        self.count = count
-        self.line = line
-        # (name, code) for scalars, (name, (count_code, item_code)) for lists
-        self.props: list[tuple[str, object]] = []
-
-    @property
-    def has_lists(self) -> bool:
-        return any(isinstance(code, tuple) for _, code in self.props)
+    name: str
+    count: int
+    line: int
+    props: list[tuple[str, bool]] = field(default_factory=list)  # (name, is a list)
 
 
-def _read_ply(path: Path) -> np.ndarray:
-    buf = path.read_bytes()
-    pos, lineno = 0, 0
+def _ply_header(buf: bytes, path: Path) -> tuple[str, list[_PlyElement], int, int]:
+    """(format, elements, line number and byte offset after ``end_header``)."""
     fmt: str | None = None
     elements: list[_PlyElement] = []
-    while True:
-        if pos >= len(buf):
-            raise DataFormatError("header has no end_header line", path, max(lineno, 1))
-        nl = buf.find(b"\n", pos)
-        end = len(buf) if nl < 0 else nl
-        raw, pos = buf[pos:end], end + 1
-        lineno += 1
-        try:
-            text = raw.decode("ascii").strip()
-        except UnicodeDecodeError:
-            raise DataFormatError("header line is not ASCII text (not a PLY file?)", path, lineno) from None
+    lineno = offset = 0
+    for lineno, text, offset in header_lines(buf, path, "PLY"):
+        tokens = text.split()
         if lineno == 1:
             if text != "ply":
                 raise DataFormatError("not a PLY file (first line is not 'ply')", path, 1)
+        elif not tokens or tokens[0] in ("comment", "obj_info"):
             continue
-        tokens = text.split()
-        if not tokens or tokens[0] in ("comment", "obj_info"):
-            continue
-        key = tokens[0]
-        if key == "end_header":
+        elif tokens[0] == "end_header":
             break
-        if key == "format":
+        elif tokens[0] == "format":
             if fmt is not None or len(tokens) != 3 or tokens[1] not in _PLY_FORMATS:
                 raise DataFormatError(f"bad format line {text[:60]!r}", path, lineno)
             fmt = tokens[1]
-        elif key == "element":
+        elif tokens[0] == "element":
             if len(tokens) != 3 or not tokens[2].isdigit():
                 raise DataFormatError(f"bad element line {text[:60]!r}", path, lineno)
             elements.append(_PlyElement(tokens[1], int(tokens[2]), lineno))
-        elif key == "property":
+        elif tokens[0] == "property":
             if not elements:
                 raise DataFormatError("property before any element", path, lineno)
             if len(tokens) == 5 and tokens[1] == "list":
                 if tokens[2] not in _PLY_TYPES or tokens[3] not in _PLY_TYPES:
                     raise DataFormatError(f"unknown list types in {text[:60]!r}", path, lineno)
-                elements[-1].props.append((tokens[4], (_PLY_TYPES[tokens[2]], _PLY_TYPES[tokens[3]])))
+                elements[-1].props.append((tokens[4], True))
             elif len(tokens) == 3 and tokens[1] in _PLY_TYPES:
-                elements[-1].props.append((tokens[2], _PLY_TYPES[tokens[1]]))
+                elements[-1].props.append((tokens[2], False))
             else:
                 raise DataFormatError(f"bad property line {text[:60]!r}", path, lineno)
         else:
-            raise DataFormatError(f"unknown header keyword {key[:40]!r}", path, lineno)
+            raise DataFormatError(f"unknown header keyword {tokens[0][:40]!r}", path, lineno)
+    else:
+        raise DataFormatError("header has no end_header line", path, max(lineno, 1))
     if fmt is None:
         raise DataFormatError("header has no format line", path, lineno)
+    return fmt, elements, lineno, offset
+
+
+def _read_ply(path: Path) -> np.ndarray:
+    buf = path.read_bytes()
+    fmt, elements, lineno, offset = _ply_header(buf, path)
     vertex = next((e for e in elements if e.name == "vertex"), None)
     if vertex is None:
         raise DataFormatError("no 'vertex' element", path, lineno)
-    names = [n for n, _ in vertex.props]
+    names = [name for name, _ in vertex.props]
     for axis in ("x", "y", "z"):
         if names.count(axis) != 1:
             raise DataFormatError(f"vertex element needs exactly one {axis!r} property", path, vertex.line)
-        if isinstance(vertex.props[names.index(axis)][1], tuple):
+        if vertex.props[names.index(axis)][1]:
             raise DataFormatError(f"vertex property {axis!r} is a list", path, vertex.line)
-    if vertex.has_lists:
+    if any(is_list for _, is_list in vertex.props):
         raise DataFormatError("vertex elements with list properties are not supported", path, vertex.line)
-    cols = [names.index(a) for a in ("x", "y", "z")]
-    if fmt == "ascii":
-        return _read_ply_ascii(buf[pos:], elements, vertex, cols, path, lineno + 1)
-    return _read_ply_binary(buf, pos, elements, vertex, cols, _PLY_FORMATS[fmt], path)
-
-
-def _read_ply_binary(
-    buf: bytes,
-    offset: int,
-    elements: list[_PlyElement],
-    vertex: _PlyElement,
-    cols: list[int],
-    endian: str,
-    path: Path,
-) -> np.ndarray:
-    for el in elements:
-        if el is vertex:
-            dtype = np.dtype([(f"p{i}", endian + code) for i, (_, code) in enumerate(el.props)])
-            need = el.count * dtype.itemsize
-            if len(buf) - offset < need:
-                raise DataFormatError(
-                    f"binary vertex data truncated: {el.count} vertices need {need} bytes, "
-                    f"{max(len(buf) - offset, 0)} left",
-                    path,
-                )
-            rec = np.frombuffer(buf, dtype=dtype, count=el.count, offset=offset)
-            if el.count == 0:
-                return np.empty((0, 3))
-            with np.errstate(invalid="ignore"):  # signalling NaNs are reported by _final
-                return np.stack([rec[f"p{c}"].astype(np.float64) for c in cols], axis=1)
-        if not el.has_lists:
-            offset += el.count * sum(np.dtype(code).itemsize for _, code in el.props)
-        else:  # walk the records one by one (each takes at least one byte)
-            for _ in range(el.count):
-                for _, code in el.props:
-                    if isinstance(code, tuple):
-                        ctype = np.dtype(endian + code[0])
-                        if offset + ctype.itemsize > len(buf):
-                            offset = len(buf) + 1
-                            break
-                        n = int(np.frombuffer(buf, dtype=ctype, count=1, offset=offset)[0])
-                        if n < 0:
-                            raise DataFormatError(f"negative list length in element {el.name!r}", path)
-                        offset += ctype.itemsize + n * np.dtype(code[1]).itemsize
-                    else:
-                        offset += np.dtype(code).itemsize
-                if offset > len(buf):
-                    break
-        if offset > len(buf):
-            raise DataFormatError(f"binary data truncated in element {el.name!r} before the vertices", path)
-    raise AssertionError("unreachable")  # pragma: no cover
-
-
-def _read_ply_ascii(
-    data: bytes, elements: list[_PlyElement], vertex: _PlyElement, cols: list[int], path: Path, first_line: int
-) -> np.ndarray:
-    try:
-        text = data.decode("ascii")
-    except UnicodeDecodeError as exc:
-        line = first_line + data[: exc.start].count(b"\n")
-        raise DataFormatError("non-ASCII byte in ascii data", path, line) from None
-    lines = text.split("\n")
-    nonblank = [i for i, ln in enumerate(lines) if ln.strip()]
-    start = 0
-    for el in elements:
-        if el is vertex:
-            break
-        start += el.count
-    rows = nonblank[start : start + vertex.count]
-    if len(rows) < vertex.count:
-        raise DataFormatError(
-            f"ascii data ends after {len(rows)} of {vertex.count} vertices", path, first_line + len(lines) - 1
-        )
     if vertex.count == 0:
         return np.empty((0, 3))
-    block = [lines[i] for i in rows]
-    nprops = len(vertex.props)
-    try:
-        values = np.loadtxt(block, dtype=np.float64, comments=None, ndmin=2)
-        if values.shape[1] != nprops:
-            raise ValueError("wrong column count")
-    except ValueError:
-        for i in rows:
-            toks = lines[i].split()
-            if len(toks) != nprops:
-                reason = f"expected {nprops} vertex values, got {len(toks)}"
-                raise DataFormatError(reason, path, first_line + i) from None
-            for tok in toks:
-                if not _is_float(tok):
-                    raise DataFormatError(f"non-numeric value {tok[:40]!r}", path, first_line + i) from None
-        raise DataFormatError("cannot parse the ascii vertex data", path, first_line + rows[0]) from None
-    xyz = values[:, cols]
-    with np.errstate(over="ignore", invalid="ignore"):
-        bad = ~np.isfinite(xyz.astype(np.float32)).all(axis=1)
-    if bad.any():
-        first = int(np.flatnonzero(bad)[0])
-        line = first_line + rows[first]
-        raise DataFormatError("NaN, infinite or out-of-float32-range coordinates", path, line)
-    return xyz
+    if fmt != "ascii":
+        return finite_cloud(_trimesh_vertices(buf, "ply", path, vertex.count), path)
+    rows, last = data_rows(buf[offset:], lineno + 1, path)
+    start = sum(e.count for e in elements[: elements.index(vertex)])  # one line per record
+    rows = rows[start : start + vertex.count]
+    if len(rows) < vertex.count:
+        raise DataFormatError(f"ascii data ends after {len(rows)} of {vertex.count} vertices", path, last)
+    values = parse_rows(rows, len(names), path, "vertex values")
+    return finite_cloud(values[:, [names.index(a) for a in ("x", "y", "z")]], path, [line for line, _ in rows])
 
 
-def _is_float(token: str) -> bool:
+def _trimesh_vertices(buf: bytes, file_type: str, path: Path, count: int | None = None) -> np.ndarray:
+    """The vertices of a mesh or point-cloud file, decoded by trimesh (in file order)."""
+    import trimesh
+
     try:
-        float(token)
-    except ValueError:
-        return False
-    return "_" not in token
+        loaded = trimesh.load(io.BytesIO(buf), file_type=file_type, process=False)
+        vertices = np.asarray(loaded.vertices, dtype=np.float64).reshape(-1, 3)
+    except Exception as exc:  # trimesh raises assorted types on malformed files
+        detail = "truncated or corrupt data" if file_type == "ply" else "not readable"
+        raise DataFormatError(f"{detail} ({type(exc).__name__}: {exc})", path) from None
+    if count is not None and len(vertices) != count:
+        raise DataFormatError(f"trimesh read {len(vertices)} of the {count} vertices", path)
+    return vertices
 
 
 # ----------------------------------------------------------------------------------------------
@@ -330,7 +223,7 @@ def _read_npy(path: Path) -> np.ndarray:
     except Exception as exc:
         raise DataFormatError(f"cannot load ({exc})", path) from None
     with np.errstate(invalid="ignore"):
-        return np.asarray(arr[:, :3], dtype=np.float64)
+        return finite_cloud(np.asarray(arr[:, :3], dtype=np.float64), path)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -338,35 +231,13 @@ def _read_npy(path: Path) -> np.ndarray:
 
 
 def _read_text(path: Path) -> np.ndarray:
-    raw = path.read_bytes()
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise DataFormatError("not UTF-8 text", path, raw[: exc.start].count(b"\n") + 1) from None
-    rows: list[tuple[float, float, float]] = []
-    lines: list[int] = []
-    for lineno, line in enumerate(text.split("\n"), start=1):
+    rows = []
+    for lineno, line in enumerate(read_text(path).split("\n"), start=1):
         body = line.split("#", 1)[0].strip()
-        if not body:
-            continue
-        toks = _TEXT_SPLIT.split(body)
-        if len(toks) < 3:
-            raise DataFormatError(f"expected at least 3 values (x y z), got {len(toks)}", path, lineno)
-        try:
-            if "_" in toks[0] or "_" in toks[1] or "_" in toks[2]:
-                raise ValueError
-            rows.append((float(toks[0]), float(toks[1]), float(toks[2])))
-        except ValueError:
-            bad = next(t for t in toks[:3] if not _is_float(t))
-            raise DataFormatError(f"non-numeric value {bad[:40]!r}", path, lineno) from None
-        lines.append(lineno)
-    xyz = np.array(rows, dtype=np.float64).reshape(-1, 3)
-    with np.errstate(over="ignore", invalid="ignore"):
-        bad = ~np.isfinite(xyz.astype(np.float32)).all(axis=1)
-    if bad.any():
-        first = int(np.flatnonzero(bad)[0])
-        raise DataFormatError("NaN, infinite or out-of-float32-range coordinates", path, lines[first])
-    return xyz
+        if body:
+            rows.append((lineno, _TEXT_SPLIT.split(body)))
+    xyz = parse_rows(rows, 3, path, "values (x y z)", exact=False)
+    return finite_cloud(xyz, path, [line for line, _ in rows])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -377,8 +248,9 @@ def write_cloud(path: str | os.PathLike[str], points: object, *, binary: bool = 
     """Write ``points`` (N >= 1, finite) in the format given by the extension, atomically.
 
     ``binary`` selects ``DATA binary`` for ``.pcd`` and ``binary_little_endian`` for ``.ply``
-    (ascii otherwise); ``.npy`` is always binary and ``.xyz``/``.txt`` always text. Values are
-    stored as float32, and text output uses the shortest decimals that read back exactly.
+    (ascii otherwise); ``.npy`` is always binary and ``.off``/``.xyz``/``.txt`` always text.
+    Values are stored as float32, and text output uses the shortest decimals that read back
+    exactly.
 
     Raises:
         DataFormatError: unknown extension, empty cloud, wrong shape, NaN/inf values.
@@ -387,26 +259,22 @@ def write_cloud(path: str | os.PathLike[str], points: object, *, binary: bool = 
     path = Path(path)
     ext = _extension(path)
     pts = checked_points(points, path, min_points=1)
+    if binary and ext in (".off", ".xyz", ".txt"):
+        raise ValueError(f"{path}: {ext} is a text format; binary=True is not available")
     if ext == ".pcd":
         write_pcd(path, pts, binary=binary, precision=None)
-    elif ext == ".ply":
-        n = pts.shape[0]
-        fmt = "binary_little_endian" if binary else "ascii"
-        header = (
-            f"ply\nformat {fmt} 1.0\ncomment written by useek\nelement vertex {n}\n"
-            "property float x\nproperty float y\nproperty float z\nend_header\n"
-        ).encode("ascii")
-        if binary:
-            body = pts.astype("<f4").tobytes()
-        else:
-            body = "".join(f"{a} {b} {c}\n" for a, b, c in format_float32(pts).tolist()).encode("ascii")
-        atomic_write_bytes(path, header + body)
-    elif ext == ".npy":
+        return
+    rows = "".join(f"{a} {b} {c}\n" for a, b, c in format_float32(pts).tolist())
+    if ext == ".npy":
         buf = io.BytesIO()
         np.save(buf, np.ascontiguousarray(pts, dtype=np.float32), allow_pickle=False)
-        atomic_write_bytes(path, buf.getvalue())
+        data = buf.getvalue()
+    elif ext == ".ply":
+        header = (
+            f"ply\nformat {'binary_little_endian' if binary else 'ascii'} 1.0\ncomment written by useek\n"
+            f"element vertex {len(pts)}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+        ).encode("ascii")
+        data = header + (pts.astype("<f4").tobytes() if binary else rows.encode("ascii"))
     else:
-        if binary:
-            raise ValueError(f"{path}: {ext} is a text format; binary=True is not available")
-        body = "".join(f"{a} {b} {c}\n" for a, b, c in format_float32(pts).tolist())
-        atomic_write_bytes(path, body.encode("ascii"))
+        data = (f"OFF\n{len(pts)} 0 0\n" + rows if ext == ".off" else rows).encode("ascii")
+    atomic_write_bytes(path, data)

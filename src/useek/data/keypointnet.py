@@ -28,7 +28,9 @@ import numpy as np
 
 from useek.data.categories import CATEGORIES, get_category
 from useek.data.errors import DataFormatError
-from useek.data.pcd import atomic_write_bytes, checked_points, read_pcd, write_pcd
+from useek.data.pcd import read_pcd, write_pcd
+from useek.data.tables import checked_points
+from useek.io import atomic_write_bytes
 from useek.data.records import KeypointShape
 
 __all__ = [

@@ -1,7 +1,9 @@
 """Point Cloud Data (``.pcd``) reader and writer, written for this project.
 
 Only what the project needs: the ``x y z`` coordinates of unorganised or organised clouds stored
-as ``DATA ascii``, ``DATA binary`` or ``DATA binary_compressed`` (LZF), little-endian. Every other
+as ``DATA ascii`` or ``DATA binary`` (KeypointNet's encodings, read here), little-endian.
+``DATA binary_compressed`` (LZF, as PCL and Open3D write it) is decoded by the optional package
+``pypcd4`` (``pip install 'useek[pcd]'``); without it such a file raises a clear error. Every other
 field (``rgb``, normals, intensity, ...) is parsed for layout and then ignored.
 
 The writer produces the layout of KeypointNet's official clouds::
@@ -24,17 +26,16 @@ line is to blame (header lines and ascii data), its 1-based line number.
 
 from __future__ import annotations
 
+import io
 import os
 import struct
-import uuid
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from useek.data.errors import DataFormatError
-from useek.geometry.validation import as_cloud
+from useek.data.tables import checked_points, data_rows, finite_cloud, format_float32, header_lines, parse_rows
+from useek.io import DataFormatError, atomic_write_bytes
 
 __all__ = ["PcdHeader", "read_pcd", "read_pcd_header", "write_pcd"]
 
@@ -108,7 +109,8 @@ def read_pcd(path: str | os.PathLike[str]) -> np.ndarray:
         FileNotFoundError: no such file.
         DataFormatError: malformed header (missing or duplicated keyword, inconsistent SIZE/TYPE/
             COUNT, ``POINTS != WIDTH * HEIGHT``), no x/y/z fields, non-numeric ascii values, a
-            wrong number of values or points, truncated binary data, NaN or infinite coordinates.
+            wrong number of values or points, truncated binary data, NaN or infinite coordinates;
+            ``binary_compressed`` data without the optional package ``pypcd4``, or corrupt.
     """
     path = Path(path)
     buf = _read_bytes(path)
@@ -148,23 +150,8 @@ def _int_value(tokens: list[str], key: str, path: Path, line: int, minimum: int 
 def _parse_header(buf: bytes, path: Path) -> PcdHeader:
     values: dict[str, list[str]] = {}
     lines: dict[str, int] = {}
-    pos = 0
-    lineno = 0
-    while "DATA" not in values:
-        if pos >= len(buf):
-            missing = [k for k in _REQUIRED if k not in values]
-            raise DataFormatError(
-                f"header ends without {', '.join(missing)} (not a PCD file?)", path, max(lineno, 1)
-            )
-        nl = buf.find(b"\n", pos)
-        end = len(buf) if nl < 0 else nl
-        raw = buf[pos:end]
-        pos = end + 1
-        lineno += 1
-        try:
-            text = raw.decode("ascii").strip()
-        except UnicodeDecodeError:
-            raise DataFormatError("header line is not ASCII text (not a PCD file?)", path, lineno) from None
+    lineno, data_offset = 0, 0
+    for lineno, text, data_offset in header_lines(buf, path, "PCD"):
         if not text or text.startswith("#"):
             continue
         key, *rest = text.split()
@@ -172,11 +159,12 @@ def _parse_header(buf: bytes, path: Path) -> PcdHeader:
             raise DataFormatError(f"unknown header keyword {key[:40]!r} (not a PCD file?)", path, lineno)
         if key in values:
             raise DataFormatError(f"header keyword {key} appears twice", path, lineno)
-        values[key] = rest
-        lines[key] = lineno
-    data_offset = min(pos, len(buf))
-
+        values[key], lines[key] = rest, lineno
+        if key == "DATA":
+            break
     missing = [k for k in _REQUIRED if k not in values]
+    if "DATA" not in values:
+        raise DataFormatError(f"header ends without {', '.join(missing)} (not a PCD file?)", path, max(lineno, 1))
     if missing:
         raise DataFormatError(f"header lacks {', '.join(missing)}", path, lines["DATA"])
 
@@ -261,238 +249,65 @@ def _parse_header(buf: bytes, path: Path) -> PcdHeader:
     )
 
 
-def _xyz_columns(header: PcdHeader) -> list[int]:
-    return [header.column_of(a) for a in ("x", "y", "z")]
-
-
-def _finish(xyz: np.ndarray, path: Path, row_to_line=None) -> np.ndarray:
-    """Check finiteness (also after the float32 cast) and return float32 (N, 3)."""
-    out = np.ascontiguousarray(xyz, dtype=np.float64)
-    with np.errstate(over="ignore", invalid="ignore"):
-        out32 = out.astype(np.float32)
-    bad = ~np.isfinite(out32).all(axis=1)
-    if bad.any():
-        first = int(np.flatnonzero(bad)[0])
-        value = out[first].tolist()
-        line = None if row_to_line is None else row_to_line(first)
-        what = "NaN or infinite" if not np.isfinite(out[first]).all() else "out of float32 range"
-        raise DataFormatError(
-            f"{int(bad.sum())} point(s) have {what} coordinates (first: point {first}, {value})", path, line
-        )
-    return out32
-
-
 def _read_ascii(buf: bytes, header: PcdHeader, path: Path) -> np.ndarray:
-    data = buf[header.data_offset :]
-    try:
-        text = data.decode("ascii")
-    except UnicodeDecodeError as exc:
-        line = header.data_line + data[: exc.start].count(b"\n")
-        raise DataFormatError("non-ASCII byte in ascii data", path, line) from None
-    lines = text.split("\n")
-    ncols = header.values_per_point
-
-    def row_to_line(row: int) -> int:
-        seen = -1
-        for i, ln in enumerate(lines):
-            if ln.strip():
-                seen += 1
-                if seen == row:
-                    return header.data_line + i
-        return header.data_line + len(lines) - 1
-
-    if not text.strip():
-        values = np.empty((0, ncols), dtype=np.float64)
-    else:
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                values = np.loadtxt(lines, dtype=np.float64, comments=None, ndmin=2)
-        except ValueError as exc:
-            _locate_ascii_error(lines, header, path, ncols, str(exc))
-            raise AssertionError("unreachable")  # pragma: no cover
-    if values.shape[0] and values.shape[1] != ncols:
-        raise DataFormatError(
-            f"expected {ncols} values per point (FIELDS {' '.join(header.fields)}), got {values.shape[1]}",
-            path,
-            row_to_line(0),
-        )
-    rows = values.shape[0]
-    if rows != header.points:
-        if rows > header.points:
-            raise DataFormatError(
-                f"POINTS says {header.points} but the data has more lines ({rows})",
-                path,
-                row_to_line(header.points),
-            )
-        last = header.data_line + max(len(lines) - 1, 0)
-        raise DataFormatError(
-            f"POINTS says {header.points} but the data ends after {rows} point(s)", path, last
-        )
-    return _finish(values[:, _xyz_columns(header)], path, row_to_line)
+    rows, last = data_rows(buf[header.data_offset :], header.data_line, path)
+    values = parse_rows(rows, header.values_per_point, path, f"values (FIELDS {' '.join(header.fields)})")
+    n = header.points
+    if len(rows) > n:
+        raise DataFormatError(f"POINTS says {n} but the data has more lines ({len(rows)})", path, rows[n][0])
+    if len(rows) < n:
+        raise DataFormatError(f"POINTS says {n} but the data ends after {len(rows)} point(s)", path, last)
+    columns = [header.column_of(a) for a in ("x", "y", "z")]
+    return finite_cloud(values[:, columns], path, [line for line, _ in rows])
 
 
-def _locate_ascii_error(lines: list[str], header: PcdHeader, path: Path, ncols: int, fallback: str) -> None:
-    """Find the first bad ascii data line and raise a located error (slow path, errors only)."""
-    for i, ln in enumerate(lines):
-        tokens = ln.split()
-        if not tokens:
-            continue
-        lineno = header.data_line + i
-        if len(tokens) != ncols:
-            raise DataFormatError(
-                f"expected {ncols} values (FIELDS {' '.join(header.fields)}), got {len(tokens)}", path, lineno
-            )
-        for j, tok in enumerate(tokens):
-            try:
-                float(tok)
-                ok = "_" not in tok
-            except ValueError:
-                ok = False
-            if not ok:
-                reason = f"non-numeric value {tok[:40]!r} (value {j + 1} of {ncols})"
-                raise DataFormatError(reason, path, lineno)
-    raise DataFormatError(f"cannot parse ascii data: {fallback}", path, header.data_line)
-
-
-def _check_size(available: int, expected: int, header: PcdHeader, path: Path, what: str) -> None:
-    if available < expected:
-        raise DataFormatError(
-            f"{what} truncated: {header.points} point(s) need {expected} bytes, the file has {available}", path
-        )
+def _xyz(records: np.ndarray, names: list[str], path: Path) -> np.ndarray:
+    with np.errstate(invalid="ignore"):  # signalling NaNs are reported by finite_cloud
+        return finite_cloud(np.stack([records[n].astype(np.float64) for n in names], axis=1), path)
 
 
 def _read_binary(buf: bytes, header: PcdHeader, path: Path) -> np.ndarray:
     dtype = header.record_dtype()
-    expected = header.points * dtype.itemsize
-    available = len(buf) - header.data_offset
-    _check_size(available, expected, header, path, "binary data")
+    expected, available = header.points * dtype.itemsize, len(buf) - header.data_offset
+    if available < expected:
+        reason = f"binary data truncated: {header.points} point(s) need {expected} bytes, the file has {available}"
+        raise DataFormatError(reason, path)
     trailing = buf[header.data_offset + expected :]
     if trailing.strip(_WHITESPACE):
-        raise DataFormatError(
-            f"{len(trailing)} byte(s) after the {header.points} point(s) announced by POINTS", path
-        )
+        raise DataFormatError(f"{len(trailing)} byte(s) after the {header.points} point(s) announced by POINTS", path)
     records = np.frombuffer(buf, dtype=dtype, count=header.points, offset=header.data_offset)
-    names = [f"f{header.fields.index(a)}" for a in ("x", "y", "z")]
-    if not header.points:
-        return np.empty((0, 3), dtype=np.float32)
-    with np.errstate(invalid="ignore"):  # signalling NaNs are reported by _finish
-        xyz = np.stack([records[n].astype(np.float64) for n in names], axis=1)
-    return _finish(xyz, path)
+    return _xyz(records, [f"f{header.fields.index(a)}" for a in ("x", "y", "z")], path)
 
 
 def _read_binary_compressed(buf: bytes, header: PcdHeader, path: Path) -> np.ndarray:
-    dtype = header.record_dtype()
-    expected = header.points * dtype.itemsize
-    start = header.data_offset
+    """LZF-compressed data (structure of arrays), decoded by ``pypcd4`` after our own checks."""
+    try:
+        from pypcd4 import PointCloud
+    except ImportError:
+        raise DataFormatError(
+            "DATA binary_compressed needs the optional package pypcd4 (pip install 'useek[pcd]'); "
+            "ascii and binary PCD files are read without it",
+            path,
+        ) from None
+    start, expected = header.data_offset, header.points * header.record_dtype().itemsize
     if len(buf) - start < 8:
         raise DataFormatError("binary_compressed data truncated: no size words", path)
     compressed, uncompressed = struct.unpack_from("<II", buf, start)
     if uncompressed != expected:
-        raise DataFormatError(
-            f"binary_compressed data holds {uncompressed} bytes, {header.points} point(s) need {expected}", path
-        )
-    _check_size(len(buf) - start - 8, compressed, header, path, "binary_compressed data")
-    raw = _lzf_decompress(buf[start + 8 : start + 8 + compressed], uncompressed, path)
-    # Structure of arrays: all values of field 0, then all of field 1, ...
-    offset = 0
-    columns: dict[str, np.ndarray] = {}
-    for name, size, kind, count in zip(header.fields, header.sizes, header.types, header.counts):
-        fmt = np.dtype(f"<{ {'F': 'f', 'U': 'u', 'I': 'i'}[kind]}{size}")
-        nbytes = header.points * count * size
-        if name in ("x", "y", "z"):
-            with np.errstate(invalid="ignore"):
-                column = np.frombuffer(raw, dtype=fmt, count=header.points, offset=offset)
-                columns[name] = column.astype(np.float64)
-        offset += nbytes
-    xyz = np.stack([columns[a] for a in ("x", "y", "z")], axis=1)
-    return _finish(xyz, path)
-
-
-def _lzf_decompress(data: bytes, out_len: int, path: Path) -> bytes:
-    """Decompress an LZF stream (liblzf format, as PCL writes it) of known output length."""
-    out = bytearray()
-    ip = 0
-    n = len(data)
-    while ip < n:
-        ctrl = data[ip]
-        ip += 1
-        if ctrl < 32:  # literal run of ctrl + 1 bytes
-            length = ctrl + 1
-            if ip + length > n:
-                raise DataFormatError("binary_compressed data is corrupt (literal run past the end)", path)
-            out += data[ip : ip + length]
-            ip += length
-        else:  # back reference
-            length = ctrl >> 5
-            if length == 7:
-                if ip >= n:
-                    raise DataFormatError("binary_compressed data is corrupt (cut back reference)", path)
-                length += data[ip]
-                ip += 1
-            if ip >= n:
-                raise DataFormatError("binary_compressed data is corrupt (cut back reference)", path)
-            ref = len(out) - ((ctrl & 0x1F) << 8) - data[ip] - 1
-            ip += 1
-            length += 2
-            if ref < 0:
-                raise DataFormatError("binary_compressed data is corrupt (reference before start)", path)
-            if ref + length <= len(out):
-                out += out[ref : ref + length]
-            else:  # overlapping copy, byte by byte
-                for k in range(length):
-                    out.append(out[ref + k])
-        if len(out) > out_len:
-            break
-    if len(out) != out_len:
-        raise DataFormatError(
-            f"binary_compressed data decompresses to {len(out)} bytes, expected {out_len}", path
-        )
-    return bytes(out)
+        reason = f"binary_compressed data holds {uncompressed} bytes, {header.points} point(s) need {expected}"
+        raise DataFormatError(reason, path)
+    if len(buf) - start - 8 < compressed:
+        reason = f"binary_compressed data truncated: {compressed} compressed bytes announced, {len(buf) - start - 8} left"
+        raise DataFormatError(reason, path)
+    try:
+        records = PointCloud.from_fileobj(io.BytesIO(buf)).pc_data
+    except Exception as exc:  # pypcd4 / lzf raise assorted types on corrupt data
+        raise DataFormatError(f"binary_compressed data is corrupt ({type(exc).__name__}: {exc})", path) from None
+    return _xyz(records, ["x", "y", "z"], path)
 
 
 # ----------------------------------------------------------------------------------------------
 # writing
-
-
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``.
-
-    Readers never see a half-written file; the folder is created when missing. (Internal helper
-    shared by the writers of :mod:`useek.data`.)
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
-def format_float32(values: np.ndarray) -> np.ndarray:
-    """Shortest decimal strings that read back to exactly the same float32 values."""
-    return np.asarray(values, dtype=np.float32).astype(str)
-
-
-def checked_points(points: object, path: Path, min_points: int = 1) -> np.ndarray:
-    """``as_cloud`` for writers: float32 (N, 3), finite also in float32, else DataFormatError."""
-    try:
-        arr = as_cloud(points, min_points=min_points)
-    except ValueError as exc:
-        raise DataFormatError(f"cannot write this cloud: {exc}", path) from None
-    with np.errstate(over="ignore"):
-        out = arr.astype(np.float32)
-    if not np.isfinite(out).all():
-        raise DataFormatError("cannot write this cloud: coordinates exceed the float32 range", path)
-    return out
 
 
 def write_pcd(

@@ -10,7 +10,6 @@ half-written file behind.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import tempfile
 from pathlib import Path
@@ -19,6 +18,9 @@ from typing import Any
 import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
+
+from useek import io as _io
+from useek.io import DataFormatError, atomic_write_bytes, atomic_write_json  # noqa: F401 (re-exported)
 
 MODEL_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
@@ -29,39 +31,18 @@ class CheckpointError(ValueError):
     """A model or checkpoint file is missing, corrupted, or does not match what was asked."""
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_json(path: Path, obj: Any) -> None:
-    """Atomically write ``obj`` as indented JSON."""
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
-
-
 def read_json(path: Path, what: str = "file") -> dict:
     """Read a JSON object, raising :class:`CheckpointError` naming the file on any problem."""
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{what} not found: {path}")
     try:
-        obj = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CheckpointError(f"{what} {path} is not valid JSON: {exc}") from exc
-    if not isinstance(obj, dict):
-        raise CheckpointError(f"{what} {path} must hold a JSON object")
-    return obj
+        return _io.read_json(path)
+    except FileNotFoundError:
+        raise CheckpointError(f"{what} not found: {path}") from None
+    except DataFormatError as exc:
+        if exc.reason.startswith("expected a JSON"):
+            raise CheckpointError(f"{what} {path} must hold a JSON object") from exc
+        where = f" (line {exc.line}, column {exc.column})" if exc.line is not None else ""
+        raise CheckpointError(f"{what} {path} is not valid JSON: {exc.reason}{where}") from exc
 
 
 def save_weights(path: Path, model: torch.nn.Module, metadata: dict[str, str] | None = None) -> None:

@@ -34,6 +34,7 @@ from useek.data.records import KeypointShape
 from useek.data.synthetic import generate_shape
 from useek.data.synthetic.base import ProceduralShape, sample_annotated_cloud
 from useek.geometry.normalization import Normalization
+from useek.io import atomic_write_bytes, read_json
 
 SPLIT_NAMES = ("train", "val", "test")
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -117,7 +118,7 @@ def write_obj(path: Path, mesh: trimesh.Trimesh) -> None:
     f = np.asarray(mesh.faces, dtype=np.int64) + 1
     text = ("v %.9g %.9g %.9g\n" * len(v)) % tuple(v.ravel().tolist())
     text += ("f %d %d %d\n" * len(f)) % tuple(f.ravel().tolist())
-    path.write_text(text)
+    atomic_write_bytes(path, text.encode())
 
 
 def read_obj(path: Path) -> trimesh.Trimesh:
@@ -163,7 +164,7 @@ def write_shape_meshes(root: Path, shape: ProceduralShape, record: KeypointShape
     write_obj(folder / "mesh.obj", shape.mesh)
     for i, part in enumerate(shape.parts):
         write_obj(folder / "parts" / f"part_{i:02d}.obj", part)
-    (folder / "meta.json").write_text(json.dumps(shape_meta(shape, record, norm), indent=1))
+    atomic_write_bytes(folder / "meta.json", json.dumps(shape_meta(shape, record, norm), indent=1).encode())
     return folder
 
 
@@ -176,7 +177,7 @@ def procedural_meta(root: str | os.PathLike[str], class_id: str, model_id: str) 
     meta_path = mesh_dir(root, class_id, model_id) / "meta.json"
     if not meta_path.is_file():
         raise FileNotFoundError(f"no procedural shape {class_id}/{model_id} under {Path(root)} ({meta_path} missing)")
-    return json.loads(meta_path.read_text())
+    return read_json(meta_path)
 
 
 def load_procedural_parts(root: str | os.PathLike[str], class_id: str, model_id: str) -> tuple[list[trimesh.Trimesh], dict]:
