@@ -99,8 +99,8 @@ def read_text(path: str | os.PathLike[str]) -> str:
         raise DataFormatError("not UTF-8 text", path, raw[: exc.start].count(b"\n") + 1) from None
 
 
-def read_json(path: str | os.PathLike[str], expect: type | tuple[type, ...] = dict) -> Any:
-    """Parse the JSON file at ``path`` and check the type of its top-level value.
+def read_json(path: str | os.PathLike[str], expect: type | tuple[type, ...] | None = dict) -> Any:
+    """Parse the JSON file at ``path`` and check the type of its top-level value (``None``: any).
 
     Raises:
         FileNotFoundError: no such file.
@@ -114,7 +114,7 @@ def read_json(path: str | os.PathLike[str], expect: type | tuple[type, ...] = di
         raise DataFormatError(f"invalid JSON: {exc.msg}", path, exc.lineno, exc.colno) from None
     except RecursionError:
         raise DataFormatError("invalid JSON: nested too deeply", path) from None
-    if not isinstance(obj, expect):
+    if expect is not None and not isinstance(obj, expect):
         names = " or ".join(t.__name__ for t in (expect if isinstance(expect, tuple) else (expect,)))
         raise DataFormatError(f"expected a JSON {names}, got {type(obj).__name__}", path)
     return obj

@@ -30,8 +30,8 @@ from useek.data.categories import CATEGORIES, get_category
 from useek.data.errors import DataFormatError
 from useek.data.pcd import read_pcd, write_pcd
 from useek.data.tables import checked_points
-from useek.io import atomic_write_bytes
 from useek.data.records import KeypointShape
+from useek.io import atomic_write_bytes, read_json, read_text
 
 __all__ = [
     "count_shapes",
@@ -232,18 +232,7 @@ def load_annotations(root: str | os.PathLike[str], category: str) -> list[dict]:
     path = annotation_path(root, category)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no annotation file for category {category!r}")
-    raw = path.read_bytes()
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise DataFormatError("not UTF-8 text", path, line) from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise DataFormatError(f"invalid JSON: {exc.msg}", path, exc.lineno, exc.colno) from None
-    except RecursionError:
-        raise DataFormatError("invalid JSON: nested too deeply", path) from None
+    data = read_json(path, expect=None)  # the schema is checked below, entry by entry
     return _validate_entries(data, path)
 
 
@@ -260,13 +249,8 @@ def read_split(root: str | os.PathLike[str], split: str) -> list[str]:
     path = Path(root) / "splits" / f"{split}.txt"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such split file")
-    raw = path.read_bytes()
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise DataFormatError("not UTF-8 text", path, raw[: exc.start].count(b"\n") + 1) from None
     keys = []
-    for lineno, line in enumerate(text.splitlines(), start=1):
+    for lineno, line in enumerate(read_text(path).splitlines(), start=1):
         key = line.strip()
         if not key or key.startswith("#"):
             continue

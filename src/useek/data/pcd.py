@@ -31,6 +31,7 @@ import os
 import struct
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -135,18 +136,6 @@ def _read_bytes(path: Path) -> bytes:
     return path.read_bytes()
 
 
-def _int_value(tokens: list[str], key: str, path: Path, line: int, minimum: int = 0) -> int:
-    if len(tokens) != 1:
-        raise DataFormatError(f"{key} needs exactly one integer, got {' '.join(tokens)!r}", path, line)
-    try:
-        value = int(tokens[0])
-    except ValueError:
-        raise DataFormatError(f"{key} is not an integer: {tokens[0]!r}", path, line) from None
-    if value < minimum:
-        raise DataFormatError(f"{key} must be >= {minimum}, got {value}", path, line)
-    return value
-
-
 def _parse_header(buf: bytes, path: Path) -> PcdHeader:
     values: dict[str, list[str]] = {}
     lines: dict[str, int] = {}
@@ -165,47 +154,45 @@ def _parse_header(buf: bytes, path: Path) -> PcdHeader:
     missing = [k for k in _REQUIRED if k not in values]
     if "DATA" not in values:
         raise DataFormatError(f"header ends without {', '.join(missing)} (not a PCD file?)", path, max(lineno, 1))
+
+    def fail(reason: str, key: str) -> NoReturn:
+        raise DataFormatError(reason, path, lines.get(key))
+
     if missing:
-        raise DataFormatError(f"header lacks {', '.join(missing)}", path, lines["DATA"])
-
+        fail(f"header lacks {', '.join(missing)}", "DATA")
     fields = tuple(values["FIELDS"])
-    n = len(fields)
-    if n == 0:
-        raise DataFormatError("FIELDS lists no field", path, lines["FIELDS"])
+    if not fields:
+        fail("FIELDS lists no field", "FIELDS")
 
-    def per_field(key: str, default: list[str] | None = None) -> list[str]:
+    def per_field(key: str, convert: type, default: list[str] | None = None) -> tuple:
         toks = values.get(key, default)
-        if toks is None or len(toks) != n:
-            got = 0 if toks is None else len(toks)
-            raise DataFormatError(f"{key} has {got} entries but FIELDS has {n}", path, lines.get(key))
-        return toks
+        if toks is None or len(toks) != len(fields):
+            fail(f"{key} has {0 if toks is None else len(toks)} entries but FIELDS has {len(fields)}", key)
+        try:
+            return tuple(convert(t) for t in toks)
+        except ValueError:
+            fail(f"{key} entries must be integers", key)
 
-    try:
-        sizes = tuple(int(t) for t in per_field("SIZE"))
-    except ValueError:
-        raise DataFormatError("SIZE entries must be integers", path, lines["SIZE"]) from None
-    types = tuple(t.upper() for t in per_field("TYPE"))
-    try:
-        counts = tuple(int(t) for t in per_field("COUNT", ["1"] * n))
-    except ValueError:
-        raise DataFormatError("COUNT entries must be integers", path, lines["COUNT"]) from None
+    sizes, types, counts = per_field("SIZE", int), per_field("TYPE", str.upper), per_field("COUNT", int, ["1"] * len(fields))
     for name, size, kind, count in zip(fields, sizes, types, counts):
         if kind not in _VALID_SIZES:
-            raise DataFormatError(f"field {name!r} has unknown TYPE {kind!r}", path, lines["TYPE"])
+            fail(f"field {name!r} has unknown TYPE {kind!r}", "TYPE")
         if size not in _VALID_SIZES[kind]:
-            reason = f"field {name!r}: SIZE {size} is invalid for TYPE {kind}"
-            raise DataFormatError(reason, path, lines["SIZE"])
+            fail(f"field {name!r}: SIZE {size} is invalid for TYPE {kind}", "SIZE")
         if count < 1:
-            raise DataFormatError(f"field {name!r}: COUNT must be >= 1, got {count}", path, lines.get("COUNT"))
+            fail(f"field {name!r}: COUNT must be >= 1, got {count}", "COUNT")
 
-    width = _int_value(values["WIDTH"], "WIDTH", path, lines["WIDTH"])
-    height = _int_value(values["HEIGHT"], "HEIGHT", path, lines["HEIGHT"])
-    points = _int_value(values["POINTS"], "POINTS", path, lines["POINTS"])
+    def integer(key: str) -> int:
+        toks = values[key]
+        if len(toks) != 1:
+            fail(f"{key} needs exactly one integer, got {' '.join(toks)!r}", key)
+        if not toks[0].isdigit():  # int() would take "+1", "1_0" and " 1"
+            fail(f"{key} is not a non-negative integer: {toks[0]!r}", key)
+        return int(toks[0])
+
+    width, height, points = integer("WIDTH"), integer("HEIGHT"), integer("POINTS")
     if width * height != points:
-        raise DataFormatError(
-            f"POINTS {points} does not match WIDTH x HEIGHT = {width} x {height}", path, lines["POINTS"]
-        )
-
+        fail(f"POINTS {points} does not match WIDTH x HEIGHT = {width} x {height}", "POINTS")
     viewpoint: tuple[float, ...] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
     if "VIEWPOINT" in values:
         try:
@@ -213,40 +200,18 @@ def _parse_header(buf: bytes, path: Path) -> PcdHeader:
         except ValueError:
             viewpoint = ()
         if len(viewpoint) != 7:
-            raise DataFormatError("VIEWPOINT needs 7 numbers", path, lines["VIEWPOINT"])
-
-    if len(values["DATA"]) != 1 or values["DATA"][0].lower() not in _DATA_KINDS:
-        raise DataFormatError(
-            f"DATA must be one of {', '.join(_DATA_KINDS)}, got {' '.join(values['DATA'])[:40]!r}",
-            path,
-            lines["DATA"],
-        )
-
+            fail("VIEWPOINT needs 7 numbers", "VIEWPOINT")
+    data = " ".join(values["DATA"]).lower()
+    if data not in _DATA_KINDS:
+        fail(f"DATA must be one of {', '.join(_DATA_KINDS)}, got {' '.join(values['DATA'])[:40]!r}", "DATA")
     for axis in ("x", "y", "z"):
         hits = [i for i, f in enumerate(fields) if f == axis]
         if len(hits) != 1:
             what = "no" if not hits else "more than one"
-            raise DataFormatError(
-                f"{what} {axis!r} field (FIELDS {' '.join(fields)}); x, y and z are required",
-                path,
-                lines["FIELDS"],
-            )
+            fail(f"{what} {axis!r} field (FIELDS {' '.join(fields)}); x, y and z are required", "FIELDS")
         if counts[hits[0]] != 1:
-            raise DataFormatError(f"field {axis!r} must have COUNT 1", path, lines.get("COUNT"))
-
-    return PcdHeader(
-        fields=fields,
-        sizes=sizes,
-        types=types,
-        counts=counts,
-        width=width,
-        height=height,
-        viewpoint=viewpoint,
-        points=points,
-        data=values["DATA"][0].lower(),
-        data_offset=data_offset,
-        data_line=lineno + 1,
-    )
+            fail(f"field {axis!r} must have COUNT 1", "COUNT")
+    return PcdHeader(fields, sizes, types, counts, width, height, viewpoint, points, data, data_offset, lineno + 1)
 
 
 def _read_ascii(buf: bytes, header: PcdHeader, path: Path) -> np.ndarray:
@@ -340,38 +305,23 @@ def write_pcd(
         rgb = int(rgb)
     if precision is not None and (isinstance(precision, bool) or int(precision) != precision or precision < 0):
         raise ValueError(f"precision must be a non-negative integer or None, got {precision!r}")
-    n = pts.shape[0]
-    if rgb is None:
-        fields, sizes, types, counts = "x y z", "4 4 4", "F F F", "1 1 1"
-    else:
-        fields, sizes, types, counts = "x y z rgb", "4 4 4 4", "F F F U", "1 1 1 1"
+    n, extra = pts.shape[0], rgb is not None
     header = (
-        "VERSION .7\n"
-        f"FIELDS {fields}\n"
-        f"SIZE {sizes}\n"
-        f"TYPE {types}\n"
-        f"COUNT {counts}\n"
-        f"WIDTH {n}\n"
-        "HEIGHT 1\n"
-        "VIEWPOINT 0 0 0 1 0 0 0\n"
-        f"POINTS {n}\n"
+        f"VERSION .7\nFIELDS x y z{' rgb' * extra}\nSIZE 4 4 4{' 4' * extra}\nTYPE F F F{' U' * extra}\n"
+        f"COUNT 1 1 1{' 1' * extra}\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\n"
         f"DATA {'binary' if binary else 'ascii'}\n"
-    )
+    ).encode("ascii")
     if binary:
-        if rgb is None:
-            body = pts.astype("<f4").tobytes()
-        else:
-            rec = np.empty(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
-            rec["x"], rec["y"], rec["z"] = pts[:, 0], pts[:, 1], pts[:, 2]
+        rec = np.empty(n, dtype=[("xyz", "<f4", (3,))] + [("rgb", "<u4")] * extra)
+        rec["xyz"] = pts
+        if extra:
             rec["rgb"] = rgb
-            body = rec.tobytes()
-        atomic_write_bytes(path, header.encode("ascii") + body)
+        atomic_write_bytes(path, header + rec.tobytes())
         return
-    tail = "" if rgb is None else f" {rgb}"
+    tail = f" {rgb}\n" if extra else "\n"
     if precision is None:
-        text = format_float32(pts)
-        rows = [f"{a} {b} {c}{tail}\n" for a, b, c in text.tolist()]
+        rows = [f"{a} {b} {c}{tail}" for a, b, c in format_float32(pts).tolist()]
     else:
-        template = f"%.{int(precision)}f %.{int(precision)}f %.{int(precision)}f{tail}\n"
+        template = f"%.{int(precision)}f %.{int(precision)}f %.{int(precision)}f{tail}"
         rows = [template % (a, b, c) for a, b, c in pts.astype(np.float64).tolist()]
-    atomic_write_bytes(path, (header + "".join(rows)).encode("ascii"))
+    atomic_write_bytes(path, header + "".join(rows).encode("ascii"))

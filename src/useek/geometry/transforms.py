@@ -7,6 +7,7 @@ world coordinates; points are row vectors, so ``apply_transform(T, P) = P @ R.T 
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from useek.geometry.validation import as_cloud, as_transform, check_rotation
 
@@ -17,44 +18,38 @@ def _rng(seed: int | np.random.Generator | None) -> np.random.Generator:
 
 def random_rotation(seed: int | np.random.Generator | None = None) -> np.ndarray:
     """Draw a rotation uniformly from SO(3) (Haar measure), via a random unit quaternion."""
-    q = _rng(seed).normal(size=4)
-    q /= np.linalg.norm(q)
-    return quaternion_to_matrix(q)
+    return quaternion_to_matrix(_rng(seed).normal(size=4))
 
 
 def random_rotations(count: int, seed: int | np.random.Generator | None = None) -> np.ndarray:
-    """Draw ``count`` Haar-uniform rotations, shape (count, 3, 3)."""
-    rng = _rng(seed)
-    return np.stack([random_rotation(rng) for _ in range(count)]) if count else np.zeros((0, 3, 3))
+    """Draw ``count`` Haar-uniform rotations, shape (count, 3, 3).
+
+    The same draws as ``count`` calls of :func:`random_rotation` on one generator.
+    """
+    if not count:
+        return np.zeros((0, 3, 3))
+    q = _rng(seed).normal(size=(count, 4))
+    return Rotation.from_quat(np.roll(q, -1, axis=1)).as_matrix()
 
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a quaternion ``(w, x, y, z)`` (normalised here)."""
+    """Rotation matrix of a quaternion ``(w, x, y, z)`` (normalised here; scipy's ``Rotation``)."""
     q = np.asarray(q, dtype=np.float64)
     if q.shape != (4,):
         raise ValueError(f"quaternion: expected shape (4,), got {tuple(q.shape)}")
     norm = np.linalg.norm(q)
     if not np.isfinite(norm) or norm < 1e-12:
         raise ValueError("quaternion: has zero or non-finite norm")
-    w, x, y, z = q / norm
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return Rotation.from_quat(np.roll(q, -1)).as_matrix()  # scipy orders (x, y, z, w)
 
 
 def axis_angle_to_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation by ``angle`` radians about ``axis`` (Rodrigues)."""
+    """Rotation by ``angle`` radians about ``axis`` (scipy's ``Rotation.from_rotvec``)."""
     axis = np.asarray(axis, dtype=np.float64)
-    n = np.linalg.norm(axis)
-    if axis.shape != (3,) or n < 1e-12:
+    n = np.linalg.norm(axis) if axis.shape == (3,) else 0.0
+    if n < 1e-12:
         raise ValueError("axis: expected a non-zero 3-vector")
-    k = axis / n
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * (kx @ kx)
+    return Rotation.from_rotvec(axis / n * float(angle)).as_matrix()
 
 
 def rotation_angle(rotation: np.ndarray) -> float:
