@@ -162,13 +162,13 @@ def _read_ply(path: Path) -> np.ndarray:
         return np.empty((0, 3))
     if fmt != "ascii":
         return finite_cloud(_trimesh_vertices(buf, "ply", path, vertex.count), path)
-    rows, last = data_rows(buf[offset:], lineno + 1, path)
+    numbers, lines, last = data_rows(buf[offset:], lineno + 1, path)
     start = sum(e.count for e in elements[: elements.index(vertex)])  # one line per record
-    rows = rows[start : start + vertex.count]
-    if len(rows) < vertex.count:
-        raise DataFormatError(f"ascii data ends after {len(rows)} of {vertex.count} vertices", path, last)
-    values = parse_rows(rows, len(names), path, "vertex values")
-    return finite_cloud(values[:, [names.index(a) for a in ("x", "y", "z")]], path, [line for line, _ in rows])
+    numbers, lines = numbers[start : start + vertex.count], lines[start : start + vertex.count]
+    if len(lines) < vertex.count:
+        raise DataFormatError(f"ascii data ends after {len(lines)} of {vertex.count} vertices", path, last)
+    values = parse_rows(lines, numbers, len(names), path, "vertex values")
+    return finite_cloud(values[:, [names.index(a) for a in ("x", "y", "z")]], path, numbers)
 
 
 def _trimesh_vertices(buf: bytes, file_type: str, path: Path, count: int | None = None) -> np.ndarray:
@@ -231,13 +231,14 @@ def _read_npy(path: Path) -> np.ndarray:
 
 
 def _read_text(path: Path) -> np.ndarray:
-    rows = []
-    for lineno, line in enumerate(read_text(path).split("\n"), start=1):
+    numbers, lines = [], []
+    for number, line in enumerate(read_text(path).split("\n"), start=1):
         body = line.split("#", 1)[0].strip()
         if body:
-            rows.append((lineno, _TEXT_SPLIT.split(body)))
-    xyz = parse_rows(rows, 3, path, "values (x y z)", exact=False)
-    return finite_cloud(xyz, path, [line for line, _ in rows])
+            numbers.append(number)
+            lines.append(body)
+    xyz = parse_rows(lines, numbers, 3, path, "values (x y z)", exact=False, split=_TEXT_SPLIT.split)
+    return finite_cloud(xyz, path, numbers)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -215,15 +215,14 @@ def _parse_header(buf: bytes, path: Path) -> PcdHeader:
 
 
 def _read_ascii(buf: bytes, header: PcdHeader, path: Path) -> np.ndarray:
-    rows, last = data_rows(buf[header.data_offset :], header.data_line, path)
-    values = parse_rows(rows, header.values_per_point, path, f"values (FIELDS {' '.join(header.fields)})")
+    numbers, lines, last = data_rows(buf[header.data_offset :], header.data_line, path)
+    values = parse_rows(lines, numbers, header.values_per_point, path, f"values (FIELDS {' '.join(header.fields)})")
     n = header.points
-    if len(rows) > n:
-        raise DataFormatError(f"POINTS says {n} but the data has more lines ({len(rows)})", path, rows[n][0])
-    if len(rows) < n:
-        raise DataFormatError(f"POINTS says {n} but the data ends after {len(rows)} point(s)", path, last)
-    columns = [header.column_of(a) for a in ("x", "y", "z")]
-    return finite_cloud(values[:, columns], path, [line for line, _ in rows])
+    if len(lines) > n:
+        raise DataFormatError(f"POINTS says {n} but the data has more lines ({len(lines)})", path, numbers[n])
+    if len(lines) < n:
+        raise DataFormatError(f"POINTS says {n} but the data ends after {len(lines)} point(s)", path, last)
+    return finite_cloud(values[:, [header.column_of(a) for a in ("x", "y", "z")]], path, numbers)
 
 
 def _xyz(records: np.ndarray, names: list[str], path: Path) -> np.ndarray:

@@ -6,7 +6,8 @@ blame, its 1-based number; the PCD, PLY and XYZ readers build on them.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+import warnings
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -15,10 +16,6 @@ from useek.geometry.validation import as_cloud
 from useek.io import DataFormatError
 
 __all__ = ["checked_points", "data_rows", "finite_cloud", "format_float32", "header_lines", "parse_rows"]
-
-Rows = Sequence[tuple[int, Sequence[str]]]
-"""Tokenised text rows: ``(1-based line number, tokens)``."""
-
 
 def header_lines(buf: bytes, path: Path, kind: str) -> Iterator[tuple[int, str, int]]:
     """Yield ``(line number, stripped text, offset of the next line)`` for the lines of ``buf``.
@@ -38,15 +35,20 @@ def header_lines(buf: bytes, path: Path, kind: str) -> Iterator[tuple[int, str, 
         yield lineno, text, min(pos, len(buf))
 
 
-def data_rows(data: bytes, first_line: int, path: Path) -> tuple[list[tuple[int, list[str]]], int]:
-    """The non-blank lines of an ascii data block as tokenised rows, and its last line number."""
+def data_rows(data: bytes, first_line: int, path: Path) -> tuple[Sequence[int], list[str], int]:
+    """Split an ascii data block: the line numbers and texts of its non-blank lines, and the
+    number of its last line."""
     try:
         text = data.decode("ascii")
     except UnicodeDecodeError as exc:
         raise DataFormatError("non-ASCII byte in ascii data", path, first_line + data[: exc.start].count(b"\n")) from None
+    last = first_line + text.count("\n")
+    lines = text.rstrip().split("\n")
+    if all(map(str.strip, lines)):  # the usual case: no blank line before the end
+        return range(first_line, first_line + len(lines)), lines, last
     lines = text.split("\n")
-    rows = [(first_line + i, toks) for i, ln in enumerate(lines) if (toks := ln.split())]
-    return rows, first_line + max(len(lines) - 1, 0)
+    kept = [i for i, ln in enumerate(lines) if ln and not ln.isspace()]
+    return [first_line + i for i in kept], [lines[i] for i in kept], last
 
 
 def _is_float(token: str) -> bool:
@@ -57,22 +59,38 @@ def _is_float(token: str) -> bool:
     return "_" not in token  # Python accepts 1_000, no point-cloud format does
 
 
-def parse_rows(rows: Rows, ncols: int, path: Path, what: str = "values", *, exact: bool = True) -> np.ndarray:
-    """float64 ``(len(rows), ncols)`` of the first ``ncols`` tokens of each row.
+def parse_rows(
+    lines: Sequence[str],
+    numbers: Sequence[int],
+    ncols: int,
+    path: Path,
+    what: str = "values",
+    *,
+    exact: bool = True,
+    split: Callable[[str], list[str]] = str.split,
+) -> np.ndarray:
+    """float64 ``(len(lines), ncols)``: the first ``ncols`` values of each text line.
 
-    ``exact``: every row holds exactly ``ncols`` tokens (else at least ``ncols``, and the rest are
-    ignored). The first row with a wrong count or a non-numeric token raises, with its line.
+    ``numbers`` are the lines' 1-based numbers in the file and ``split`` cuts a line into
+    tokens. ``exact``: every line holds exactly ``ncols`` tokens (else at least ``ncols``, the
+    rest ignored). The first line with a wrong count or a non-numeric token raises, located.
     """
-    if not rows:
+    if not lines:
         return np.empty((0, ncols))
-    try:
-        if not any("_" in tok for _, toks in rows for tok in toks[:ncols]):
-            values = np.array([toks if exact else toks[:ncols] for _, toks in rows], dtype=np.float64)
-            if values.ndim == 2 and values.shape[1] == ncols:
+    if "_" not in "".join(lines):  # fast paths; numpy's parser matches float() but for "1_0"
+        try:
+            if exact and split is str.split:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    values = np.loadtxt(lines, dtype=np.float64, comments=None, ndmin=2)
+            else:
+                values = np.array([split(ln)[:ncols] for ln in lines], dtype=np.float64)
+            if values.shape == (len(lines), ncols):
                 return values
-    except ValueError:
-        pass
-    for line, toks in rows:  # slow path: find and locate the first bad row
+        except ValueError:
+            pass
+    for line, text in zip(numbers, lines):  # slow path: find and locate the first bad line
+        toks = split(text)
         if len(toks) != ncols if exact else len(toks) < ncols:
             expected = f"{ncols}" if exact else f"at least {ncols}"
             raise DataFormatError(f"expected {expected} {what}, got {len(toks)}", path, line)
