@@ -149,3 +149,86 @@ def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
     assert "skeleton_merger_icp" in entry["rows"]
     for row, m in entry["rows"].items():
         assert again[row]["miou"] == m["miou"] and again[row]["das"] == m["das"], row
+
+
+# ----------------------------------------------------------------------------------------------
+# the row table
+
+
+def test_committed_reports_render_to_their_committed_tables():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "docs" / "results" / "keypoints"
+    reports = sorted(root.rglob("results.json"))
+    assert reports, "no committed keypoint report"
+    for path in reports:
+        rendered = keypoint_table_markdown(json.loads(path.read_text()))
+        assert rendered == (path.parent / "table.md").read_text(), path
+
+
+def test_row_table_is_the_one_source_of_rows():
+    from useek.benchmark.rows import KEYPOINT_ROWS, ROWS
+    from useek.evaluation.registry import available_methods
+
+    keys = [row.key for row in KEYPOINT_ROWS]
+    assert list(ROW_LABELS) == keys == list(PAPER_MIOU) == list(ROWS)
+    assert ROW_LABELS["useek"] == "USEEK" and PAPER_MIOU["useek"] == {"airplane": 85.5, "chair": 53.8, "guitar": 70.2, "knife": 60.3}
+    assert PAPER_MIOU["iss"]["chair"] == 9.9 and PAPER_MIOU["teacher_canonical"]["knife"] == 40.3
+    assert all(row.method in available_methods() for row in KEYPOINT_ROWS)
+    extras = [row.train.folder for row in KEYPOINT_ROWS if row.train]
+    assert extras == ["teacher_so3", "teacher_sprin", "student_kl"]
+    assert [r.key for r in KEYPOINT_ROWS if not r.baseline] == ["useek", "teacher_canonical"]
+    assert [r.key for r in KEYPOINT_ROWS if not r.transformed] == ["teacher_canonical"]
+    with pytest.raises(ValueError, match="extra run"):
+        type(KEYPOINT_ROWS[0])("x", "X", {}, "teacher", "teacher", KEYPOINT_ROWS[2].train)
+
+
+def test_row_methods_build_each_row_as_before(monkeypatch, tmp_path):
+    from pathlib import Path
+
+    import useek.benchmark.keypoints as bench
+
+    built = []
+    monkeypatch.setattr(bench, "build_method", lambda name, category, **options: built.append((name, category, options)) or name)
+    p = {n: tmp_path / n for n in ("teacher", "student", "teacher_so3", "teacher_sprin", "student_kl")}
+    models = bench.CategoryModels(
+        p["teacher"], p["student"], [0, 2], extra={n: p[n] for n in ("teacher_so3", "teacher_sprin", "student_kl")},
+        extra_channels={"teacher_so3": [1, 3], "teacher_sprin": None},
+    )
+    source = bench.DataSource(Path("data"), "procedural")
+    specs = bench.row_methods("knife", models, source, list(ROW_LABELS))
+    assert [(key, transformed) for key, _, transformed in specs] == [(k, k != "teacher_canonical") for k in ROW_LABELS]
+    for _, factory, _ in specs:
+        factory()
+    t, s = str(p["teacher"]), str(p["student"])
+    assert built == [
+        ("iss", "knife", {"k": 2}),
+        ("teacher", "knife", {"model": t, "channels": [0, 2]}),
+        ("teacher", "knife", {"model": str(p["teacher_so3"]), "channels": [1, 3]}),
+        ("teacher_icp", "knife", {"model": t, "channels": [0, 2], "data": "data"}),
+        ("teacher", "knife", {"model": str(p["teacher_sprin"]), "channels": None}),
+        ("useek", "knife", {"model": str(p["student_kl"])}),
+        ("useek", "knife", {"model": s}),
+        ("teacher", "knife", {"model": t, "channels": [0, 2]}),
+    ]
+    only = bench.row_methods("knife", models, source, ["useek", "iss"])
+    assert [key for key, _, _ in only] == ["useek", "iss"]
+    with pytest.raises(KeyError, match="no 'teacher_so3' run"):
+        bench.row_methods("knife", bench.CategoryModels(p["teacher"], p["student"], [0]), source, ["skeleton_merger_aug"])[0][1]()
+
+
+def test_benchmark_settings_come_from_the_pipeline(tmp_path):
+    from useek.benchmark.keypoints import TRAINING_ABLATIONS, pipeline_settings, DataSource
+    from useek.pipeline import PipelineSettings
+
+    s = KeypointBenchmarkSettings(data=tmp_path, categories=["knife"], out=tmp_path, runs=tmp_path / "runs", max_steps=3, student_epochs=4)
+    pipe = pipeline_settings(s, "knife", DataSource(tmp_path / "d", "real"))
+    assert pipe.out == tmp_path / "runs" / "knife" and pipe.data == tmp_path / "d" and pipe.student_epochs == 4
+    student, teacher = pipe.fit_config("student", 6), pipe.fit_config("teacher")
+    defaults = PipelineSettings(tmp_path, "knife", tmp_path)
+    assert (student.epochs, student.batch_size, student.lr, student.max_steps_per_epoch) == (6, defaults.student_batch, defaults.student_lr, 3)
+    assert (teacher.epochs, teacher.batch_size, teacher.lr) == (s.teacher_epochs, defaults.teacher_batch, defaults.teacher_lr)
+    assert (student.batch_size, student.lr, defaults.student_points) == (8, 1e-3, 2048)  # the values once written here
+    assert TRAINING_ABLATIONS["baseline"] == (defaults.negatives, defaults.threshold, defaults.expansion)
+    with pytest.raises(ValueError, match="stage"):
+        pipe.fit_config("labels")

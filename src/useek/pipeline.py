@@ -44,9 +44,20 @@ class PipelineSettings:
     max_steps: int | None = None
     evaluate_split: str = "test"
     progress: bool = True
+    teacher_lr: float = 1e-3
+    student_lr: float = 1e-3
 
     def __post_init__(self) -> None:
         check_fields(self)
+
+    def fit_config(self, stage: str, epochs: int | None = None) -> FitConfig:
+        """The optimisation settings of the ``"teacher"`` or ``"student"`` stage; ``epochs``
+        replaces the stage's epoch count (the benchmark's shorter ablation students)."""
+        if stage not in ("teacher", "student"):
+            raise ValueError(f"stage must be 'teacher' or 'student', got {stage!r}")
+        epochs = getattr(self, f"{stage}_epochs") if epochs is None else epochs
+        batch, lr = getattr(self, f"{stage}_batch"), getattr(self, f"{stage}_lr")
+        return FitConfig(epochs, batch, lr, seed=self.seed, progress=self.progress, max_steps_per_epoch=self.max_steps)
 
 
 def _train_stage(task_factory, run_dir: Path, cfg: FitConfig, console: Console, name: str) -> None:
@@ -150,16 +161,14 @@ def train_pipeline_models(s: PipelineSettings, console: Console | None = None) -
     k = cat.teacher_keypoints
     out = Path(s.out)
     teacher_dir, labels_dir, student_dir = out / "teacher", out / "labels", out / "student"
-    fit_teacher = FitConfig(s.teacher_epochs, s.teacher_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
-    train_teacher_stage(s.data, s.category, teacher_dir, k, s.teacher_size, s.teacher_points, "none", fit_teacher, console)
+    train_teacher_stage(s.data, s.category, teacher_dir, k, s.teacher_size, s.teacher_points, "none", s.fit_config("teacher"), console)
 
     channels = kept_channels(teacher_dir, s.data, cat, k, s.channels)
     if channels is not None and channels != s.channels:
         console.print(f"channels kept for the student (best on the validation split): {channels}")
     labels_stage(teacher_dir, s.data, labels_dir, channels, s.expansion, s.threshold, s.student_points, console, s.progress)
 
-    fit_student = FitConfig(s.student_epochs, s.student_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
-    train_student_stage(labels_dir, student_dir, s.student_loss, s.negatives, s.student_size, fit_student, console)
+    train_student_stage(labels_dir, student_dir, s.student_loss, s.negatives, s.student_size, s.fit_config("student"), console)
     kept = read_json(labels_dir / LABELS_META, "label description")["settings"]["channels"]
     return PipelineModels(teacher_dir, labels_dir, student_dir, list(kept))
 

@@ -10,16 +10,17 @@ real-airplane transfer check, and writes the report (:mod:`useek.evaluation.repo
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from rich.console import Console
 
+from useek.benchmark.rows import KEYPOINT_ROWS, PAPER_MIOU, ROW_LABELS, ROWS, BenchmarkRow
 from useek.checks import check_fields
 from useek.provenance import portable_path
 from useek.data.categories import get_category
@@ -27,6 +28,7 @@ from useek.data.keypointnet import count_shapes
 from useek.evaluation.protocol import EvaluationResult, evaluate_method
 from useek.evaluation.registry import KeypointMethod, build_method
 from useek.geometry.sampling import resample_cloud
+from useek.io import read_json
 from useek.pipeline import (
     PipelineSettings,
     kept_channels,
@@ -34,39 +36,17 @@ from useek.pipeline import (
     train_student_stage,
     train_teacher_stage,
 )
-from useek.training.loop import FitConfig
 
-#: The paper's Table (mIoU %, SE(3) KeypointNet), per row and category.
-PAPER_MIOU: dict[str, dict[str, float]] = {
-    "iss": {"airplane": 31.9, "chair": 9.9, "guitar": 34.6, "knife": 35.8},
-    "skeleton_merger": {"airplane": 19.9, "chair": 10.7, "guitar": 24.2, "knife": 18.8},
-    "skeleton_merger_aug": {"airplane": 14.0, "chair": 7.3, "guitar": 10.9, "knife": 21.2},
-    "skeleton_merger_icp": {"airplane": 22.2, "chair": 10.0, "guitar": 25.8, "knife": 17.2},
-    "skeleton_merger_sprin": {"airplane": 74.7, "chair": 18.4, "guitar": 41.1, "knife": 45.6},
-    "useek_kl": {"airplane": 55.7, "chair": 40.1, "guitar": 64.9, "knife": 17.0},
-    "useek": {"airplane": 85.5, "chair": 53.8, "guitar": 70.2, "knife": 60.3},
-    "teacher_canonical": {"airplane": 87.0, "chair": 65.3, "guitar": 71.1, "knife": 40.3},
-}
-
-#: Row keys in table order, with their labels.
-ROW_LABELS: dict[str, str] = {
-    "iss": "ISS",
-    "skeleton_merger": "Skeleton Merger",
-    "skeleton_merger_aug": "... w/ data augmentation",
-    "skeleton_merger_icp": "... w/ ICP",
-    "skeleton_merger_sprin": "... w/ SPRIN encoder",
-    "useek_kl": "USEEK w/ KL divergence",
-    "useek": "USEEK",
-    "teacher_canonical": "Teacher on canonical clouds (no transform)",
-}
+_PIPELINE_DEFAULTS: dict[str, Any] = {f.name: f.default for f in fields(PipelineSettings) if f.default is not MISSING}
 
 #: Inference-time ablations of USEEK: input points and NMS radius.
 POINT_COUNTS = (512, 1024, 2048)
 NMS_RADII = (0.0, 0.075, 0.15, 0.3)
 
-#: Training ablations of USEEK: name -> (negative factor, label threshold, label expansion).
+#: Training ablations of USEEK: name -> (negative factor, label threshold, label expansion);
+#: the baseline is the pipeline's default.
 TRAINING_ABLATIONS: dict[str, tuple[float, float, float]] = {
-    "baseline": (3.0, 0.10, 1.2),
+    "baseline": (_PIPELINE_DEFAULTS["negatives"], _PIPELINE_DEFAULTS["threshold"], _PIPELINE_DEFAULTS["expansion"]),
     "negatives 1": (1.0, 0.10, 1.2),
     "negatives 10": (10.0, 0.10, 1.2),
     "threshold 0.05": (3.0, 0.05, 1.2),
@@ -106,9 +86,9 @@ class KeypointBenchmarkSettings:
         check_fields(self)
         for c in self.categories:
             get_category(c)
-        unknown = [r for r in self.rows if r not in ROW_LABELS]
+        unknown = [r for r in self.rows if r not in ROWS]
         if unknown:
-            raise ValueError(f"unknown rows {unknown}; known: {', '.join(ROW_LABELS)}")
+            raise ValueError(f"unknown rows {unknown}; known: {', '.join(ROWS)}")
         unknown = [v for v in self.training_ablation_variants if v not in TRAINING_ABLATIONS]
         if unknown:
             raise ValueError(f"unknown training ablations {unknown}; known: {', '.join(TRAINING_ABLATIONS)}")
@@ -157,18 +137,29 @@ class ResampledMethod:
 
 @dataclass
 class CategoryModels:
-    """The trained runs of one category and the teacher channels each row reports."""
+    """The trained runs of one category and the teacher channels each teacher run reports.
+
+    ``extra`` and ``extra_channels`` are keyed by :attr:`~useek.benchmark.rows.ExtraRun.folder`.
+    """
 
     teacher: Path
     student: Path
     channels: list[int]
     labels: Path | None = None
-    teacher_so3: Path | None = None
-    channels_so3: list[int] | None = None
-    teacher_sprin: Path | None = None
-    channels_sprin: list[int] | None = None
-    student_kl: Path | None = None
+    extra: dict[str, Path] = field(default_factory=dict)
+    extra_channels: dict[str, list[int] | None] = field(default_factory=dict)
     stage_seconds: dict[str, float] = field(default_factory=dict)
+
+    def run(self, name: str) -> Path:
+        """The run called ``name``: ``"teacher"``, ``"student"`` or an extra run's folder."""
+        runs = {"teacher": self.teacher, "student": self.student, **self.extra}
+        if name not in runs:
+            raise KeyError(f"no {name!r} run was trained (trained: {', '.join(runs)})")
+        return runs[name]
+
+    def channels_of(self, name: str) -> list[int] | None:
+        """The teacher channels reported for the teacher run ``name``."""
+        return self.channels if name == "teacher" else self.extra_channels[name]
 
 
 def _training_seconds(run: Path) -> float:
@@ -183,84 +174,65 @@ def _training_seconds(run: Path) -> float:
     return float(sum(float(line.split(",")[col]) for line in lines[1:]))
 
 
-def train_category(s: KeypointBenchmarkSettings, category: str, source: DataSource, console: Console) -> CategoryModels:
-    """Train (or reuse) every run the rows of ``category`` need."""
-    run_root = Path(s.runs) / category
-    pipe = PipelineSettings(
+def pipeline_settings(s: KeypointBenchmarkSettings, category: str, source: DataSource) -> PipelineSettings:
+    """The pipeline run of ``category`` that the benchmark trains (the other settings are the
+    pipeline's defaults)."""
+    return PipelineSettings(
         data=source.root,
         category=category,
-        out=run_root,
+        out=Path(s.runs) / category,
         seed=s.seed,
         teacher_epochs=s.teacher_epochs,
         student_epochs=s.student_epochs,
         max_steps=s.max_steps,
         progress=s.progress,
     )
+
+
+def train_category(s: KeypointBenchmarkSettings, category: str, source: DataSource, console: Console) -> CategoryModels:
+    """Train (or reuse) the pipeline's runs and every extra run the requested rows need."""
+    pipe = pipeline_settings(s, category, source)
     timings: dict[str, float] = {}
     start = time.perf_counter()
     base = train_pipeline_models(pipe, console)
     timings["teacher + labels + student (this run)"] = time.perf_counter() - start
     models = CategoryModels(base.teacher, base.student, base.channels, base.labels, stage_seconds=timings)
     k = get_category(category).teacher_keypoints
-    fit_teacher = FitConfig(s.teacher_epochs, pipe.teacher_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
-    fit_student = FitConfig(s.student_epochs, pipe.student_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
-    if "skeleton_merger_aug" in s.rows:
+    extras = {row.train.folder: row.train for row in KEYPOINT_ROWS if row.key in s.rows and row.train is not None}
+    for folder, extra in extras.items():
         start = time.perf_counter()
-        models.teacher_so3 = train_teacher_stage(
-            source.root, category, run_root / "teacher_so3", k, "cpu", pipe.teacher_points, "so3", fit_teacher, console, "teacher w/ augmentation"
-        )
-        models.channels_so3 = kept_channels(models.teacher_so3, source.root, category, k)
-        timings["teacher w/ augmentation (this run)"] = time.perf_counter() - start
-    if "skeleton_merger_sprin" in s.rows:
-        start = time.perf_counter()
-        models.teacher_sprin = train_teacher_stage(
-            source.root, category, run_root / "teacher_sprin", k, "sprin", pipe.teacher_points, "none", fit_teacher, console, "teacher w/ SPRIN encoder"
-        )
-        models.channels_sprin = kept_channels(models.teacher_sprin, source.root, category, k)
-        timings["teacher w/ SPRIN encoder (this run)"] = time.perf_counter() - start
-    if "useek_kl" in s.rows:
-        start = time.perf_counter()
-        models.student_kl = train_student_stage(
-            base.labels, run_root / "student_kl", "kl", pipe.negatives, pipe.student_size, fit_student, console, "student w/ KL"
-        )
-        timings["student w/ KL (this run)"] = time.perf_counter() - start
-    for name, run in (
-        ("teacher", models.teacher),
-        ("student", models.student),
-        ("teacher w/ augmentation", models.teacher_so3),
-        ("teacher w/ SPRIN encoder", models.teacher_sprin),
-        ("student w/ KL", models.student_kl),
-    ):
-        if run is not None:
-            timings[f"{name} (recorded training)"] = _training_seconds(run)
+        run_dir = Path(pipe.out) / folder
+        if extra.stage == "teacher":
+            encoder = extra.encoder or pipe.teacher_size
+            fit = pipe.fit_config("teacher")
+            train_teacher_stage(source.root, category, run_dir, k, encoder, pipe.teacher_points, extra.augment, fit, console, extra.title)
+            models.extra_channels[folder] = kept_channels(run_dir, source.root, category, k)
+        else:
+            loss = extra.loss or pipe.student_loss
+            train_student_stage(base.labels, run_dir, loss, pipe.negatives, pipe.student_size, pipe.fit_config("student"), console, extra.title)
+        models.extra[folder] = run_dir
+        timings[f"{extra.title} (this run)"] = time.perf_counter() - start
+    recorded = {"teacher": models.teacher, "student": models.student, **{extras[f].title: run for f, run in models.extra.items()}}
+    for name, run in recorded.items():
+        timings[f"{name} (recorded training)"] = _training_seconds(run)
     return models
+
+
+def row_method(row: BenchmarkRow, category: str, models: CategoryModels, source: DataSource) -> KeypointMethod:
+    """The method that evaluates ``row`` on ``category`` with the trained ``models``."""
+    options: dict[str, Any] = {"k": len(models.channels)} if row.model is None else {"model": str(models.run(row.model))}
+    if row.evaluates_teacher:
+        options["channels"] = models.channels_of(row.model)
+    if row.with_data:
+        options["data"] = str(source.root)
+    return build_method(row.method, category, **options)
 
 
 def row_methods(
     category: str, models: CategoryModels, source: DataSource, rows: list[str]
 ) -> list[tuple[str, Callable[[], KeypointMethod], bool]]:
-    """``(row key, method factory, transformed)`` for every requested row."""
-    ch = models.channels
-    specs: dict[str, tuple[Callable[[], KeypointMethod], bool]] = {
-        "iss": (lambda: build_method("iss", category, k=len(ch)), True),
-        "skeleton_merger": (lambda: build_method("teacher", category, model=str(models.teacher), channels=ch), True),
-        "skeleton_merger_aug": (
-            lambda: build_method("teacher", category, model=str(models.teacher_so3), channels=models.channels_so3),
-            True,
-        ),
-        "skeleton_merger_icp": (
-            lambda: build_method("teacher_icp", category, model=str(models.teacher), channels=ch, data=str(source.root)),
-            True,
-        ),
-        "skeleton_merger_sprin": (
-            lambda: build_method("teacher", category, model=str(models.teacher_sprin), channels=models.channels_sprin),
-            True,
-        ),
-        "useek_kl": (lambda: build_method("useek", category, model=str(models.student_kl)), True),
-        "useek": (lambda: build_method("useek", category, model=str(models.student)), True),
-        "teacher_canonical": (lambda: build_method("teacher", category, model=str(models.teacher), channels=ch), False),
-    }
-    return [(r, *specs[r]) for r in rows]
+    """``(row key, method factory, transformed)`` for every requested row, in ``rows`` order."""
+    return [(r, partial(row_method, ROWS[r], category, models, source), ROWS[r].transformed) for r in rows]
 
 
 def _test_shapes(root: Path, category: str, split: str, limit: int | None) -> list:
@@ -319,7 +291,7 @@ def run_keypoint_benchmark(s: KeypointBenchmarkSettings, console: Console | None
             metrics = _evaluate(factory(), shapes, category, "test", s, transform, cat_out / row)
             entry["rows"][row] = metrics
             console.print(
-                f"  {ROW_LABELS[row]:44s} mIoU {100 * metrics['miou']:5.1f}%  DAS {100 * metrics['das']:5.1f}%  "
+                f"  {ROWS[row].label:44s} mIoU {100 * metrics['miou']:5.1f}%  DAS {100 * metrics['das']:5.1f}%  "
                 f"{1000 * metrics['seconds_per_cloud']:7.1f} ms/cloud"
             )
         entry["evaluation_seconds"] = time.perf_counter() - eval_start
@@ -382,17 +354,19 @@ def _training_ablations(
     teacher and channels, evaluated on the same shapes and transforms."""
     from useek.pipeline import labels_stage
 
-    root = Path(s.runs) / category / "ablations"
+    pipe = pipeline_settings(s, category, source)
+    root = Path(pipe.out) / "ablations"
     epochs = s.training_ablation_epochs
-    fit = FitConfig(epochs, 8, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
+    fit = pipe.fit_config("student", epochs)
     found: dict[str, Any] = {"epochs": epochs, "variants": {}}
     for name in s.training_ablation_variants:
         negatives, threshold, expansion = TRAINING_ABLATIONS[name]
         start = time.perf_counter()
         default_labels = models.labels is not None and (threshold, expansion) == TRAINING_ABLATIONS["baseline"][1:]
         labels_dir = models.labels if default_labels else root / f"labels_t{threshold}_e{expansion}"
-        labels = labels_stage(models.teacher, source.root, labels_dir, models.channels, expansion, threshold, 2048, console, s.progress)
-        student = train_student_stage(labels, root / f"student_n{negatives}_t{threshold}_e{expansion}_ep{epochs}", "bce", negatives, "cpu", fit, console, f"student ({name})")
+        labels = labels_stage(models.teacher, source.root, labels_dir, models.channels, expansion, threshold, pipe.student_points, console, s.progress)
+        run_dir = root / f"student_n{negatives}_t{threshold}_e{expansion}_ep{epochs}"
+        student = train_student_stage(labels, run_dir, pipe.student_loss, negatives, pipe.student_size, fit, console, f"student ({name})")
         metrics = _evaluate(build_method("useek", category, model=str(student)), shapes, category, "test", s, True, out / name.replace(" ", "_"))
         metrics.update({"negatives": negatives, "threshold": threshold, "expansion": expansion, "seconds": time.perf_counter() - start})
         found["variants"][name] = metrics
@@ -413,27 +387,32 @@ def _real_airplanes(s: KeypointBenchmarkSettings, out: Path, console: Console) -
     for row, factory, transform in row_methods("airplane", models, source, s.rows):
         metrics = _evaluate(factory(), shapes, "airplane", "all", s, transform, out / row)
         found["rows"][row] = metrics
-        console.print(f"  {ROW_LABELS[row]:44s} mIoU {100 * metrics['miou']:5.1f}%  DAS {100 * metrics['das']:5.1f}%")
+        console.print(f"  {ROWS[row].label:44s} mIoU {100 * metrics['miou']:5.1f}%  DAS {100 * metrics['das']:5.1f}%")
     return found
 
 
 def load_results(out: Path) -> dict[str, Any]:
     """The ``results.json`` of a finished benchmark."""
-    return json.loads((Path(out) / "results.json").read_text())
+    return read_json(Path(out) / "results.json")
 
 
 __all__ = [
+    "KEYPOINT_ROWS",
     "NMS_RADII",
     "PAPER_MIOU",
     "POINT_COUNTS",
+    "ROWS",
     "ROW_LABELS",
     "TRAINING_ABLATIONS",
+    "BenchmarkRow",
     "CategoryModels",
     "DataSource",
     "KeypointBenchmarkSettings",
     "ResampledMethod",
     "load_results",
+    "pipeline_settings",
     "resolve_data",
+    "row_method",
     "row_methods",
     "run_keypoint_benchmark",
     "train_category",

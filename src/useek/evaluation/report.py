@@ -3,6 +3,8 @@
 Input is the results dictionary built by :func:`useek.benchmark.keypoints.run_keypoint_benchmark`
 (``categories -> {data, n_test, rows -> metrics, ablations, stage_seconds}``, ``paper_miou``,
 ``row_labels``, ``timings_seconds``, optional ``real_airplanes``); nothing here trains or evaluates.
+Labels and paper numbers are those the results recorded; which rows are baselines comes from
+the row table :data:`useek.benchmark.rows.KEYPOINT_ROWS`.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from useek.benchmark.rows import KEYPOINT_ROWS
 
 Panel = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -46,7 +50,7 @@ def _miou_table(results: Mapping[str, Any]) -> list[str]:
 
 def _margins(results: Mapping[str, Any]) -> list[str]:
     """USEEK against the best baseline under SE(3) and against the canonical teacher."""
-    baselines = ("iss", "skeleton_merger", "skeleton_merger_aug", "skeleton_merger_icp", "skeleton_merger_sprin", "useek_kl")
+    baselines = [row.key for row in KEYPOINT_ROWS if row.baseline]
     lines = ["| category | USEEK | best baseline under SE(3) | margin | teacher canonical | USEEK - teacher canonical | USEEK / Skeleton Merger |", "|---|---|---|---|---|---|---|"]
     for c, entry in results["categories"].items():
         rows = entry["rows"]
