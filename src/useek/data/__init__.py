@@ -15,8 +15,8 @@ from useek.data.keypointnet import (
     load_annotations,
     load_category,
     read_split,
-    write_keypointnet,
 )
+from useek.data.keypointnet_writer import write_keypointnet
 from useek.data.pcd import PcdHeader, read_pcd, read_pcd_header, write_pcd
 from useek.data.records import KeypointShape
 

@@ -3,7 +3,7 @@
 Layout under ``out``::
 
     annotations/<category>.json, pcds/<class_id>/<model_id>.pcd, splits/{train,val,test}.txt
-        (KeypointNet format, via :func:`useek.data.keypointnet.write_keypointnet`)
+        (KeypointNet format, via :func:`useek.data.keypointnet_writer.write_keypointnet`)
     meshes/<class_id>/<model_id>/mesh.obj          union surface, metres, canonical frame
     meshes/<class_id>/<model_id>/parts/part_XX.obj convex parts (collision shapes), metres
     meshes/<class_id>/<model_id>/meta.json         category, seed, params, metric keypoints,
@@ -281,7 +281,7 @@ def generate_dataset(
 ) -> GenerationReport:
     """Generate ``count`` shapes of ``category`` and write them under ``out``.
 
-    Clouds, annotations and splits go through :func:`useek.data.keypointnet.write_keypointnet`
+    Clouds, annotations and splits go through :func:`useek.data.keypointnet_writer.write_keypointnet`
     (KeypointNet format, readable by the real-data loader); each shape's metric union mesh,
     convex parts and ``meta.json`` go to ``out/meshes/<class_id>/<model_id>/``.
 
@@ -298,7 +298,7 @@ def generate_dataset(
     Raises:
         ValueError: unknown or non-procedural category, ``count < 1``, bad fractions.
     """
-    from useek.data.keypointnet import write_keypointnet
+    from useek.data.keypointnet_writer import write_keypointnet
     from useek.data.synthetic import GENERATORS
 
     info = get_category(category)
