@@ -13,10 +13,11 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DataFormatError", "atomic_write_bytes", "atomic_write_json", "read_json", "read_text"]
+__all__ = ["DataFormatError", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "read_json", "read_text"]
 
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)
@@ -77,9 +78,15 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
         raise
 
 
-def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:
-    """Atomically write ``obj`` as indented JSON followed by a newline."""
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
+    """Atomically write ``text`` as UTF-8."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path: str | os.PathLike[str], obj: Any, default: Callable[[Any], Any] | None = None) -> None:
+    """Atomically write ``obj`` as indented JSON followed by a newline (``default`` as in
+    :func:`json.dumps`: converts what JSON cannot hold)."""
+    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=default) + "\n")
 
 
 def read_text(path: str | os.PathLike[str]) -> str:

@@ -5,7 +5,6 @@ under SE(3) and ISS, on the same shapes, transforms and degradations."""
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -23,6 +22,7 @@ from useek.data.records import KeypointShape
 from useek.evaluation.degradations import AXES
 from useek.evaluation.protocol import evaluate_method
 from useek.evaluation.registry import KeypointMethod, build_method
+from useek.io import atomic_write_json, atomic_write_text
 
 VIEW_LEVELS = ("single view", "4 fused views")
 METHODS = ("useek", "useek + outlier removal", "useek + voxel grid", "useek + table removal", "teacher", "iss")
@@ -214,8 +214,8 @@ def plot_axis(results: dict[str, Any], axis: str, path: Path) -> Path | None:
 
 def write_robustness_report(results: dict[str, Any], out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    (out / "table.md").write_text(robustness_markdown(results))
+    atomic_write_json(out / "results.json", results)
+    atomic_write_text(out / "table.md", robustness_markdown(results))
     written = [out / "results.json", out / "table.md"]
     for axis in results["axes"]:
         p = plot_axis(results, axis, out / f"{axis}.png")

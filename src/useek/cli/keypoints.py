@@ -36,6 +36,7 @@ from useek.cli.common import (
     app,
     console,
 )
+from useek.io import atomic_write_json, read_json
 
 
 @app.command()
@@ -270,7 +271,7 @@ def list_models() -> None:
         metrics = ZOO_DIR / name / "metrics.json"
         extra = ""
         if metrics.is_file():
-            m = json.loads(metrics.read_text())
+            m = read_json(metrics)
             extra = f"  mIoU(SE3) {100 * m.get('miou', float('nan')):.1f}% on {m.get('n_shapes', '?')} {m.get('split', '')} shapes"
         console.print(f"{name}{extra}")
 
@@ -366,4 +367,4 @@ def demo(
             f"{s['mean_wall_s']:.1f} s per episode; pictures: {', '.join(str(p) for p in sim.pictures)}"
         )
         result["pick_and_place"] = s
-    (out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_json(out / "summary.json", result)

@@ -7,7 +7,6 @@ comparable shape by shape.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ from useek.data.records import KeypointShape
 from useek.evaluation.metrics import dual_alignment_score, pooled_miou, threshold_curve
 from useek.evaluation.registry import KeypointMethod
 from useek.geometry.transforms import apply_transform, random_transform
+from useek.io import atomic_write_json
 
 #: ``perturb(moved_points, shape, transform, rng) -> points``: a degradation of the moved cloud.
 Perturbation = Callable[[np.ndarray, KeypointShape, np.ndarray, np.random.Generator], np.ndarray]
@@ -85,7 +85,7 @@ class EvaluationResult:
         """Write ``metrics.json`` and ``predictions.npz`` into ``out_dir``."""
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "metrics.json").write_text(json.dumps(self.metrics(), indent=2) + "\n")
+        atomic_write_json(out_dir / "metrics.json", self.metrics())
         np.savez_compressed(
             out_dir / "predictions.npz",
             pred=self.pred.astype(np.float32),

@@ -9,7 +9,6 @@ the row table :data:`useek.benchmark.rows.KEYPOINT_ROWS`.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from useek.benchmark.rows import KEYPOINT_ROWS
+from useek.io import atomic_write_json, atomic_write_text
 
 Panel = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -229,8 +229,8 @@ def write_keypoint_report(results: Mapping[str, Any], out: Path, panels: Mapping
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = [out / "results.json", out / "table.md"]
-    written[0].write_text(json.dumps(results, indent=2, default=float) + "\n")
-    written[1].write_text(keypoint_table_markdown(results))
+    atomic_write_json(written[0], results, default=float)
+    atomic_write_text(written[1], keypoint_table_markdown(results))
     written.append(plot_curves(results, out / "curves.png"))
     if panels:
         written.append(plot_qualitative(panels, out / "qualitative.png"))
