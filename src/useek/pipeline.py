@@ -6,7 +6,7 @@ skipped, a training stage interrupted mid-way is resumed from its last epoch.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from rich.console import Console
@@ -51,9 +51,20 @@ class PipelineSettings:
     progress: bool = True
     objects: Path | None = None  # a folder of the user's objects, written as a root at ``data`` first
     align: str = "none"
+    teacher_lr: float = 1e-3
+    student_lr: float = 1e-3
 
     def __post_init__(self) -> None:
         check_fields(self)
+
+    def fit_config(self, stage: str, epochs: int | None = None) -> FitConfig:
+        """The optimisation settings of the ``"teacher"`` or ``"student"`` stage; ``epochs``
+        replaces the stage's epoch count (the benchmark's shorter ablation students)."""
+        if stage not in ("teacher", "student"):
+            raise ValueError(f"stage must be 'teacher' or 'student', got {stage!r}")
+        epochs = getattr(self, f"{stage}_epochs") if epochs is None else epochs
+        batch, lr = getattr(self, f"{stage}_batch"), getattr(self, f"{stage}_lr")
+        return FitConfig(epochs, batch, lr, seed=self.seed, progress=self.progress, max_steps_per_epoch=self.max_steps)
 
 
 def _train_stage(task_factory, run_dir: Path, cfg: FitConfig, console: Console, name: str) -> None:
@@ -138,7 +149,7 @@ def teacher_candidates_stage(s: PipelineSettings, k: int, console: Console) -> P
     candidates: list[TeacherCandidate] = []
     while (seed := seeds_to_train(s.seed, s.teacher_seeds, s.teacher_restarts, candidates)) is not None:
         run = out / ("teacher" if seed == s.seed else f"teacher_seed{seed}")
-        fit_cfg = FitConfig(s.teacher_epochs, s.teacher_batch, 1e-3, seed=seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
+        fit_cfg = replace(s.fit_config("teacher"), seed=seed)
         name = "teacher" if seed == s.seed else f"teacher (seed {seed})"
         train_teacher_stage(s.data, s.category, run, k, s.teacher_size, s.teacher_points, "none", fit_cfg, console, name)
         candidates.append(TeacherCandidate.from_run(seed, run))
@@ -213,8 +224,7 @@ def train_pipeline_models(s: PipelineSettings, console: Console | None = None) -
     atomic_write_json(out / CHANNELS_FILE, {"teacher": teacher_dir.name, "channels": kept_list})
     labels_stage(teacher_dir, s.data, labels_dir, channels, s.expansion, s.threshold, s.student_points, console, s.progress)
 
-    fit_student = FitConfig(s.student_epochs, s.student_batch, 1e-3, seed=s.seed, progress=s.progress, max_steps_per_epoch=s.max_steps)
-    train_student_stage(labels_dir, student_dir, s.student_loss, s.negatives, s.student_size, fit_student, console)
+    train_student_stage(labels_dir, student_dir, s.student_loss, s.negatives, s.student_size, s.fit_config("student"), console)
     kept = read_json(labels_dir / LABELS_META, "label description")["settings"]["channels"]
     return PipelineModels(teacher_dir, labels_dir, student_dir, list(kept))
 

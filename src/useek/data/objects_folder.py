@@ -146,7 +146,7 @@ def build_objects_root(
         ValueError: a bad ``name``, ``align`` or fractions.
     """
     from useek.data.categories import LABEL_FREE_KEYPOINTS, Category, register_category
-    from useek.data.keypointnet import write_keypointnet
+    from useek.data.keypointnet_writer import write_keypointnet
     from useek.data.records import KeypointShape
     from useek.geometry.normalization import normalize_bounding_box
 
@@ -201,7 +201,7 @@ def build_objects_root(
         "objects": result.objects, "splits": result.splits, "skipped": result.skipped,
         "frame": "model_id cloud = ((source points - centre) @ rotation.T) / scale",
     }
-    from useek.training.checkpoints import atomic_write_json
+    from useek.io import atomic_write_json
 
     atomic_write_json(out / OBJECTS_META, meta)
     return result

@@ -3,16 +3,20 @@
 Input is the results dictionary built by :func:`useek.benchmark.keypoints.run_keypoint_benchmark`
 (``categories -> {data, n_test, rows -> metrics, ablations, stage_seconds}``, ``paper_miou``,
 ``row_labels``, ``timings_seconds``, optional ``real_airplanes``); nothing here trains or evaluates.
+Labels and paper numbers are those the results recorded; which rows are baselines comes from
+the row table :data:`useek.benchmark.rows.KEYPOINT_ROWS`.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from useek.benchmark.rows import KEYPOINT_ROWS
+from useek.io import atomic_write_json, atomic_write_text
 
 Panel = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -46,7 +50,7 @@ def _miou_table(results: Mapping[str, Any]) -> list[str]:
 
 def _margins(results: Mapping[str, Any]) -> list[str]:
     """USEEK against the best baseline under SE(3) and against the canonical teacher."""
-    baselines = ("iss", "skeleton_merger", "skeleton_merger_aug", "skeleton_merger_icp", "skeleton_merger_sprin", "useek_kl")
+    baselines = [row.key for row in KEYPOINT_ROWS if row.baseline]
     lines = ["| category | USEEK | best baseline under SE(3) | margin | teacher canonical | USEEK - teacher canonical | USEEK / Skeleton Merger |", "|---|---|---|---|---|---|---|"]
     for c, entry in results["categories"].items():
         rows = entry["rows"]
@@ -225,8 +229,8 @@ def write_keypoint_report(results: Mapping[str, Any], out: Path, panels: Mapping
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = [out / "results.json", out / "table.md"]
-    written[0].write_text(json.dumps(results, indent=2, default=float) + "\n")
-    written[1].write_text(keypoint_table_markdown(results))
+    atomic_write_json(written[0], results, default=float)
+    atomic_write_text(written[1], keypoint_table_markdown(results))
     written.append(plot_curves(results, out / "curves.png"))
     if panels:
         written.append(plot_qualitative(panels, out / "qualitative.png"))

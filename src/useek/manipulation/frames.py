@@ -154,7 +154,7 @@ def parse_frame_rules(data: Mapping) -> dict[str, FrameRule]:
 @lru_cache(maxsize=4)
 def load_frame_rules(path: str | None = None) -> dict[str, FrameRule]:
     """The rules of ``path`` (default: the shipped ``frame_rules.yaml``)."""
-    from useek.config_files import read_yaml_mapping
+    from useek.io import read_yaml_mapping
 
     return parse_frame_rules(read_yaml_mapping(Path(path) if path is not None else RULES_FILE, "categories to rules"))
 

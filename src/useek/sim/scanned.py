@@ -213,7 +213,7 @@ def load_declarations(path: str | Path = SCANNED_OBJECTS_FILE, base: str | Path 
         FileNotFoundError, ValueError: a missing file, a malformed declaration (named), or a
             name declared twice.
     """
-    from useek.config_files import read_yaml_mapping
+    from useek.io import read_yaml_mapping
 
     data = read_yaml_mapping(path, "'objects' to a list of declarations")
     entries = data.get("objects")

@@ -198,7 +198,7 @@ def load_tasks(path: str | Path = TASKS_FILE) -> dict[str, TaskSpec]:
     Raises:
         FileNotFoundError, ValueError: a missing file, or a malformed task (named).
     """
-    from useek.config_files import read_yaml_mapping
+    from useek.io import read_yaml_mapping
 
     return {str(c): parse_task(str(c), d, str(path)) for c, d in read_yaml_mapping(path, "categories to tasks").items()}
 
