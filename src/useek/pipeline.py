@@ -36,7 +36,7 @@ class PipelineSettings:
     teacher_points: int = 1024
     teacher_batch: int = 16
     teacher_size: str = "cpu"
-    teacher_seeds: int = 1
+    teacher_seeds: int = 3  # seed variance dominates the teacher (docs/results/teacher/diagnosis)
     teacher_restarts: int = 2
     student_epochs: int = 30
     student_batch: int = 8

@@ -302,7 +302,7 @@ def pipeline(
     eval_ids: EvalIds = None,
     teacher_epochs: TeacherEpochs = 15,
     teacher_seeds: int = typer.Option(
-        1, min=1, help="Teacher seeds to train (seed, seed+1, ...); the one with the best kept channels on the validation split is used. "
+        3, min=1, help="Teacher seeds to train (seed, seed+1, ...); the one with the best kept channels on the validation split is used. "
         "A seed whose channels collapse onto one part earns another seed (at most 2 more).",
     ),
     student_epochs: StudentEpochs = 30,
