@@ -177,6 +177,44 @@ def test_placement_scoring_rejects_a_wrong_frame():
         assert (result.failure is None) if ok else result.failure.startswith("placed off target"), name
 
 
+def test_a_dropped_object_is_scored_dropped(airplanes):
+    """Negative control: an object that leaves the hand and falls to the table is "dropped on the
+    way" (not "placed off target", which scoring its fallen frame would give), and an object
+    lying exactly at the target with no finger on it is not a success either."""
+    from useek.sim.episode import EpisodeResult, score_at_place_pose
+    from useek.sim.panda import Panda
+    from useek.sim.scene import Scene
+    from useek.sim.tasks import UPRIGHT, task_spec
+
+    task = task_spec("airplane")
+    target_pose = make_transform(UPRIGHT, [0.5, -0.25, 0.25])
+    with Scene() as scene:
+        panda = Panda(scene)
+        obj = _instance(scene, airplanes, target_pose)
+        target = (obj.world_keypoints(scene.client), obj.world_surface(scene.client))
+        scene.release(obj)
+        scene.step(240)  # one second: it falls onto the table
+        fallen_z = obj.pose(scene.client)[2, 3]
+        contacts = panda.finger_contacts(obj.body)
+        fallen = (obj.world_keypoints(scene.client), obj.world_surface(scene.client))
+    assert contacts == 0 and fallen_z < target_pose[2, 3] - 0.1, (contacts, fallen_z)  # it really fell
+
+    def outcome(finger_contacts: int, achieved) -> EpisodeResult:
+        result = EpisodeResult(0, "x", grasp_success=True)
+        score_at_place_pose(finger_contacts, *achieved, target, task, "airplane", result)
+        return result
+
+    dropped = outcome(contacts, fallen)
+    assert not dropped.overall_success and dropped.failure == "dropped on the way"
+    assert dropped.pos_err_m is None  # a dropped object is not scored
+    still_held = outcome(1, fallen)  # the same pose with a finger on it is scored, and far off
+    assert not still_held.overall_success and still_held.failure.startswith("placed off target")
+    assert still_held.pos_err_m > 0.1
+    at_target = outcome(0, target)
+    assert not at_target.overall_success and at_target.failure == "dropped on the way"
+    assert outcome(1, target).overall_success  # the control: held at the target it is a success
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("category", ["airplane", "guitar", "knife", "mug"])
 def test_oracle_episodes_succeed_on_every_task(category, tmp_path_factory):

@@ -342,10 +342,18 @@ def _place_and_score(
     panda.follow(descent, 0.0, holding=True)
     recorder.snap(scene, "at the place pose")
     result.slip_carry_m, result.slip_carry_rad = _slip(in_hand, panda.hand_T_body(obj.body))
-    if panda.finger_contacts(obj.body) == 0:
+    score_at_place_pose(panda.finger_contacts(obj.body), obj.world_keypoints(scene.client), obj.world_surface(scene.client), target, task, category, result)
+
+
+def score_at_place_pose(finger_contacts: int, keypoints, surface: np.ndarray, target, task: TaskSpec, category: str, result: EpisodeResult) -> None:
+    """The episode's outcome once the hand is at the place pose: "dropped on the way" when no
+    finger touches the object any more (wherever it lies, it is not scored), else
+    :func:`score_placement` of its ground-truth ``keypoints`` and ``surface`` against ``target``."""
+    if finger_contacts == 0:
+        result.overall_success = False
         result.failure = "dropped on the way"
         return
-    score_placement(obj.world_keypoints(scene.client), obj.world_surface(scene.client), target, task, category, result)
+    score_placement(keypoints, surface, target, task, category, result)
 
 
 def score_placement(keypoints, surface: np.ndarray, target, task: TaskSpec, category: str, result: EpisodeResult) -> None:
@@ -454,4 +462,4 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     return result
 
 
-__all__ = ["DemoGrasp", "EpisodeConfig", "EpisodeResult", "grasp_candidates", "run_episode", "score_placement"]
+__all__ = ["DemoGrasp", "EpisodeConfig", "EpisodeResult", "grasp_candidates", "run_episode", "score_at_place_pose", "score_placement"]
