@@ -6,9 +6,14 @@ A block in README.md between
     ...
     <!-- /results -->
 
-holds the first markdown table of that report, verbatim. ``python scripts/readme_tables.py``
-rewrites every such block from its report; ``--check`` exits 1 (naming the blocks) when one
-differs, which is what ``tests/test_docs.py`` runs.
+holds the first markdown table of that report, verbatim. A block opened by
+
+    <!-- results: docs/results/some/table.md section="noise" -->
+
+holds the first table under the report's heading ``## noise`` (or ``## noise (...)``, a
+heading whose title is followed by a bracketed note). ``python scripts/readme_tables.py``
+rewrites every such block from its report (running it again changes nothing); ``--check``
+exits 1 (naming the blocks) when one differs, which is what ``tests/test_docs.py`` runs.
 """
 
 from __future__ import annotations
@@ -19,39 +24,60 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-BLOCK = re.compile(r"(<!-- results: (?P<path>[^ ]+) -->\n)(?P<body>.*?)(<!-- /results -->)", re.S)
+BLOCK = re.compile(r"(<!-- results: (?P<path>[^ ]+)(?: section=\"(?P<section>[^\"]+)\")? -->\n)(?P<body>.*?)(<!-- /results -->)", re.S)
 
 
-def first_table(report: Path) -> str:
-    """The first markdown table (consecutive lines starting with ``|``) of ``report``.
+def _in_section(lines: list[str], section: str, report: Path) -> list[str]:
+    """The lines of ``report`` after its heading titled ``section`` (up to the next heading).
 
     Raises:
-        ValueError: the report has no table.
+        ValueError: no such heading, or more than one.
     """
-    lines, found = [], False
-    for line in report.read_text().splitlines():
+    starts = [i for i, line in enumerate(lines) if re.fullmatch(rf"#+ {re.escape(section)}( \(.*\))?", line)]
+    if len(starts) != 1:
+        raise ValueError(f"{report}: {len(starts)} headings titled {section!r} (want exactly one)")
+    rest = lines[starts[0] + 1 :]
+    ends = [i for i, line in enumerate(rest) if line.startswith("#")]
+    return rest[: ends[0]] if ends else rest
+
+
+def first_table(report: Path, section: str | None = None) -> str:
+    """The first markdown table (consecutive lines starting with ``|``) of ``report``, or of
+    its section headed ``section`` when given.
+
+    Raises:
+        ValueError: the report (or the section) has no table, or the section is not one heading.
+    """
+    lines = report.read_text().splitlines()
+    if section is not None:
+        lines = _in_section(lines, section, report)
+    table: list[str] = []
+    for line in lines:
         if line.startswith("|"):
-            lines.append(line)
-            found = True
-        elif found:
+            table.append(line)
+        elif table:
             break
-    if not lines:
-        raise ValueError(f"{report}: no markdown table")
-    return "\n".join(lines) + "\n"
+    if not table:
+        raise ValueError(f"{report}: no markdown table" + (f" under {section!r}" if section else ""))
+    return "\n".join(table) + "\n"
+
+
+def _table_of(m: re.Match, root: Path) -> str:
+    return first_table(root / m.group("path"), m.group("section"))
+
+
+def _name(m: re.Match) -> str:
+    return m.group("path") + (f" ({m.group('section')})" if m.group("section") else "")
 
 
 def render(readme: str, root: Path = ROOT) -> str:
     """``readme`` with every results block replaced by its report's table."""
-
-    def fill(m: re.Match) -> str:
-        return m.group(1) + first_table(root / m.group("path")) + m.group(4)
-
-    return BLOCK.sub(fill, readme)
+    return BLOCK.sub(lambda m: m.group(1) + _table_of(m, root) + m.group(5), readme)
 
 
 def stale_blocks(readme: str, root: Path = ROOT) -> list[str]:
-    """The report paths whose README block differs from the report's table."""
-    return [m.group("path") for m in BLOCK.finditer(readme) if m.group("body") != first_table(root / m.group("path"))]
+    """The blocks (report path, and section if any) whose README table differs from the report's."""
+    return [_name(m) for m in BLOCK.finditer(readme) if m.group("body") != _table_of(m, root)]
 
 
 def main() -> int:

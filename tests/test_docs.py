@@ -40,6 +40,46 @@ def test_the_checker_sees_a_changed_number(tmp_path):
         tables.first_table(tmp_path / "docs" / "empty.md")
 
 
+def test_a_block_can_copy_the_table_of_one_section(tmp_path):
+    tables = _tables_module()
+    report = tmp_path / "docs" / "robust.md"
+    report.parent.mkdir()
+    report.write_text(
+        "# Robustness\n\n| intro | x |\n|---|---|\n| a | 1 |\n\n## noise (std)\n\n| m | level | knife |\n|---|---|---|\n| useek | 0.0 | 83.7 |\n\n"
+        "![noise](noise.png)\n\n## table (table points / object points)\n\n| m | level | knife |\n|---|---|---|\n| useek | 0.25 | 5.9 |\n"
+    )
+    readme = 'x\n<!-- results: docs/robust.md section="table" -->\n<!-- /results -->\ny\n<!-- results: docs/robust.md -->\n<!-- /results -->\n'
+    synced = tables.render(readme, tmp_path)
+    assert "| useek | 0.25 | 5.9 |\n<!-- /results -->" in synced and "| a | 1 |\n<!-- /results -->" in synced
+    assert "83.7" not in synced
+    assert tables.render(synced, tmp_path) == synced  # idempotent
+    assert tables.stale_blocks(synced, tmp_path) == []
+    assert tables.stale_blocks(synced.replace("| 5.9 |", "| 6.0 |"), tmp_path) == ["docs/robust.md (table)"]
+    assert tables.stale_blocks(synced.replace("| a | 1 |", "| a | 2 |"), tmp_path) == ["docs/robust.md"]
+    with pytest.raises(ValueError, match="0 headings titled 'slab'"):
+        tables.first_table(report, "slab")
+    (tmp_path / "docs" / "bare.md").write_text("## noise\n\ntext only\n## table\n| a |\n")
+    with pytest.raises(ValueError, match="no markdown table under 'noise'"):
+        tables.first_table(tmp_path / "docs" / "bare.md", "noise")
+
+
+def test_every_readme_block_fails_the_check_when_a_cell_changes():
+    """Negative control on the real README: change one number in each results block, and the
+    checker names exactly that block."""
+    tables = _tables_module()
+    readme = (ROOT / "README.md").read_text()
+    blocks = list(tables.BLOCK.finditer(readme))
+    names = [tables._name(m) for m in blocks]
+    assert {"docs/results/manipulation/table.md", "docs/results/keypoints/table.md", "docs/results/robustness/table.md (table)"} <= set(names)
+    for m, name in zip(blocks, names):
+        body = m.group("body")
+        last_row = body.splitlines()[-1]
+        cells = last_row.split("|")
+        cells[-2] = cells[-2] + "0"  # one cell of the last row changed
+        broken = readme[: m.start("body")] + body.replace(last_row, "|".join(cells)) + readme[m.end("body") :]
+        assert tables.stale_blocks(broken) == [name]
+
+
 def test_committed_reports_record_no_absolute_paths():
     spec = importlib.util.spec_from_file_location("portable_reports", ROOT / "scripts" / "portable_reports.py")
     module = importlib.util.module_from_spec(spec)
