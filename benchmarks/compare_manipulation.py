@@ -14,12 +14,14 @@ import json
 import sys
 from pathlib import Path
 
+from useek.provenance import portable_command
+
 
 def comparison_table(before: dict, after: dict, before_name: str, after_name: str) -> str:
     lines = [
         f"# Manipulation: {before_name} against {after_name}",
         "",
-        f"Command: `{' '.join(['python', *sys.argv])}`",
+        f"Command: `{portable_command(['python', *sys.argv])}`",
         "",
         f"- {before_name}: `{before.get('command', '?')}` ({before.get('episodes')} {before.get('episodes_kind', 'all poses')} episodes, code {before.get('code_version', 'unknown')})",
         f"- {after_name}: `{after.get('command', '?')}` ({after.get('episodes')} {after.get('episodes_kind', 'all poses')} episodes, code {after.get('code_version', 'unknown')})",

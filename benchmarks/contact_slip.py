@@ -29,11 +29,12 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("docs/results/contact_slip"))
     args = parser.parse_args()
 
+    from useek.provenance import script_provenance
     from useek.sim.runner import plan_episodes, run_episodes
     from useek.sim.settings import UNTUNED_CONTACT, ContactSettings, ExecutionSettings
 
     contacts = {"untuned": UNTUNED_CONTACT, "tuned": ContactSettings()}
-    results: dict = {"command": " ".join(["python", *sys.argv]), "episodes": args.episodes, "seed": args.seed, "contact": {}, "categories": {}}
+    results: dict = {**script_provenance(sys.argv), "episodes": args.episodes, "seed": args.seed, "contact": {}, "categories": {}}
     for name, contact in contacts.items():
         results["contact"][name] = contact.__dict__.copy()
     for category in args.categories.split(","):

@@ -109,8 +109,10 @@ def main() -> None:
             "max_s": float(secs.max()),
         }
 
+    from useek.provenance import script_provenance
+
     summary = {
-        "command": " ".join(["python", *sys.argv]),
+        **script_provenance(sys.argv),
         "old_rev": args.old_rev,
         "all": {n: stats(rows, n) for n in ("old_rrt_connect", "ompl_rrt_connect")},
         "direct_edge_blocked": {n: stats([r for r in rows if not r["direct_edge_free"]], n) for n in ("old_rrt_connect", "ompl_rrt_connect")},

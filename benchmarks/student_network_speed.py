@@ -19,7 +19,10 @@ compare only numbers from the same run. With 2 threads on a 2-core machine that 
 use, OpenMP waits for descheduled threads and steps can take 10x longer than on 1 thread; the
 1-thread column shows that case.
 
-    OMP_NUM_THREADS=2 .venv/bin/python benchmarks/student_network_speed.py [--repeats 10] [--quick]
+    OMP_NUM_THREADS=2 .venv/bin/python benchmarks/student_network_speed.py [--repeats 10] [--quick] \
+        [--json docs/results/student_speed.json]
+
+``--json`` writes ``{"command", "code_version", "packages", "omp_num_threads", "cpus", "rows"}``.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import argparse
 import json
 import os
 import statistics
+import sys
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "2")
@@ -166,8 +170,11 @@ def main() -> None:
         )
     print(f"torch {torch.__version__}, {os.cpu_count()} CPUs visible; other processes may share them.")
     if args.json:
+        from useek.provenance import script_provenance
+
+        report = {**script_provenance(sys.argv), "omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "cpus": os.cpu_count(), "rows": rows}
         with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=2)
+            json.dump(report, fh, indent=2)
 
 
 if __name__ == "__main__":

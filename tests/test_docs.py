@@ -80,6 +80,22 @@ def test_every_readme_block_fails_the_check_when_a_cell_changes():
         assert tables.stale_blocks(broken) == [name]
 
 
+def test_the_scanned_mug_report_is_written_from_its_episodes():
+    """benchmarks/scanned_mugs.py counts placements per scanned object from the episode records
+    and writes its table from results.json alone."""
+    spec = importlib.util.spec_from_file_location("scanned_mugs", ROOT / "benchmarks" / "scanned_mugs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    records = [{"instance": name, "overall_success": ok} for name, ok in [("mug", True), ("blue_cup", False), ("mug", False), ("blue_cup", True), ("mug", True)]]
+    assert module.per_object(records) == {"mug": [2, 3], "blue_cup": [1, 2]}
+    summary = {"grasp_success": 0.8, "overall_success": 0.6, "failures": {"none": 3, "ik": 2}}
+    results = {"command": "python benchmarks/scanned_mugs.py", "code_version": "abc", "episodes": 5, "seed": 0,
+               "rows": [{"scale": 1.0, "method": "oracle", "summary": summary, "objects": module.per_object(records)}]}
+    table = module.scanned_table(results)
+    assert "| scale | method | grasp | overall | blue_cup | mug | failures |" in table
+    assert "| 1.0 | oracle | 0.80 | 0.60 | 1/2 | 2/3 | ik 2 |" in table
+
+
 def test_committed_reports_record_no_absolute_paths():
     spec = importlib.util.spec_from_file_location("portable_reports", ROOT / "scripts" / "portable_reports.py")
     module = importlib.util.module_from_spec(spec)

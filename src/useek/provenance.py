@@ -66,4 +66,11 @@ def provenance() -> dict[str, object]:
     return {"code_version": code_version(), "packages": package_versions()}
 
 
-__all__ = ["ABSOLUTE_PATH", "REPO_ROOT", "TRACKED_PACKAGES", "code_version", "package_versions", "portable_command", "portable_path", "portable_text", "provenance"]
+def script_provenance(argv: Sequence[str], interpreter: str = "python") -> dict[str, object]:
+    """What a report written by a script under ``benchmarks/`` records: the command that ran it
+    (``interpreter`` and ``argv``, usually ``sys.argv``, paths made relative to the repository),
+    then :func:`provenance`."""
+    return {"command": portable_command([interpreter, *argv]), **provenance()}
+
+
+__all__ = ["ABSOLUTE_PATH", "REPO_ROOT", "TRACKED_PACKAGES", "code_version", "package_versions", "portable_command", "portable_path", "portable_text", "provenance", "script_provenance"]
