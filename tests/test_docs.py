@@ -114,3 +114,17 @@ def test_commands_are_recorded_with_portable_paths(tmp_path):
     assert portable_command(argv, root) == "benchmark --data ../shared/data --out docs/r --url https://x.org/a/b runs/rel"
     assert portable_path("runs/rel", root) == "runs/rel"
     assert portable_text("grasp / overall 0.5/0.4 at /abs/x", Path("/abs")) == "grasp / overall 0.5/0.4 at x"
+
+
+def test_a_recorded_path_is_usable_from_another_working_directory(tmp_path, monkeypatch):
+    from useek.provenance import portable_path, recorded_path
+
+    root = tmp_path / "repo"
+    (root / "data" / "procedural").mkdir(parents=True)
+    recorded = portable_path(root / "data" / "procedural", root)
+    assert recorded == "data/procedural"
+    monkeypatch.chdir(tmp_path)  # "data/procedural" does not exist from here
+    assert recorded_path(recorded, root) == root / "data" / "procedural"
+    monkeypatch.chdir(root)
+    assert recorded_path(recorded, root) == Path("data/procedural")
+    assert recorded_path("/abs/x", root) == Path("/abs/x")

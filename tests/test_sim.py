@@ -170,7 +170,7 @@ def test_inverse_kinematics_is_checked_by_forward_kinematics():
         reached = panda.forward(q)
         assert np.linalg.norm(reached[:3, 3] - goal[:3, 3]) < 0.005
         assert (q >= panda.lower - 1e-9).all() and (q <= panda.upper + 1e-9).all()
-        with pytest.raises(IKError):
+        with pytest.raises(IKError, match="inverse kinematics failed"):
             panda.inverse(make_transform(np.eye(3), [2.0, 0.0, 0.3]))  # out of reach
 
 

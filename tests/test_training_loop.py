@@ -74,6 +74,30 @@ def test_refuses_to_overwrite_and_mismatched_resume(tmp_path):
         fit(ToyTask(), tmp_path / "empty", CFG, resume=True)
 
 
+def test_resume_accepts_a_run_saved_with_an_absolute_data_root(tmp_path):
+    """Runs saved before data roots were recorded portable hold the absolute path; the same root
+    written relative to the repository resumes, another root is still refused."""
+    import json
+
+    from useek.provenance import REPO_ROOT, portable_path
+
+    class RootedTask(ToyTask):
+        def __init__(self, root: str) -> None:
+            super().__init__()
+            self.root = root
+
+        def run_config(self):
+            return {**super().run_config(), "data": {"n": self.n_train, "root": self.root}}
+
+    absolute = str(REPO_ROOT / "data" / "procedural")
+    fit(RootedTask(absolute), tmp_path / "run", dataclasses.replace(CFG, epochs=1))
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["data"]["root"] == absolute
+    resumed = fit(RootedTask(portable_path(absolute)), tmp_path / "run", dataclasses.replace(CFG, epochs=2), resume=True)
+    assert len(resumed.history) == 2
+    with pytest.raises(CheckpointError, match="'data' differs"):
+        fit(RootedTask("data/other"), tmp_path / "run", dataclasses.replace(CFG, epochs=3), resume=True)
+
+
 def test_nan_loss_stops_with_step_named(tmp_path):
     with pytest.raises(TrainingError, match="epoch 0, step 0"):
         fit(ToyTask(poison=True), tmp_path / "run", CFG)

@@ -49,6 +49,15 @@ def portable_path(path: str | os.PathLike[str], root: Path = REPO_ROOT) -> str:
     return os.path.relpath(text, root)
 
 
+def recorded_path(text: str, root: Path = REPO_ROOT) -> Path:
+    """A path recorded by :func:`portable_path`, usable again from any working directory: kept
+    when it is absolute or exists as given, else taken relative to the repository."""
+    path = Path(text)
+    if path.is_absolute() or path.exists():
+        return path
+    return root / path
+
+
 def portable_text(text: str, root: Path = REPO_ROOT) -> str:
     """``text`` with every absolute path in it made :func:`portable_path` (commands, notes)."""
     return ABSOLUTE_PATH.sub(lambda m: portable_path(m.group(0), root), text)
@@ -73,4 +82,4 @@ def script_provenance(argv: Sequence[str], interpreter: str = "python") -> dict[
     return {"command": portable_command([interpreter, *argv]), **provenance()}
 
 
-__all__ = ["ABSOLUTE_PATH", "REPO_ROOT", "TRACKED_PACKAGES", "code_version", "package_versions", "portable_command", "portable_path", "portable_text", "provenance", "script_provenance"]
+__all__ = ["ABSOLUTE_PATH", "REPO_ROOT", "TRACKED_PACKAGES", "code_version", "package_versions", "portable_command", "portable_path", "portable_text", "provenance", "recorded_path", "script_provenance"]

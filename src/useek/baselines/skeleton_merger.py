@@ -89,7 +89,9 @@ def build_teacher_icp(
     """The teacher run at ``model`` behind RANSAC + ICP registration to the first training shape
     of ``data`` (default: the data root recorded in the teacher run)."""
     teacher = build_teacher(category, model=model, channels=channels)
-    root = Path(data) if data is not None else Path(teacher.config["data"]["root"])
+    from useek.provenance import recorded_path
+
+    root = Path(data) if data is not None else recorded_path(teacher.config["data"]["root"])
     return TeacherICPDetector(teacher, template_cloud(root, category))
 
 

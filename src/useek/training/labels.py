@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from useek.checks import check_fields
+from useek.provenance import portable_path
 from useek.training.checkpoints import CheckpointError, atomic_write_bytes, atomic_write_json, read_json
 
 LABELS_ARRAYS = "labels.npz"
@@ -210,9 +211,9 @@ def make_labels(
         raise ValueError(f"no train/val shapes of {category!r} under {data_root}")
     arrays = {k: np.stack(v) if k not in ("split", "model_ids") else np.asarray(v) for k, v in rows.items()}
     settings = LabelSettings(
-        teacher_run=str(teacher_run),
+        teacher_run=portable_path(teacher_run),
         teacher_fingerprint=file_fingerprint(Path(teacher_run) / MODEL_FILE),
-        data_root=str(data_root),
+        data_root=portable_path(data_root),
         category=category,
         data_fingerprint=array_fingerprint("|".join(arrays["model_ids"]), arrays["points"]),
         channels=[int(c) for c in channels],

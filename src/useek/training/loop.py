@@ -12,6 +12,7 @@ run would.
 from __future__ import annotations
 
 import csv
+import json
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -105,6 +106,14 @@ def _epoch_generator(seed: int, epoch: int) -> torch.Generator:
     return g
 
 
+def _same_but_path_spelling(saved: Any, now: Any) -> bool:
+    """Whether two config values differ only in how paths are written: runs saved before paths
+    were recorded portable hold absolute ones (``/x/repo/data`` against ``data`` now)."""
+    from useek.provenance import portable_text
+
+    return portable_text(json.dumps(saved, sort_keys=True)) == portable_text(json.dumps(now, sort_keys=True))
+
+
 def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
     """Refuse to overwrite a run; on resume, check the saved run is this run."""
     cfg_path, state_path = run_dir / CONFIG_FILE, run_dir / STATE_FILE
@@ -116,7 +125,7 @@ def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
         return None
     saved = read_json(cfg_path, "run config")
     for key in sorted((set(saved) | set(config)) - {"fit"}):  # optimiser settings may change
-        if saved.get(key) != config.get(key):
+        if saved.get(key) != config.get(key) and not _same_but_path_spelling(saved.get(key), config.get(key)):
             raise CheckpointError(
                 f"cannot resume {run_dir}: its {key!r} differs from this run's "
                 f"(saved {saved.get(key)!r}, now {config.get(key)!r})"

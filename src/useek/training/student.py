@@ -20,6 +20,7 @@ import torch
 
 from useek.checks import check_fields
 from useek.models.invariant import InvariantIndices, InvariantNet, InvariantNetConfig
+from useek.provenance import portable_path
 from useek.training.labels import LabelSet
 from useek.training.student_losses import kl_to_teacher, sampled_bce
 
@@ -138,7 +139,7 @@ class StudentTask:
             "size": self.settings.size,
             "model": self.model_config.to_dict(),
             "data": {
-                "labels": str(self.labels_dir),
+                "labels": portable_path(self.labels_dir),
                 "teacher_fingerprint": ls.teacher_fingerprint,
                 "data_fingerprint": ls.data_fingerprint,
                 "channels": list(ls.channels),
@@ -147,7 +148,7 @@ class StudentTask:
                 "n_train": self.n_train,
                 "n_val": self.n_val,
             },
-            "views": None if self.views is None else {"dir": str(self.views_dir), "views": self.views.settings.views, "kinds": self.views.settings.kinds, "seed": self.views.settings.seed},
+            "views": None if self.views is None else {"dir": portable_path(self.views_dir), "views": self.views.settings.views, "kinds": self.views.settings.kinds, "seed": self.views.settings.seed},
             "teacher_run": ls.teacher_run,
             "data_root": ls.data_root,
         }

@@ -23,6 +23,7 @@ from useek.models.config import PointNet2Config, SkeletonLossConfig, SkeletonMer
 from useek.models.invariant import InvariantIndices
 from useek.models.pointnet2 import PointNet2Indices
 from useek.models.skeleton_merger import SkeletonMerger
+from useek.provenance import portable_path
 from useek.training.checkpoints import array_fingerprint
 from useek.training.clouds import random_rotations_torch, resampled_clouds, unit_sphere_batch
 from useek.training.skeleton_loss import skeleton_merger_loss
@@ -148,7 +149,7 @@ class TeacherTask:
             "model": s.model.to_dict(),
             "loss": s.loss.to_dict(),
             "data": {
-                "root": str(self.data_root),
+                "root": portable_path(self.data_root),
                 "fingerprint": self.fingerprint,
                 "n_train": self.n_train,
                 "n_val": self.n_val,
