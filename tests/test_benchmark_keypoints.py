@@ -4,6 +4,7 @@ end-to-end run on a tiny procedural set (one training step per model) that is th
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -142,7 +143,11 @@ def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
     console = Console(record=True, width=200)
     second = run_keypoint_benchmark(settings, console)
     log = console.export_text()
-    assert log.count("finished earlier") == 7 and log.count("labels: made earlier") == 3
+    # every run is reused: the 7 of the report, and the extra teacher seeds that one-epoch
+    # teachers earn by collapsing (the pipeline's --teacher-seeds rule)
+    extra_seeds = len(re.findall(r"teacher \(seed \d+\): finished earlier", log))
+    assert extra_seeds == log.count("teacher (seed ")  # no extra seed retrained
+    assert log.count("finished earlier") == 7 + extra_seeds and log.count("labels: made earlier") == 3
     again = second["categories"]["airplane"]["rows"]
     # deterministic: the same models give the same numbers, the ICP row included (its RANSAC is
     # seeded numpy, useek.baselines.registration)
