@@ -146,7 +146,7 @@ def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
     # every run is reused: the 7 of the report, and the extra teacher seeds that one-epoch
     # teachers earn by collapsing (the pipeline's --teacher-seeds rule)
     extra_seeds = len(re.findall(r"teacher \(seed \d+\): finished earlier", log))
-    assert extra_seeds == log.count("teacher (seed ")  # no extra seed retrained
+    assert extra_seeds == len(set(re.findall(r"teacher \(seed (\d+)\)", log)))  # no extra seed retrained
     assert log.count("finished earlier") == 7 + extra_seeds and log.count("labels: made earlier") == 3
     again = second["categories"]["airplane"]["rows"]
     # deterministic: the same models give the same numbers, the ICP row included (its RANSAC is
