@@ -76,6 +76,7 @@ def ndf_data(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_occupancy_labels_and_training(ndf_data, tmp_path):
     from useek.baselines.ndf.training import OCCUPANCY_FILE, NDFSettings, NDFTask, load_ndf
     from useek.training.loop import FitConfig, fit
@@ -162,6 +163,7 @@ def test_convex_part_occupancy_equals_the_union_mesh_inside_test(ndf_data):
     assert convex_parts_contain([cube, cube + [1.0, 0, 0]], q).tolist() == [True, True, True, False]
 
 
+@pytest.mark.slow
 def test_pose_finder_returns_rigid_poses_and_lowers_the_distance():
     net = _net().float()
     rng = np.random.default_rng(0)

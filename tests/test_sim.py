@@ -319,6 +319,7 @@ def test_scanned_mugs_are_annotated_in_the_mug_frame(scanned_objects_root):
         load_scanned(scanned_objects_root, "teapot")
 
 
+@pytest.mark.slow
 def test_scanned_mug_episode_runs(scanned_objects_root, tmp_path_factory):
     from useek.data.synthetic.dataset import generate_dataset
     from useek.sim.runner import plan_episodes, run_episodes

@@ -333,6 +333,7 @@ def test_loss_rejects_bad_shapes():
 # ----------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_tiny_model_trains(clouds):
     torch.manual_seed(10)
     model = SkeletonMerger(tiny_config())
