@@ -40,6 +40,62 @@ def test_the_checker_sees_a_changed_number(tmp_path):
         tables.first_table(tmp_path / "docs" / "empty.md")
 
 
+def test_a_block_can_copy_the_table_of_one_section(tmp_path):
+    tables = _tables_module()
+    report = tmp_path / "docs" / "robust.md"
+    report.parent.mkdir()
+    report.write_text(
+        "# Robustness\n\n| intro | x |\n|---|---|\n| a | 1 |\n\n## noise (std)\n\n| m | level | knife |\n|---|---|---|\n| useek | 0.0 | 83.7 |\n\n"
+        "![noise](noise.png)\n\n## table (table points / object points)\n\n| m | level | knife |\n|---|---|---|\n| useek | 0.25 | 5.9 |\n"
+    )
+    readme = 'x\n<!-- results: docs/robust.md section="table" -->\n<!-- /results -->\ny\n<!-- results: docs/robust.md -->\n<!-- /results -->\n'
+    synced = tables.render(readme, tmp_path)
+    assert "| useek | 0.25 | 5.9 |\n<!-- /results -->" in synced and "| a | 1 |\n<!-- /results -->" in synced
+    assert "83.7" not in synced
+    assert tables.render(synced, tmp_path) == synced  # idempotent
+    assert tables.stale_blocks(synced, tmp_path) == []
+    assert tables.stale_blocks(synced.replace("| 5.9 |", "| 6.0 |"), tmp_path) == ["docs/robust.md (table)"]
+    assert tables.stale_blocks(synced.replace("| a | 1 |", "| a | 2 |"), tmp_path) == ["docs/robust.md"]
+    with pytest.raises(ValueError, match="0 headings titled 'slab'"):
+        tables.first_table(report, "slab")
+    (tmp_path / "docs" / "bare.md").write_text("## noise\n\ntext only\n## table\n| a |\n")
+    with pytest.raises(ValueError, match="no markdown table under 'noise'"):
+        tables.first_table(tmp_path / "docs" / "bare.md", "noise")
+
+
+def test_every_readme_block_fails_the_check_when_a_cell_changes():
+    """Negative control on the real README: change one number in each results block, and the
+    checker names exactly that block."""
+    tables = _tables_module()
+    readme = (ROOT / "README.md").read_text()
+    blocks = list(tables.BLOCK.finditer(readme))
+    names = [tables._name(m) for m in blocks]
+    assert {"docs/results/manipulation/table.md", "docs/results/keypoints/table.md", "docs/results/robustness/table.md (table)"} <= set(names)
+    for m, name in zip(blocks, names):
+        body = m.group("body")
+        last_row = body.splitlines()[-1]
+        cells = last_row.split("|")
+        cells[-2] = cells[-2] + "0"  # one cell of the last row changed
+        broken = readme[: m.start("body")] + body.replace(last_row, "|".join(cells)) + readme[m.end("body") :]
+        assert tables.stale_blocks(broken) == [name]
+
+
+def test_the_scanned_mug_report_is_written_from_its_episodes():
+    """benchmarks/scanned_mugs.py counts placements per scanned object from the episode records
+    and writes its table from results.json alone."""
+    spec = importlib.util.spec_from_file_location("scanned_mugs", ROOT / "benchmarks" / "scanned_mugs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    records = [{"instance": name, "overall_success": ok} for name, ok in [("mug", True), ("blue_cup", False), ("mug", False), ("blue_cup", True), ("mug", True)]]
+    assert module.per_object(records) == {"mug": [2, 3], "blue_cup": [1, 2]}
+    summary = {"grasp_success": 0.8, "overall_success": 0.6, "failures": {"none": 3, "ik": 2}}
+    results = {"command": "python benchmarks/scanned_mugs.py", "code_version": "abc", "episodes": 5, "seed": 0,
+               "rows": [{"scale": 1.0, "method": "oracle", "summary": summary, "objects": module.per_object(records)}]}
+    table = module.scanned_table(results)
+    assert "| scale | method | grasp | overall | blue_cup | mug | failures |" in table
+    assert "| 1.0 | oracle | 0.80 | 0.60 | 1/2 | 2/3 | ik 2 |" in table
+
+
 def test_committed_reports_record_no_absolute_paths():
     spec = importlib.util.spec_from_file_location("portable_reports", ROOT / "scripts" / "portable_reports.py")
     module = importlib.util.module_from_spec(spec)
@@ -58,3 +114,17 @@ def test_commands_are_recorded_with_portable_paths(tmp_path):
     assert portable_command(argv, root) == "benchmark --data ../shared/data --out docs/r --url https://x.org/a/b runs/rel"
     assert portable_path("runs/rel", root) == "runs/rel"
     assert portable_text("grasp / overall 0.5/0.4 at /abs/x", Path("/abs")) == "grasp / overall 0.5/0.4 at x"
+
+
+def test_a_recorded_path_is_usable_from_another_working_directory(tmp_path, monkeypatch):
+    from useek.provenance import portable_path, recorded_path
+
+    root = tmp_path / "repo"
+    (root / "data" / "procedural").mkdir(parents=True)
+    recorded = portable_path(root / "data" / "procedural", root)
+    assert recorded == "data/procedural"
+    monkeypatch.chdir(tmp_path)  # "data/procedural" does not exist from here
+    assert recorded_path(recorded, root) == root / "data" / "procedural"
+    monkeypatch.chdir(root)
+    assert recorded_path(recorded, root) == Path("data/procedural")
+    assert recorded_path("/abs/x", root) == Path("/abs/x")

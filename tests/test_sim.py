@@ -170,7 +170,7 @@ def test_inverse_kinematics_is_checked_by_forward_kinematics():
         reached = panda.forward(q)
         assert np.linalg.norm(reached[:3, 3] - goal[:3, 3]) < 0.005
         assert (q >= panda.lower - 1e-9).all() and (q <= panda.upper + 1e-9).all()
-        with pytest.raises(IKError):
+        with pytest.raises(IKError, match="inverse kinematics failed"):
             panda.inverse(make_transform(np.eye(3), [2.0, 0.0, 0.3]))  # out of reach
 
 
@@ -319,6 +319,7 @@ def test_scanned_mugs_are_annotated_in_the_mug_frame(scanned_objects_root):
         load_scanned(scanned_objects_root, "teapot")
 
 
+@pytest.mark.slow
 def test_scanned_mug_episode_runs(scanned_objects_root, tmp_path_factory):
     from useek.data.synthetic.dataset import generate_dataset
     from useek.sim.runner import plan_episodes, run_episodes
