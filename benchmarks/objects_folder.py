@@ -8,7 +8,7 @@
 2. every shape's ``mesh.obj`` copied to ``WORK/meshes/`` (no annotations, no splits);
 3. ``useek pipeline --objects WORK/meshes --name plane_objects --keypoints 5`` (the airplane's K, so
    that both detectors output five keypoints) and ``useek pipeline --data WORK/gen --category
-   airplane``, both with the default settings, timed;
+   airplane``, both with the default settings but one teacher seed, timed;
 4. both students scored against the annotations of ``--test-data``'s airplane test split (other
    shapes than the 100, seed 0, random SE(3)), the same protocol as every keypoint table.
 """
@@ -52,9 +52,10 @@ def main() -> None:
         shutil.copy(d / "mesh.obj", meshes / f"{d.name}.obj")
     runs = {
         "objects folder (.obj meshes)": PipelineSettings(
-            data=args.work / "run_objects" / "objects", category="plane_objects", out=args.work / "run_objects", objects=meshes, keypoints=5, progress=False
+            data=args.work / "run_objects" / "objects", category="plane_objects", out=args.work / "run_objects", objects=meshes, keypoints=5, teacher_seeds=1,
+            progress=False,
         ),
-        "KeypointNet format": PipelineSettings(data=gen, category="airplane", out=args.work / "run_keypointnet", progress=False),
+        "KeypointNet format": PipelineSettings(data=gen, category="airplane", out=args.work / "run_keypointnet", teacher_seeds=1, progress=False),
     }
     test = list(load_category(args.test_data, "airplane", split="test").shapes)
     rows = []
@@ -63,8 +64,11 @@ def main() -> None:
         run_pipeline(settings, console)
         seconds = time.perf_counter() - t0
         student = Path(settings.out) / "student"
-        result = evaluate_method(build_method("useek", "airplane", model=str(student)), test, "airplane", "test", 0, True)
-        rows.append({"path": label, "train_shapes": args.count, "wall_s": seconds, "miou": result.miou, "das": result.das, "run": portable_path(settings.out)})
+        result = evaluate_method(build_method("useek", settings.category, model=str(student)), test, "airplane", "test", 0, True)
+        from useek.training.curves import read_log
+
+        train_s = sum(sum(r["seconds"] for r in read_log(d)) for d in sorted(Path(settings.out).glob("teacher*")) + [student] if (d / "log.csv").is_file())
+        rows.append({"path": label, "train_shapes": args.count, "wall_s": seconds, "training_s": train_s, "miou": result.miou, "das": result.das, "run": portable_path(settings.out)})
         console.print(f"{label}: mIoU {100 * result.miou:.1f}, DAS {100 * result.das:.1f}, {seconds:.0f} s")
     args.out.mkdir(parents=True, exist_ok=True)
     meta = {"command": portable_command([Path(sys.executable).name, *sys.argv]), "code_version": code_version(), "packages": package_versions()}
@@ -73,14 +77,15 @@ def main() -> None:
         "# Own objects (plain meshes) against the KeypointNet-format path",
         "",
         f"Command: `{meta['command']}`  ",
-        f"Code version {meta['code_version']}. {args.count} generated airplanes (seed 11) trained both ways with the default settings; "
+        f"Code version {meta['code_version']}. {args.count} generated airplanes (seed 11) trained both ways with the default settings "
+        "but one teacher seed (`teacher_seeds=1`; the default trains 3); "
         f"both students scored on {len(test)} other airplanes (`{portable_path(args.test_data)}` test split), random SE(3), seed 0. "
-        "Wall time: the whole pipeline (objects read or not, teacher, labels, student, its own evaluation), "
-        f"{args.threads} threads.",
+        "Training time: the teacher and student epochs of the runs' logs; wall time: this invocation of the whole pipeline "
+        f"(objects read, teacher, labels, student, its own evaluation; stages finished by an earlier invocation are reused), {args.threads} threads.",
         "",
-        "| path | training shapes | mIoU / DAS (%) | wall time (min) |",
-        "|---|---|---|---|",
-        *[f"| {r['path']} | {r['train_shapes']} | {100 * r['miou']:.1f} / {100 * r['das']:.1f} | {r['wall_s'] / 60:.1f} |" for r in rows],
+        "| path | training shapes | mIoU / DAS (%) | training time (min) | wall time of this invocation (min) |",
+        "|---|---|---|---|---|",
+        *[f"| {r['path']} | {r['train_shapes']} | {100 * r['miou']:.1f} / {100 * r['das']:.1f} | {r['training_s'] / 60:.1f} | {r['wall_s'] / 60:.1f} |" for r in rows],
         "",
     ]
     (args.out / "table.md").write_text("\n".join(lines))

@@ -5,9 +5,10 @@ a cloud, writes them as a KeypointNet-format root under ``RUN/objects/`` (no key
 unsupervised pipeline runs on it unchanged:
 
 * meshes (``.obj .stl .off .glb``, and ``.ply`` files with faces) are read by trimesh and
-  surface-sampled (area-weighted, seeded); clouds (``.pcd .npy .xyz``, ``.ply`` without faces)
-  are read by :func:`useek.data.cloud_io.read_cloud`; both are brought to ``n_points`` by
-  deterministic FPS;
+  ``n_points`` are drawn on the surface (area-weighted, seeded), as KeypointNet's clouds and the
+  procedural ones are; clouds (``.pcd .npy .xyz``, ``.ply`` without faces) are read by
+  :func:`useek.data.cloud_io.read_cloud` and brought to ``n_points`` by deterministic FPS (as
+  the detector does with a larger input cloud);
 * each cloud is centred and scaled to a bounding-box diagonal of 1, KeypointNet's normalisation;
   the scale and centre are kept in ``RUN/objects/objects.json``, so keypoints map back to the
   user's units;
@@ -63,7 +64,7 @@ def _mesh_samples(path: Path, n_points: int, seed: int):
         raise ObjectsFolderError(f"{path}: the mesh has non-finite vertices (NaN or infinite)")
     if len(faces) == 0 or float(loaded.area) <= 0.0:
         return None
-    points, _ = trimesh.sample.sample_surface(loaded, 4 * n_points, seed=seed)
+    points, _ = trimesh.sample.sample_surface(loaded, n_points, seed=seed)
     return np.asarray(points, dtype=np.float64)
 
 
