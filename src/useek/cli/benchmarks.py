@@ -1,4 +1,4 @@
-"""``useek benchmark ...`` (the keypoint table, robustness) and ``useek ndf train``."""
+"""``useek benchmark ...`` (the keypoint table, robustness) and ``useek ndf train / overfit / evaluate``."""
 
 from __future__ import annotations
 
@@ -18,11 +18,14 @@ from useek.cli.common import (
     StudentEpochs,
     TeacherEpochs,
     Threads,
+    _command_line,
     _csv,
+    _fail,
     _train,
     _report,
     _threads,
     benchmark_app,
+    console,
     ndf_app,
 )
 
@@ -132,3 +135,66 @@ def ndf_train(
 
     fit_options = dict(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps=max_steps)
     _train(make_task, out, resume, threads, **fit_options)
+
+
+@ndf_app.command("overfit")
+def ndf_overfit(
+    data: Path = typer.Option(..., help="Procedural data root (meshes give the occupancy labels)."),
+    category: CategoryName = ...,
+    out: Path = typer.Option(..., help="JSON file: the loss, accuracy and IoU of every step."),
+    labels: Optional[Path] = typer.Option(None, help="Folder caching the occupancy labels (occupancy.npz); e.g. a run folder of the same data."),
+    shapes: int = typer.Option(8, min=1, help="Training shapes in the one batch."),
+    steps: int = typer.Option(300, min=1, help="Adam steps on it."),
+    lr: LearningRate = 1e-3,
+    seed: int = typer.Option(0, help="Seed."),
+    threads: Threads = 2,
+) -> None:
+    """Fit a fresh NDF occupancy network to one fixed batch: a capacity and optimisation check
+    (the loss should approach zero) before training on the split."""
+    import json
+
+    from useek.baselines.ndf.training import NDFSettings, NDFTask
+    from useek.training.loop import overfit_batch
+
+    _threads(threads)
+    try:
+        task = NDFTask(data, NDFSettings(category), cache_dir=labels)
+        history = overfit_batch(task, shapes=shapes, steps=steps, lr=lr, seed=seed)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        _fail(str(exc))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"command": _command_line(), "category": category, "shapes": shapes, "lr": lr, "seed": seed, "history": history}, indent=1))
+    last = history[-1]
+    console.print(f"ndf {category}, one batch of {shapes}: loss {history[0]['loss']:.4f} -> {last['loss']:.4f}, accuracy {last['accuracy']:.3f}, IoU {last['iou']:.3f} -> {out}")
+
+
+@ndf_app.command("evaluate")
+def ndf_evaluate(
+    run: Path = typer.Option(..., help="NDF run folder (`useek ndf train`)."),
+    data: Path = typer.Option(..., help="Procedural data root (meshes give the occupancy labels)."),
+    labels: Optional[Path] = typer.Option(None, help="Folder caching the occupancy labels of the current query protocol (default: the run folder); evaluate old runs on a new run's labels to compare them on the same queries."),
+    split: str = typer.Option("val", help="Split: val or train."),
+    out: Optional[Path] = typer.Option(None, help="JSON file for the metrics (default: print only)."),
+    threads: Threads = 2,
+) -> None:
+    """Occupancy IoU, accuracy and BCE of an NDF run on every stored query of a split, beside the
+    label prior, and the median latent singular values (second and third over the first)."""
+    import json
+
+    from useek.baselines.ndf.training import NDFSettings, NDFTask, evaluate_occupancy, load_ndf
+    from useek.training.checkpoints import CheckpointError
+
+    _threads(threads)
+    if split not in ("val", "train"):
+        _fail(f"--split must be val or train, got {split!r}")
+    try:
+        model, config = load_ndf(run)
+        task = NDFTask(data, NDFSettings(config["category"], n_points=int(config["n_points"])), cache_dir=labels if labels is not None else run)
+        metrics = evaluate_occupancy(model, task, split)
+    except (ValueError, FileNotFoundError, CheckpointError) as exc:
+        _fail(str(exc))
+    report = {"command": _command_line(), "run": str(run), "category": config["category"], "split": split, **metrics}
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(report, indent=1))
+    console.print(" ".join(f"{k} {v:.4f}" if isinstance(v, float) else f"{k} {v}" for k, v in report.items() if k != "command"))

@@ -229,6 +229,30 @@ def fit(task: TrainingTask, run_dir: Path, cfg: FitConfig, resume: bool = False)
     return FitResult(run_dir, best_epoch, best_val, len(history), time.perf_counter() - t0, history)
 
 
+def overfit_batch(task: TrainingTask, shapes: int = 8, steps: int = 300, lr: float = 1e-3, seed: int = 0, model: torch.nn.Module | None = None) -> list[dict[str, float]]:
+    """Train a fresh model of ``task`` (or ``model``) on one fixed batch, the first ``shapes``
+    training shapes with the task's randomness drawn once, for ``steps`` Adam steps; the loss and
+    the task's metrics at every step. A model that cannot drive this near zero lacks capacity or
+    is broken; one that can but does not fit the split is short of optimisation or data."""
+    if not 0 < shapes <= task.n_train:
+        raise ValueError(f"shapes must be in 1..{task.n_train} (the training split), got {shapes}")
+    torch.manual_seed(seed)
+    model = model if model is not None else task.build_model()
+    model.train()
+    batch = task.batch("train", torch.arange(shapes), _epoch_generator(seed, 0))
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    history = []
+    for step in range(steps):
+        loss, parts = task.loss(model, batch)
+        if not torch.isfinite(loss):
+            raise TrainingError(f"non-finite loss {float(loss.detach())} at step {step} of the one-batch fit")
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        history.append({"step": step, "loss": float(loss.detach()), **{k: float(v) for k, v in parts.items()}})
+    return history
+
+
 def _append_log(path: Path, row: dict[str, float]) -> None:
     new = not path.exists()
     with path.open("a", newline="") as fh:

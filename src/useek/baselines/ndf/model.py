@@ -10,11 +10,16 @@ a centred cloud is zero, so such an encoder gives every shape the same (null) la
 
 The decoder reads only rotation-invariant quantities of (query, latent): the dot products of the
 query with every latent vector, its squared norm and the Gram matrix of the latent, so
-descriptors of ``R q`` on the rotated cloud equal those of ``q`` on the original cloud. A known
-limit of this design: the latent of a shape with a half-turn symmetry is fixed by that half turn,
-so all its vectors lie on the symmetry axis, and the decoder then sees only the query's
-coordinate along that axis and its radius (a near-symmetric guitar's latent has its second
-singular value at 4 % of the first).
+descriptors of ``R q`` on the rotated cloud equal those of ``q`` on the original cloud. These dot
+products are the full set of rotation-invariant scalars of (query, latent) under O(3).
+
+A limit of any equivariant vector latent: the latent of a shape with an exact half-turn symmetry
+is fixed by that half turn, so all its vectors lie on the symmetry axis. A mean over points also
+shrinks a near-symmetric shape's small asymmetries (a blade edge against a spine) to a small
+share of the latent: the first version, mean-pooled, gave a near-symmetric guitar a second
+singular value at 4 % of the first. The latent therefore also pools with a vector-neuron max
+(``pooling="mean+max"``, the default): per channel, the point feature furthest along a learned
+direction, which an asymmetry picks at full size. :func:`latent_singular_values` measures it.
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ from torch import Tensor, nn
 from useek.checks import check_fields
 
 EPS = 1e-6
+POOLINGS = ("mean", "mean+max")
+WHITEN_EPS = 0.01
 
 
 class VNLinear(nn.Module):
@@ -57,6 +64,21 @@ class VNLeakyReLU(nn.Module):
         return self.slope * x + (1 - self.slope) * torch.where(dot >= 0, x, clipped)
 
 
+class VNMaxPool(nn.Module):
+    """Vector-neuron max pooling over points: ``(B, C, 3, N) -> (B, C, 3)``, per channel the
+    point feature with the largest component along a learned direction ``k = W x`` (the choice
+    is rotation-invariant, so the pooled vector is equivariant)."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.direction = VNLinear(channels, channels)
+
+    def forward(self, x: Tensor) -> Tensor:
+        score = (x * self.direction(x)).sum(dim=2)  # (B, C, N)
+        index = score.argmax(dim=-1)[:, :, None, None].expand(-1, -1, x.shape[2], 1)
+        return x.gather(-1, index).squeeze(-1)
+
+
 class VNBlock(nn.Module):
     def __init__(self, c_in: int, c_out: int) -> None:
         super().__init__()
@@ -72,14 +94,18 @@ class NDFConfig:
     """Sizes of the NDF network."""
 
     hidden: int = 64
-    latent: int = 32
-    decoder: tuple[int, ...] = (128, 128, 128)
+    latent: int = 64
+    decoder: tuple[int, ...] = (256, 256, 256, 256)
     neighbours: int = 16
+    pooling: str = "mean+max"
+    whitened: bool = True
 
     def __post_init__(self) -> None:
         check_fields(self)
         if self.neighbours < 2:
             raise ValueError(f"the NDF encoder needs at least 2 neighbours per point, got {self.neighbours}")
+        if self.pooling not in POOLINGS:
+            raise ValueError(f"pooling must be one of {POOLINGS}, got {self.pooling!r}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -92,7 +118,8 @@ class NDFConfig:
             raise ValueError(
                 "this NDF run predates the neighbourhood encoder (its encoder gave every shape the same latent); retrain it with `useek ndf train`"
             )
-        return cls(int(d["hidden"]), int(d["latent"]), tuple(int(v) for v in d["decoder"]), int(d["neighbours"]))
+        # runs made before the max pooling and the whitened dots lack those entries: they had neither
+        return cls(int(d["hidden"]), int(d["latent"]), tuple(int(v) for v in d["decoder"]), int(d["neighbours"]), str(d.get("pooling", "mean")), bool(d.get("whitened", False)))
 
 
 def edge_features(points: Tensor, neighbours: int) -> Tensor:
@@ -128,8 +155,10 @@ class NDFNet(nn.Module):
         self.edge_block = VNBlock(3, h // 2)
         self.point_blocks = nn.ModuleList([VNBlock(h // 2, h), VNBlock(h, h)])
         self.global_block = VNBlock(2 * h, h)
-        self.to_latent = VNLinear(h, c)
-        widths = [c + 1 + c * c, *self.config.decoder]
+        self.max_pool = VNMaxPool(h) if self.config.pooling == "mean+max" else None
+        self.to_latent = VNLinear(2 * h if self.max_pool is not None else h, c)
+        self._per_query = 2 * c + 1 if self.config.whitened else c + 1
+        widths = [self._per_query + c * c, *self.config.decoder]
         self.decoder = nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:]))
         self.occupancy = nn.Linear(widths[-1], 1)
 
@@ -140,22 +169,31 @@ class NDFNet(nn.Module):
             x = block(x)
         pooled = x.mean(dim=-1, keepdim=True).expand_as(x)
         x = self.global_block(torch.cat([x, pooled], dim=1))
-        latent = self.to_latent(x.mean(dim=-1, keepdim=True)).squeeze(-1)
+        pooled = x.mean(dim=-1)
+        if self.max_pool is not None:
+            pooled = torch.cat([pooled, self.max_pool(x)], dim=1)
+        latent = self.to_latent(pooled)
         # an invariant rescaling to unit RMS vector norm: a mean over a centred cloud is small at
         # first, which would leave the decoder's latent inputs near zero
         return latent / latent.square().sum(dim=-1).mean(dim=-1).add(1e-12).sqrt()[:, None, None]
 
     def _hidden(self, latent: Tensor, queries: Tensor) -> list[Tensor]:
-        """Hidden activations of the decoder on ``[<z_c, q>, |q|^2, vec(z z^T)]``. The Gram part
-        is the same for every query of a cloud, so its share of the first layer is computed once
-        per cloud (identical to feeding the concatenation, 8x less work per query)."""
-        c = self.config.latent
-        dots = torch.einsum("bcd,bmd->bmc", latent, queries)
-        sq = (queries * queries).sum(-1, keepdim=True)
+        """Hidden activations of the decoder on ``[<z_c, q>, |q|^2, (whitened dots), vec(z z^T)]``.
+        The whitened dots ``<z_c, (M + eps I)^-1 q>`` with ``M = Z^T Z / C`` (trace 1) read the query
+        in the latent's own principal frame at unit scale per axis (``eps = WHITEN_EPS`` caps the
+        gain at 1 / eps), so a thin direction (a blade's normal) that carries a small share of the
+        latent is as visible as its long axis; still invariant, since ``M`` turns with the latent.
+        The Gram part is the same for every query of a cloud, so its share of the first layer is
+        computed once per cloud (identical to feeding the concatenation, 8x less work per query)."""
+        c, k = self.config.latent, self._per_query
+        feats = [torch.einsum("bcd,bmd->bmc", latent, queries), (queries * queries).sum(-1, keepdim=True)]
+        if self.config.whitened:
+            M = latent.transpose(1, 2) @ latent / c + WHITEN_EPS * torch.eye(3, dtype=latent.dtype, device=latent.device)
+            feats.append(torch.einsum("bcd,bmd->bmc", latent, torch.linalg.solve(M, queries.transpose(1, 2)).transpose(1, 2)))
         gram = torch.einsum("bcd,bed->bce", latent, latent).flatten(1)
         first = self.decoder[0]
-        per_cloud = gram @ first.weight[:, c + 1 :].T + first.bias  # (B, H)
-        h = torch.relu(torch.cat([dots, sq], dim=-1) @ first.weight[:, : c + 1].T + per_cloud[:, None, :])
+        per_cloud = gram @ first.weight[:, k:].T + first.bias  # (B, H)
+        h = torch.relu(torch.cat(feats, dim=-1) @ first.weight[:, :k].T + per_cloud[:, None, :])
         out = [h]
         for layer in self.decoder[1:]:
             h = torch.relu(layer(h))
@@ -171,4 +209,11 @@ class NDFNet(nn.Module):
         return self.occupancy(self._hidden(latent, queries)[-1]).squeeze(-1)
 
 
-__all__ = ["NDFConfig", "NDFNet", "VNLeakyReLU", "VNLinear", "edge_features", "normalize"]
+def latent_singular_values(latent: Tensor) -> Tensor:
+    """``(B, 3)`` singular values, largest first, of each latent (B, C, 3) divided by its largest:
+    the second and third say how far the latent's vectors spread off one axis (0: all on it)."""
+    s = torch.linalg.svdvals(latent)
+    return s / s[:, :1].clamp_min(EPS)
+
+
+__all__ = ["NDFConfig", "NDFNet", "VNLeakyReLU", "VNLinear", "VNMaxPool", "edge_features", "latent_singular_values", "normalize"]

@@ -52,10 +52,16 @@ def convex_parts_contain(parts: list[np.ndarray], queries: np.ndarray, tolerance
     return inside
 
 
+SAMPLING = "near surface 2 % + uniform in the bounding cube"  # part of the label cache key
+
+
 def occupancy_samples(mesh, count: int, rng: np.random.Generator, near_std: float = 0.02, parts: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(queries (count, 3), inside (count,) bool)``: half near the surface (Gaussian offsets of
-    ``near_std`` x the bounding-box diagonal), half uniform in the box enlarged by 20 %. Inside
-    is the union of the convex ``parts`` (vertex arrays) when given, else ``mesh.contains``."""
+    ``near_std`` x the bounding-box diagonal), half uniform in the bounding volume, as in the
+    original NDF: the cube about the bounding box's centre whose side is the largest extent
+    enlarged by 20 % (a thin shape's tight box would leave most of the space the pose search
+    queries unseen). Inside is the union of the convex ``parts`` (vertex arrays) when given, else
+    ``mesh.contains``."""
     import trimesh
 
     lo, hi = mesh.bounds
@@ -63,8 +69,8 @@ def occupancy_samples(mesh, count: int, rng: np.random.Generator, near_std: floa
     half = count // 2
     surface, _ = trimesh.sample.sample_surface(mesh, half, seed=int(rng.integers(2**31)))
     near = surface + rng.normal(0.0, near_std * diag, size=surface.shape)
-    pad = 0.1 * (hi - lo)
-    far = rng.uniform(lo - pad, hi + pad, size=(count - half, 3))
+    centre, side = (lo + hi) / 2, 1.2 * float(np.max(hi - lo))
+    far = centre + rng.uniform(-side / 2, side / 2, size=(count - half, 3))
     queries = np.concatenate([near, far])
     return queries, convex_parts_contain(parts, queries) if parts is not None else mesh.contains(queries)
 
@@ -86,7 +92,7 @@ class NDFSettings:
 
     category: str
     n_points: int = 512
-    queries: int = 512
+    queries: int = 1024
     samples_per_shape: int = 4096
     partial_views: int = 0
     model: NDFConfig = field(default_factory=NDFConfig)
@@ -115,7 +121,7 @@ class NDFTask:
         if self.n_train == 0:
             raise ValueError(f"no training shapes of {settings.category!r} under {self.data_root}")
         ids = [sh.model_id for s in ("train", "val") for sh in splits[s]]
-        self.fingerprint = array_fingerprint("|".join(ids), str(settings.samples_per_shape), "convex-parts occupancy")
+        self.fingerprint = array_fingerprint("|".join(ids), str(settings.samples_per_shape), "convex-parts occupancy", SAMPLING)
         shapes = splits["train"] + splits["val"]
 
         def label() -> dict[str, np.ndarray]:
@@ -161,11 +167,7 @@ class NDFTask:
         return {"points": clouds[indices, variant], "queries": queries[rows, variant[:, None], pick], "occupancy": occ[rows, pick]}
 
     def loss(self, model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-        latent = model.encode(batch["points"])
-        logits = model.occupancy_logits(latent, batch["queries"])
-        loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, batch["occupancy"])
-        accuracy = ((logits > 0).float() == batch["occupancy"]).float().mean()
-        return loss, {"accuracy": float(accuracy)}
+        return occupancy_loss(model, batch)
 
     def run_config(self) -> dict[str, Any]:
         s = self.settings
@@ -175,11 +177,69 @@ class NDFTask:
             "n_points": s.n_points,
             "queries": s.queries,
             "samples_per_shape": s.samples_per_shape,
+            "sampling": SAMPLING,
             "partial_views": s.partial_views,
             "normalization": "unit_sphere",
             "model": s.model.to_dict(),
             "data": {"root": str(self.data_root), "fingerprint": self.fingerprint, "n_train": self.n_train, "n_val": self.n_val},
         }
+
+
+def occupancy_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+    """``(BCE, {"accuracy", "iou"})`` of the occupancy logits of ``batch["queries"]`` (B, M, 3)
+    on the latents of ``batch["points"]`` (B, N, 3) against ``batch["occupancy"]`` (B, M, 0/1)."""
+    latent = model.encode(batch["points"])
+    logits = model.occupancy_logits(latent, batch["queries"])
+    loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, batch["occupancy"])
+    inside = batch["occupancy"] > 0.5
+    accuracy = ((logits > 0) == inside).float().mean()
+    return loss, {"accuracy": float(accuracy), "iou": float(occupancy_iou(logits > 0, inside).mean())}
+
+
+def occupancy_iou(predicted: torch.Tensor, inside: torch.Tensor) -> torch.Tensor:
+    """``(B,)`` intersection over union of boolean occupancies (B, M) of the same queries (1 where
+    both are empty)."""
+    inter = (predicted & inside).sum(dim=-1).double()
+    union = (predicted | inside).sum(dim=-1).double()
+    return torch.where(union > 0, inter / union.clamp_min(1), torch.ones_like(union))
+
+
+def evaluate_occupancy(model: NDFNet, task: NDFTask, split: str = "val", batch_size: int = 8) -> dict[str, float]:
+    """Occupancy metrics of ``model`` on every stored query of every ``split`` shape (complete
+    clouds): mean per-shape IoU, accuracy and BCE, beside the label prior (inside rate, the BCE of
+    always predicting it, the accuracy of always answering "outside"), and the median second and
+    third singular values of the shapes' latents relative to the first
+    (:func:`~useek.baselines.ndf.model.latent_singular_values`)."""
+    from useek.baselines.ndf.model import latent_singular_values
+
+    clouds, queries, occ = task.data[split]
+    if len(clouds) == 0:
+        raise ValueError(f"the {split!r} split has no shapes")
+    ious, correct, bce, svs = [], 0.0, 0.0, []
+    model = model.eval()
+    with torch.no_grad():
+        for start in range(0, len(clouds), batch_size):
+            P, Q, O = clouds[start : start + batch_size, 0], queries[start : start + batch_size, 0], occ[start : start + batch_size]
+            latent = model.encode(P)
+            logits = model.occupancy_logits(latent, Q)
+            ious.append(occupancy_iou(logits > 0, O > 0.5))
+            correct += float(((logits > 0) == (O > 0.5)).double().sum())
+            bce += float(torch.nn.functional.binary_cross_entropy_with_logits(logits, O, reduction="sum"))
+            svs.append(latent_singular_values(latent))
+    n = occ.numel()
+    rate = float(occ.double().mean())
+    sv = torch.cat(svs).median(dim=0).values
+    return {
+        "iou": float(torch.cat(ious).mean()),
+        "accuracy": correct / n,
+        "bce": bce / n,
+        "inside_rate": rate,
+        "prior_bce": float(-(rate * np.log(rate) + (1 - rate) * np.log(1 - rate))) if 0 < rate < 1 else 0.0,
+        "outside_accuracy": 1 - rate,
+        "latent_s2": float(sv[1]),
+        "latent_s3": float(sv[2]),
+        "shapes": len(clouds),
+    }
 
 
 def cached_arrays(cache: Path | None, fingerprint: str, compute: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -223,4 +283,4 @@ def load_ndf(run: Path, category: str | None = None) -> tuple[NDFNet, dict]:
     return load_run_model(run, model).eval(), config
 
 
-__all__ = ["NDFSettings", "NDFTask", "convex_parts_contain", "load_ndf", "cached_arrays", "occupancy_samples", "procedural_occupancy_input", "ring_views"]
+__all__ = ["NDFSettings", "NDFTask", "SAMPLING", "convex_parts_contain", "evaluate_occupancy", "load_ndf", "cached_arrays", "occupancy_iou", "occupancy_loss", "occupancy_samples", "procedural_occupancy_input", "ring_views"]
