@@ -1,0 +1,83 @@
+"""How well NDF occupancy networks fit: old runs beside new ones, on the same validation queries.
+
+For each category, every run given (``--runs NAME=DIR``, one folder per category under DIR) is
+evaluated with :func:`useek.baselines.ndf.training.evaluate_occupancy` on the validation shapes'
+occupancy labels cached in ``LABELS/C/occupancy.npz`` (the current query protocol: half near the
+surface, half uniform in the bounding cube), so every run is scored on the same queries. The
+table gives IoU, accuracy and BCE beside the label prior (inside rate, the BCE of always
+predicting it, the accuracy of always answering "outside"), the epochs run, the summed training
+seconds of the log (validation excluded) and the median latent singular values s2/s1 and s3/s1
+over the validation shapes (0: the latent's vectors all lie on one axis).
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/ndf_occupancy_report.py --data data/procedural \\
+        --runs old=runs/ndf --runs new=runs/ndf_v2 --labels runs/ndf_v2 --out docs/results/ndf/occupancy
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+from useek.baselines.ndf.training import NDFSettings, NDFTask, evaluate_occupancy, load_ndf
+from useek.provenance import portable_command, portable_path, provenance
+
+
+def training_log(run: Path) -> tuple[int, float]:
+    """``(epochs run, summed epoch seconds)`` from the run's ``log.csv``."""
+    with (run / "log.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    return len(rows), sum(float(r["seconds"]) for r in rows)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True, type=Path)
+    ap.add_argument("--runs", action="append", required=True, help="NAME=DIR (DIR/C is a `useek ndf train` run); repeat")
+    ap.add_argument("--labels", required=True, type=Path, help="DIR/C/occupancy.npz holds (or receives) the labels")
+    ap.add_argument("--categories", default="airplane,guitar,knife,mug")
+    ap.add_argument("--out", required=True, type=Path)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    runs = [tuple(item.split("=", 1)) for item in args.runs]
+    rows = []
+    for category in [c for c in args.categories.split(",") if c]:
+        task = None
+        for name, folder in runs:
+            run = Path(folder) / category
+            if not (run / "model.safetensors").is_file():
+                print(f"skip {run}: no trained model", file=sys.stderr)
+                continue
+            model, config = load_ndf(run, category)
+            if task is None:
+                task = NDFTask(args.data, NDFSettings(category, n_points=int(config["n_points"])), cache_dir=args.labels / category)
+            epochs, seconds = training_log(run)
+            metrics = evaluate_occupancy(model, task, "val")
+            rows.append({"category": category, "run": name, "path": portable_path(run.resolve()), "epochs": epochs, "train_seconds": seconds, "model": config["model"], **metrics})
+            print(category, name, {k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()}, flush=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    command = "python " + portable_command(sys.argv)
+    (args.out / "results.json").write_text(json.dumps({"command": command, **provenance(), "rows": rows}, indent=1))
+    lines = [
+        "# NDF occupancy: validation fit",
+        "",
+        f"`{command}`",
+        "",
+        "| category | run | epochs | train s | val IoU | val accuracy | val BCE | inside rate | prior BCE | always-outside accuracy | latent s2/s1 | latent s3/s1 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['category']} | {r['run']} | {r['epochs']} | {r['train_seconds']:.0f} | {r['iou']:.3f} | {r['accuracy']:.3f} | {r['bce']:.3f} | "
+            f"{r['inside_rate']:.3f} | {r['prior_bce']:.3f} | {r['outside_accuracy']:.3f} | {r['latent_s2']:.3f} | {r['latent_s3']:.3f} |"
+        )
+    (args.out / "table.md").write_text("\n".join(lines) + "\n")
+    print(f"report -> {args.out / 'table.md'}")
+
+
+if __name__ == "__main__":
+    main()
