@@ -116,5 +116,5 @@ def test_shared_options_are_declared_once():
             hints = typing.get_type_hints(fn, include_extras=True)
             for param in inspect.signature(fn).parameters:
                 uses.update({a: [*uses[a], fn.__name__] for a in aliases if hints.get(param) == getattr(common, a)})
-    assert len(uses["Threads"]) + len(uses["ThreadsPerProcess"]) == 10
+    assert len(uses["Threads"]) + len(uses["ThreadsPerProcess"]) == 12  # ndf overfit and evaluate added two
     assert len(uses["DepthNoise"]) == len(uses["Dropout"]) == 3
