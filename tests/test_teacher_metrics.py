@@ -94,10 +94,11 @@ def test_teacher_choice_rejects_collapses_and_keeps_the_best_validation_channels
 
     ok_low, collapsed_high, ok_high = _cand(0, 0.5, 0.3), _cand(1, 0.9, 0.01), _cand(2, 0.7, 0.2)
     assert collapsed_high.collapsed and not ok_low.collapsed
-    assert choose_teacher([ok_low, collapsed_high, ok_high]).seed == 2  # the collapsed seed is out, whatever its mIoU
-    assert choose_teacher([collapsed_high, _cand(3, 0.4, 0.02)]).seed == 1  # all collapsed: the best of them
-    unlabelled = [_cand(0, None, 0.3, val_loss=0.2), _cand(1, None, 0.3, val_loss=0.1)]
-    assert choose_teacher(unlabelled).seed == 1  # no validation annotations: the lowest validation loss
+    assert choose_teacher([ok_low, ok_high]).seed == 2  # the best validation mIoU of the kept channels
+    assert choose_teacher([ok_low, collapsed_high, ok_high]).seed == 1  # with labels the mIoU decides, collapse or not
+    unlabelled = [_cand(0, None, 0.3, val_loss=0.2), _cand(1, None, 0.3, val_loss=0.1), _cand(2, None, 0.01, val_loss=0.05)]
+    assert choose_teacher(unlabelled).seed == 1  # no annotations: the lowest validation loss among the uncollapsed
+    assert choose_teacher([_cand(0, None, 0.01, val_loss=0.2), _cand(1, None, 0.02, val_loss=0.1)]).seed == 1  # all collapsed
     # 2 seeds wanted from seed 10; each collapse earns one more, at most 2 more
     assert seeds_to_train(10, 2, 2, []) == 10
     assert seeds_to_train(10, 2, 2, [ok_low, ok_high]) is None

@@ -8,9 +8,12 @@ candidates and keeps one:
 1. a candidate whose channel separation at its kept epoch is under
    :data:`~useek.training.teacher_metrics.COLLAPSE_SEPARATION` has collapsed; each collapse
    earns one extra seed, up to ``restarts`` extra seeds;
-2. among the candidates that did not collapse (all of them, if every one did), the one with the
-   highest validation mIoU of its kept channels wins; a category without annotated validation
-   shapes (no mIoU logged) falls back to the lowest validation loss, which needs no labels.
+2. the candidate with the highest validation mIoU of its kept channels wins (that measure
+   already counts a collapse: two channels on one part find one annotated part, not two; a
+   collapsed chair teacher with 10 channels still beat an uncollapsed one, 0.66 against 0.51);
+   a category without annotated validation shapes (no mIoU logged) keeps, among the candidates
+   that did not collapse (all of them, if every one did), the lowest validation loss, which
+   needs no labels.
 
 The validation annotations are the ones :mod:`useek.training.channels` already uses to pick the
 kept channels; the test split is never read. The choice is written to
@@ -56,9 +59,9 @@ def choose_teacher(candidates: list[TeacherCandidate]) -> TeacherCandidate:
     """The candidate to keep (see the module docstring, step 2)."""
     if not candidates:
         raise ValueError("no teacher candidates to choose from")
+    if all(c.val_miou_kept is not None and not math.isnan(c.val_miou_kept) for c in candidates):
+        return max(candidates, key=lambda c: (c.val_miou_kept, -c.seed))
     pool = [c for c in candidates if not c.collapsed] or list(candidates)
-    if all(c.val_miou_kept is not None and not math.isnan(c.val_miou_kept) for c in pool):
-        return max(pool, key=lambda c: (c.val_miou_kept, -c.seed))
     return min(pool, key=lambda c: (c.val_loss, c.seed))
 
 
