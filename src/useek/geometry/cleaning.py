@@ -45,23 +45,33 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     return np.sort(order[first])
 
 
-def remove_dominant_plane(
-    points: np.ndarray, threshold: float, min_fraction: float = 0.2, iterations: int = 200, seed: int = 0
-) -> np.ndarray:
-    """Indices of the points off the largest plane found by RANSAC (inliers within
-    ``threshold``), when that plane holds at least ``min_fraction`` of the points; else all."""
-    P = as_cloud(points, min_points=3)
-    rng = np.random.default_rng(seed)
+def ransac_plane(points: np.ndarray, threshold: float, iterations: int, rng: np.random.Generator) -> tuple[np.ndarray, float, np.ndarray]:
+    """The plane through three of ``points`` with the most points within ``threshold``, over
+    ``iterations`` hypotheses drawn from ``rng``: ``(unit normal, offset, inlier mask)`` with
+    ``normal . x = offset`` (normal and offset are zero, no inliers, when every draw was degenerate)."""
+    P = np.asarray(points)
     best = np.zeros(P.shape[0], dtype=bool)
+    best_normal, best_offset = np.zeros(3), 0.0
     for _ in range(iterations):
         a, b, c = P[rng.choice(P.shape[0], 3, replace=False)]
         n = np.cross(b - a, c - a)
         norm = np.linalg.norm(n)
         if norm < 1e-12:
             continue
-        inliers = np.abs((P - a) @ (n / norm)) <= threshold
+        n = n / norm
+        inliers = np.abs((P - a) @ n) <= threshold
         if inliers.sum() > best.sum():
-            best = inliers
+            best, best_normal, best_offset = inliers, n, float(n @ a)
+    return best_normal, best_offset, best
+
+
+def remove_dominant_plane(
+    points: np.ndarray, threshold: float, min_fraction: float = 0.2, iterations: int = 200, seed: int = 0
+) -> np.ndarray:
+    """Indices of the points off the largest plane found by RANSAC (inliers within
+    ``threshold``), when that plane holds at least ``min_fraction`` of the points; else all."""
+    P = as_cloud(points, min_points=3)
+    _, _, best = ransac_plane(P, threshold, iterations, np.random.default_rng(seed))
     if best.sum() < min_fraction * P.shape[0]:
         return np.arange(P.shape[0])
     return np.nonzero(~best)[0]
@@ -98,4 +108,4 @@ class Cleaning:
         return idx
 
 
-__all__ = ["Cleaning", "remove_dominant_plane", "statistical_outliers", "voxel_downsample"]
+__all__ = ["Cleaning", "ransac_plane", "remove_dominant_plane", "statistical_outliers", "voxel_downsample"]
