@@ -147,3 +147,53 @@ def test_plane_removal_and_clustering_isolate_a_box_from_the_table_and_a_distrac
     nearest = scene_to_cloud(frames, SceneSettings(select="nearest", near=(0.55, 0.2, 0.03)))
     assert (labels[nearest.source] == other).all()
     assert largest.counts["fused"] > largest.counts["cropped"] > largest.counts["off_plane"] >= largest.counts["clustered"] > largest.counts["object"]
+
+
+@pytest.fixture(scope="module")
+def scene_data(tmp_path_factory):
+    from useek.data.synthetic.dataset import generate_dataset
+
+    root = tmp_path_factory.mktemp("scene_data")
+    generate_dataset("airplane", 12, root, seed=3, workers=1, progress=False)
+    generate_dataset("knife", 12, root, seed=4, workers=1, progress=False)
+    return root
+
+
+def test_recorded_scene_with_a_distractor_gives_a_grasp(scene_data, tmp_path):
+    from typer.testing import CliRunner
+
+    from useek.cli import app
+    from useek.geometry.validation import as_transform
+
+    runner = CliRunner()
+    rec = tmp_path / "rec"
+    res = runner.invoke(app, ["sim", "record", str(rec), "--category", "airplane", "--scenes", "1", "--distractors", "1", "--data", str(scene_data)])
+    assert res.exit_code == 0, res.output
+    truth = json.loads((rec / "scene_0000" / "truth.json").read_text())
+    assert truth["distractors"][0]["category"] == "knife"
+    near = ",".join(str(v) for v in truth["near"])
+    out, html = tmp_path / "grasp.json", tmp_path / "grasp.html"
+    args = ["grasp", str(rec / "scene_0000"), "--model", "airplane", "--rule", "airplane", "--demo", str(rec / "demo" / "demo.json")]
+    res = runner.invoke(app, [*args, "--no-masks", "--near", near, "--out", str(out), "--html", str(html)])
+    assert res.exit_code == 0, res.output
+    payload = json.loads(out.read_text())
+    as_transform(payload["pick_pose"])
+    assert set(payload["scene"]["counts"]) == {"fused", "cropped", "off_plane", "clustered", "object"}
+    assert np.linalg.norm(np.asarray(payload["pick_pose"])[:3, 3] - truth["near"]) < 0.2
+    assert html.stat().st_size > 10_000
+    # the masks, when used, give the same object
+    res = runner.invoke(app, [*args, "--out", str(tmp_path / "masked.json")])
+    assert res.exit_code == 0 and json.loads((tmp_path / "masked.json").read_text())["scene"]["used_masks"]
+    res = runner.invoke(app, [*args, "--no-masks", "--box-min", "5,5,5", "--box-max", "6,6,6"])
+    assert res.exit_code == 2 and "holds none" in res.output
+
+
+def test_episode_with_scene_perception(scene_data, tmp_path):
+    from useek.sim.episode import run_episode
+    from useek.sim.runner import plan_episodes
+
+    (cfg,) = plan_episodes("airplane", "oracle", scene_data, 1, seed=0, perception="scene")
+    result = run_episode(cfg)
+    assert result.failure is None or not result.failure.startswith("error"), result.failure
+    with pytest.raises(ValueError, match="perception must be one of"):
+        plan_episodes("airplane", "oracle", scene_data, 1, perception="mask")

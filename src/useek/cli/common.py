@@ -55,6 +55,13 @@ MaxSteps = Annotated[Optional[int], typer.Option(min=1, help="Cap on steps per e
 NdfRuns = Annotated[
     Optional[Path], typer.Option(help="For --methods ...,ndf: a folder with one `useek ndf train` run per category.")
 ]
+Perception = Annotated[
+    str,
+    typer.Option(
+        help="What methods see: segmentation (the object's pixels of PyBullet's segmentation buffer) or scene "
+        "(the whole images cut by the scene path: workspace crop, support plane, clusters; no mask)."
+    ),
+]
 ProceduralMeshes = Annotated[Path, typer.Option(help="Procedural data root with meshes.")]
 Progress = Annotated[bool, typer.Option(help="Show a progress bar.")]
 Resume = Annotated[bool, typer.Option("--resume", help="Continue the run in --out from its last epoch.")]

@@ -13,6 +13,7 @@ from useek.cli.common import (
     DepthNoise,
     Dropout,
     NdfRuns,
+    Perception,
     ProceduralMeshes,
     SimSeed,
     TaskCategories,
@@ -53,6 +54,7 @@ def sim_evaluate(
     scanned_scale: float = typer.Option(1.0, min=0.1, max=2.0, help="Uniform scale of the scanned objects (the Panda's fingers open 8 cm)."),
     record_as: str = typer.Option("gif", help="gif (an animation) or png (a strip of the key moments)."),
     all_poses: AllPoses = False,
+    perception: Perception = "segmentation",
 ) -> None:
     """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
     poses observed by four depth cameras, grasps transferred by the method, planned (OMPL) and
@@ -82,7 +84,8 @@ def sim_evaluate(
         if record_as not in ("gif", "png"):
             raise ValueError(f"--record-as must be gif or png, got {record_as!r}")
         configs = plan_episodes(
-            category, method, data, episodes, seed, model, camera=camera, ndf_settings=ndf_settings, scanned_root=scanned, scanned_scale=scanned_scale
+            category, method, data, episodes, seed, model, camera=camera, ndf_settings=ndf_settings, scanned_root=scanned, scanned_scale=scanned_scale,
+            perception=perception,
         )
         configs = [replace(c, record=str(out / f"episode_{c.episode:04d}.{record_as}")) if c.episode < record else c for c in configs]
         configs = [replace(c, all_poses=all_poses) for c in configs]
@@ -150,6 +153,9 @@ def sim_benchmark(
     ndf_runs: NdfRuns = None,
     ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150)."),
     all_poses: AllPoses = False,
+    perception: str = typer.Option(
+        "segmentation", help="Comma-separated perceptions, each run on the same episodes: segmentation (PyBullet's buffer) and/or scene (no mask)."
+    ),
 ) -> None:
     """The paper's manipulation table: every method on the same episodes, success rates with the
     paper's numbers beside ours. Episodes are feasible (the ground-truth grasp is executable)
@@ -173,7 +179,58 @@ def sim_benchmark(
             ndf_runs=ndf_runs,
             ndf_settings=_ndf_settings(ndf),
             all_poses=all_poses,
+            perceptions=_csv(perception),
         )
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     console.print((out / "table.md").read_text())
+
+
+@sim_app.command("record")
+def sim_record(
+    out: Path = typer.Argument(..., help="Folder for scene_XXXX/ (one recorded scene each) and demo/."),
+    category: str = typer.Option("airplane", help="Task category of the object."),
+    scenes: int = typer.Option(10, min=1, help="Scenes (test instances, cycled)."),
+    distractors: int = typer.Option(2, min=0, help="Other categories' test shapes standing on the table around the object."),
+    data: ProceduralMeshes = Path("data/procedural"),
+    seed: SimSeed = 0,
+    depth_scale: float = typer.Option(1e-4, min=1e-6, help="Metres per unit of the 16-bit depth PNGs."),
+    masks: bool = typer.Option(True, help="Also write the object's mask per camera (ground truth for comparisons; `useek grasp` uses masks it finds)."),
+    depth_noise: DepthNoise = 0.0,
+    dropout: Dropout = 0.0,
+) -> None:
+    """Record simulated scenes as depth frames (the format `useek grasp` reads): four 320x240
+    corner cameras, the object in the task's random initial pose, distractors on the table; plus
+    demo/ with the demo object and demo.json (its grasp and keypoints)."""
+    from useek.sim.cameras import CameraSettings
+    from useek.sim.scene_keypoints import record_scenes
+
+    try:
+        folders = record_scenes(category, data, out, scenes, distractors, seed, CameraSettings(depth_noise=depth_noise, dropout=dropout), depth_scale, masks)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    console.print(f"{len(folders)} scenes and the demo -> {out}")
+
+
+@sim_app.command("scene-keypoints")
+def sim_scene_keypoints(
+    recorded: list[Path] = typer.Argument(..., help="Folders written by `useek sim record` (one per category, with masks)."),
+    out: Path = typer.Option(..., help="Report folder: table.md, results.json, rows.jsonl."),
+    threads: Threads = 1,
+) -> None:
+    """Keypoint mIoU on recorded scenes: the segmented cloud (masks) against the scene path
+    (no mask: crop, support plane, clusters), with the scene path's per-step timing."""
+    from useek.sim.scene_keypoints import keypoints_table, run_scene_keypoints
+
+    _threads(threads)
+    try:
+        folders = {}
+        for folder in recorded:
+            truth = sorted(Path(folder).glob("scene_*/truth.json"))
+            if not truth:
+                raise ValueError(f"{folder} holds no recorded scene (scene_*/truth.json)")
+            folders[json.loads(truth[0].read_text())["category"]] = folder
+        results = run_scene_keypoints(folders, out, command=_command_line())
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    typer.echo(keypoints_table(results))

@@ -179,6 +179,7 @@ def scene_to_cloud(frames: Sequence[CameraFrame], settings: SceneSettings | None
     if counts["fused"] == 0:
         raise SceneError("no camera measured any depth" + (" inside its mask" if masked else "") + f" ({len(frames)} cameras)")
     if masked:
+        seconds["total"] = seconds["fuse"]
         return SceneCloud(fused.points.astype(np.float32), {**counts, "object": counts["fused"]}, seconds, source=np.arange(counts["fused"]), fused=fused.points, used_masks=True)
 
     t = time.perf_counter()

@@ -32,6 +32,8 @@ def manipulation_table(results: dict[str, Any]) -> str:
         f"{results['episodes']} {results.get('episodes_kind', 'all poses')} episodes per category and method, seed {results['seed']}; procedural instances observed by four",
         f"simulated depth cameras (depth noise {results.get('camera', {}).get('depth_noise', 0.0)} m, pixel dropout "
         f"{results.get('camera', {}).get('dropout', 0.0)}). Paper numbers (ShapeNet objects, their simulator) are for reference.",
+        "Methods see the object's pixels of PyBullet's segmentation buffer; a `(scene)` row sees the whole images cut by the scene",
+        "path instead (`--perception scene`: workspace crop, RANSAC support plane, clusters, the cluster nearest where the object was put).",
         "",
         "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | wall s / episode | planning s / episode | median slip in hand (mm / rad) | failures |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -83,10 +85,18 @@ def run_manipulation_benchmark(
     ndf_runs: Path | None = None,
     ndf_settings: tuple[int, int, int] | None = None,
     all_poses: bool = False,
+    perceptions: Sequence[str] = ("segmentation",),
 ) -> dict[str, Any]:
     """Run every method on the same episodes of every category; write ``results.json`` and
     ``table.md`` into ``out`` (per-run episode files under ``out/<category>/<method>/``). The
-    ``ndf`` method reads its trained run from ``ndf_runs/<category>``."""
+    ``ndf`` method reads its trained run from ``ndf_runs/<category>``. Each method runs once per
+    perception of ``perceptions`` (:data:`useek.sim.recording.PERCEPTIONS`); a ``scene`` run is
+    reported as ``<method> (scene)`` and written under ``out/<category>/<method>-scene/``."""
+    from useek.sim.recording import PERCEPTIONS
+
+    unknown = [p for p in perceptions if p not in PERCEPTIONS]
+    if unknown or not perceptions:
+        raise ValueError(f"perceptions must be among {PERCEPTIONS}, got {list(perceptions)}")
     out = Path(out)
     cam = camera or CameraSettings()
     from useek.provenance import provenance
@@ -99,6 +109,7 @@ def run_manipulation_benchmark(
         "workers": workers,
         "camera": {"depth_noise": cam.depth_noise, "dropout": cam.dropout, "width": cam.width, "height": cam.height},
         "episodes_kind": "all poses" if all_poses else "feasible",
+        "perceptions": list(perceptions),
         "categories": {},
     }
     start = time.perf_counter()
@@ -111,8 +122,11 @@ def run_manipulation_benchmark(
                 if ndf_runs is None:
                     raise ValueError("the ndf method needs ndf_runs (a folder with one NDF run per category)")
                 configs = [replace(c, model=str(Path(ndf_runs) / category)) for c in configs]
-            summary = run_episodes(configs, out / category / method, workers, time_limit, progress=True)
-            results["categories"][category][method] = summary
+            for perception in perceptions:
+                scene = perception == "scene"
+                runs = [replace(c, perception=perception) for c in configs]
+                summary = run_episodes(runs, out / category / (f"{method}-scene" if scene else method), workers, time_limit, progress=True)
+                results["categories"][category][f"{method} (scene)" if scene else method] = summary
     results["wall_s"] = time.perf_counter() - start
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")

@@ -7,7 +7,9 @@ Flow (all in a fresh headless scene):
 2. initial and target poses are drawn (seeded) until the ground-truth grasp is executable there
    (:mod:`useek.sim.feasibility`; ``all_poses`` keeps the first draw);
 3. the test instance is put in its initial pose on a support and observed; the target instance
-   is put at the target pose, observed and removed;
+   is put at the target pose, observed and removed (observed: the object's pixels of the
+   segmentation buffer, or with ``perception="scene"`` the whole images cut by
+   :mod:`useek.perception`, the cluster nearest where the object was put);
 4. each demo's transferred grasp, its half-turn twin (the parallel gripper is symmetric under a
    half turn about its approach axis), then small seeded perturbations of them are tried: the
    first whose pre-grasp has a collision-free IK solution, whose straight approach is
@@ -66,9 +68,14 @@ class EpisodeConfig:
     all_poses: bool = False  # keep the first pose draw, feasible for the ground truth or not
     max_pose_draws: int = 15  # per instance
     spare_models: tuple[str, ...] = ()  # instances tried in turn when instance_model has no feasible pose
+    perception: str = "segmentation"  # "segmentation" (PyBullet's buffer) or "scene" (useek.perception, no mask)
 
     def __post_init__(self) -> None:
         check_fields(self)
+        from useek.sim.recording import PERCEPTIONS
+
+        if self.perception not in PERCEPTIONS:
+            raise ValueError(f"perception must be one of {PERCEPTIONS}, got {self.perception!r}")
 
 
 @dataclass
@@ -109,7 +116,14 @@ class DemoGrasp:
 _DEMO_CACHE: dict[tuple, list[DemoGrasp]] = {}
 
 
-def _observe(scene, body: int, cfg: EpisodeConfig, rng: np.random.Generator) -> np.ndarray:
+def _observe(scene, body: int, cfg: EpisodeConfig, rng: np.random.Generator, near: np.ndarray) -> np.ndarray:
+    """The method's cloud of ``body``: its pixels in the segmentation buffer, or with
+    ``perception="scene"`` the whole images cut by the scene path (the cluster nearest ``near``,
+    where the object was put)."""
+    if cfg.perception == "scene":
+        from useek.sim.recording import observe_scene_cloud
+
+        return observe_scene_cloud(scene.client, near, cfg.camera, rng, cfg.n_points)
     return observe_cloud(scene.client, body, cfg.camera, rng, cfg.n_points)
 
 
@@ -117,13 +131,13 @@ def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[DemoGrasp]:
     """One :class:`DemoGrasp` per scripted demo grasp of the task (cached per process)."""
     from useek.sim.scene import lowest_point_lift
 
-    key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings, cfg.seed)
+    key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings, cfg.seed, cfg.perception)
     if key in _DEMO_CACHE:
         return _DEMO_CACHE[key]
     z = lowest_point_lift(Path(cfg.data_root), cfg.category, cfg.demo_model, task.demo_rotation, clearance=0.0)
     pose = make_transform(task.demo_rotation, np.asarray(DEMO_POSITION) + [0, 0, z])
     demo = scene.add_procedural_object(Path(cfg.data_root), cfg.category, cfg.demo_model, pose)
-    cloud = _observe(scene, demo.body, cfg, np.random.default_rng([cfg.seed, 10**6]))
+    cloud = _observe(scene, demo.body, cfg, np.random.default_rng([cfg.seed, 10**6]), pose[:3, 3])
     truth = demo.world_keypoints(scene.client)
     scene.client.removeBody(demo.body)
     rule = frame_rule(cfg.category)
@@ -433,12 +447,18 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     if poses is None:
         return result
     sensing = np.random.default_rng([cfg.seed, cfg.episode, 1])
-    obj = _add_instance(scene, cfg, cfg.instance_model, poses.initial[:3, :3], lambda lift: poses.initial[:3, 3])
-    cloud = _observe(scene, obj.body, cfg, sensing)
-    recorder.snap(scene, "initial pose (held by a support)")
+    from useek.perception.segmentation import SceneError
 
-    target = _add_instance(scene, cfg, cfg.target_model, poses.target[:3, :3], lambda lift: poses.target[:3, 3])
-    target_cloud = _observe(scene, target.body, cfg, sensing)
+    obj = _add_instance(scene, cfg, cfg.instance_model, poses.initial[:3, :3], lambda lift: poses.initial[:3, 3])
+    target = None
+    try:
+        cloud = _observe(scene, obj.body, cfg, sensing, poses.initial[:3, 3])
+        recorder.snap(scene, "initial pose (held by a support)")
+        target = _add_instance(scene, cfg, cfg.target_model, poses.target[:3, :3], lambda lift: poses.target[:3, 3])
+        target_cloud = _observe(scene, target.body, cfg, sensing, poses.target[:3, 3])
+    except SceneError as exc:  # the scene path found no object (--perception scene)
+        result.failure = f"perception ({exc})"
+        return result
     target_truth = target.world_keypoints(scene.client)
     target_surface = target.world_surface(scene.client)
     scene.release(target)

@@ -86,11 +86,13 @@ def plan_episodes(
     ndf_settings: tuple[int, int, int] | None = None,
     scanned_root: Path | None = None,
     scanned_scale: float = 1.0,
+    perception: str = "segmentation",
 ) -> list[EpisodeConfig]:
     """Episode ``i`` uses test instance ``i`` (cycling when there are fewer), the first
     training shape as the demo, and the same instance as the target (its cloud at the target
     pose gives the place frame). With ``scanned_root`` (mug task only) the instances are the
     scanned mugs and cups there, scaled by ``scanned_scale``; the demo stays procedural.
+    ``perception``: what methods see (:data:`useek.sim.recording.PERCEPTIONS`).
 
     Raises:
         ValueError: no shapes to run on, or scanned objects asked for another task than mug.
@@ -125,7 +127,7 @@ def plan_episodes(
         EpisodeConfig(
             category, method, str(data_root), demos[0], instances[i % n], instances[i % n], i, seed, model, cam,
             ndf_settings=ndf_settings, scanned_root=None if scanned_root is None else str(scanned_root), scanned_scale=float(scanned_scale),
-            spare_models=spares(i),
+            spare_models=spares(i), perception=perception,
         )
         for i in range(episodes)
     ]

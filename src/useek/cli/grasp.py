@@ -1,0 +1,62 @@
+"""``useek grasp``: recorded depth frames to a gripper pick pose, with no segmentation handed in."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from useek.cli.common import Threads, _fail, _threads, app, console
+
+
+def _floats(text: Optional[str], count: int, name: str) -> Optional[tuple[float, ...]]:
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        values = ()
+    if len(values) != count:
+        _fail(f"{name} takes {count} comma-separated numbers, got {text!r}")
+    return values
+
+
+@app.command()
+def grasp(
+    frames: Path = typer.Argument(..., help="Scene folder of recorded frames (per camera: NAME.json, 16-bit depth PNG; see the README)."),
+    model: str = typer.Option(..., help="Shipped model name (see `useek models`) or student run folder."),
+    rule: str = typer.Option(..., help="Task-frame rule (a category of useek/manipulation/frame_rules.yaml)."),
+    demo: Path = typer.Option(..., help="Demo file (JSON: gripper_pose, keypoints, frames or cloud; `useek sim record` writes demo/demo.json)."),
+    out: Optional[Path] = typer.Option(None, help="Write the JSON here (default: print it)."),
+    html: Optional[Path] = typer.Option(None, help="Also write an interactive view: fused scene, chosen cluster, keypoints, task frame, gripper."),
+    near: Optional[str] = typer.Option(None, help="X,Y,Z: take the cluster nearest this world point (default: the largest cluster)."),
+    box_min: str = typer.Option("0.15,-0.6,-0.1", help="Workspace box corner X,Y,Z (world, m)."),
+    box_max: str = typer.Option("1.0,0.6,0.7", help="Workspace box corner X,Y,Z (world, m)."),
+    masks: bool = typer.Option(True, help="Use the cameras' object masks where every camera has one (then nothing is segmented)."),
+    threads: Threads = 1,
+) -> None:
+    """Depth frames -> object cloud (workspace crop, RANSAC support plane, clusters) -> keypoints
+    -> task frame -> the demo grasp transferred. Prints `{"keypoints", "semantic_keypoints",
+    "task_frame", "pick_pose", "pre_grasp_pose", "scene": {counts, seconds, plane}, "seconds"}`,
+    poses as 4x4 world_T_frame."""
+    from useek.perception.grasp import grasp_from_frames, grasp_html
+    from useek.perception.segmentation import SceneSettings
+
+    _threads(threads)
+    point = _floats(near, 3, "--near")
+    try:
+        settings = SceneSettings(_floats(box_min, 3, "--box-min"), _floats(box_max, 3, "--box-max"), select="nearest" if point else "largest", near=point)
+        result = grasp_from_frames(frames, model, rule, demo, settings, use_masks=masks)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    text = json.dumps({**result.to_dict(), "frames": str(frames), "model": model, "rule": rule}, indent=1)
+    if out is None:
+        console.print_json(text)
+    else:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
+        console.print(f"pick pose -> {out}")
+    if html is not None:
+        grasp_html(result, html, title=f"{frames.name}: {rule} grasp")

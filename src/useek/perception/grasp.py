@@ -1,0 +1,170 @@
+"""The whole real-camera path in one call: recorded frames -> object cloud (no mask) ->
+keypoints -> task frame -> the demo grasp transferred, in the world frame.
+
+A demo file (JSON) holds the one demonstration::
+
+    {"gripper_pose": [[4 x 4]],                 # world_T_gripper that grasped the demo object
+     "keypoints": {"0": [x, y, z], ...},        # the demo's semantic keypoints (world), naming the channels
+     "frames": "DIR" | "cloud": "FILE",         # the demo object: a frames folder, or a cloud file
+     "near": [x, y, z]}                         # optional: pick the demo cluster nearest this point
+
+Paths are relative to the demo file.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from useek.perception.segmentation import SceneCloud, SceneSettings, scene_to_cloud
+
+
+@dataclass
+class GraspDemo:
+    """One demonstration: the demo object's cloud, the demo gripper pose and the demo keypoints
+    (semantic id -> world position) that name the detector's channels."""
+
+    cloud: np.ndarray
+    gripper_pose: np.ndarray
+    keypoints: dict[int, np.ndarray]
+
+
+def load_demo(path: str | Path, settings: SceneSettings | None = None) -> GraspDemo:
+    """Read a demo file (see the module docstring); a ``frames`` demo is cut by the scene path
+    with ``settings`` (its ``near`` point replaces the settings' selection).
+
+    Raises:
+        ValueError: unreadable file, a missing key, or a demo cloud that cannot be cut.
+    """
+    from dataclasses import replace
+
+    from useek.data.cloud_io import read_cloud
+    from useek.geometry.validation import as_transform
+    from useek.perception.frames import read_frames
+
+    path = Path(path)
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a readable demo file ({exc})") from exc
+    missing = [k for k in ("gripper_pose", "keypoints") if k not in meta]
+    if missing or not ("frames" in meta or "cloud" in meta):
+        raise ValueError(f"{path}: a demo needs gripper_pose, keypoints and frames or cloud; missing {missing or ['frames or cloud']}")
+    if "cloud" in meta:
+        cloud = np.asarray(read_cloud(path.parent / meta["cloud"]), dtype=np.float64)
+    else:
+        s = settings or SceneSettings()
+        if meta.get("near") is not None:
+            s = replace(s, select="nearest", near=tuple(float(v) for v in meta["near"]))
+        cloud = scene_to_cloud(read_frames(path.parent / meta["frames"]), s).points.astype(np.float64)
+    keypoints = {int(k): np.asarray(v, dtype=np.float64) for k, v in dict(meta["keypoints"]).items()}
+    return GraspDemo(cloud, as_transform(meta["gripper_pose"], name=f"{path}: gripper_pose"), keypoints)
+
+
+@dataclass
+class GraspResult:
+    """The transferred grasp and what it came from (world frame)."""
+
+    keypoints: np.ndarray  # (K, 3) every channel
+    semantic_keypoints: dict[int, np.ndarray]
+    frame: np.ndarray  # the object's task frame
+    pick: np.ndarray  # world_T_gripper
+    pre_grasp: np.ndarray  # the pick backed off along the approach
+    scene: SceneCloud
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "keypoints": self.keypoints.tolist(),
+            "semantic_keypoints": {str(k): v.tolist() for k, v in self.semantic_keypoints.items()},
+            "task_frame": self.frame.tolist(),
+            "pick_pose": self.pick.tolist(),
+            "pre_grasp_pose": self.pre_grasp.tolist(),
+            "scene": self.scene.report(),
+            "seconds": dict(self.seconds),
+        }
+
+
+def grasp_from_frames(
+    frames_dir: str | Path, model: str, rule: str, demo: str | Path | GraspDemo, settings: SceneSettings | None = None,
+    use_masks: bool = True, n_points: int = 2048, approach_distance: float = 0.10,
+) -> GraspResult:
+    """Frames folder -> object cloud (:func:`scene_to_cloud`) -> keypoints (``model``) -> task
+    frame (frame rule ``rule``) -> the ``demo`` grasp transferred to the object.
+
+    Raises:
+        ValueError: bad frames (:class:`~useek.perception.frames.FramesError`), a scene with no
+            object (:class:`~useek.perception.segmentation.SceneError`), unknown model or rule,
+            or a frame that cannot be built from the keypoints.
+    """
+    from useek.detector import Detector
+    from useek.geometry.sampling import resample_cloud
+    from useek.manipulation.frames import frame_rule
+    from useek.manipulation.imitation import Demo, DetectorKeypoints, OneShotImitation, approach_pose
+    from useek.perception.frames import read_frames
+
+    seconds: dict[str, float] = {}
+    start = time.perf_counter()
+    task_rule = frame_rule(rule)
+    detector = Detector.load(model)
+    the_demo = demo if isinstance(demo, GraspDemo) else load_demo(demo, settings)
+    seconds["load"] = time.perf_counter() - start
+
+    def reduce(P: np.ndarray) -> np.ndarray:
+        return P[resample_cloud(P, n_points)] if len(P) > n_points else P
+
+    t = time.perf_counter()
+    scene = scene_to_cloud(read_frames(frames_dir), settings, use_masks=use_masks)
+    seconds["scene_to_cloud"] = time.perf_counter() - t
+    t = time.perf_counter()
+    cloud = reduce(np.asarray(scene.points, dtype=np.float64))
+    demo_cloud = reduce(the_demo.cloud)
+    source = DetectorKeypoints.name_channels(detector, demo_cloud, the_demo.keypoints, task_rule.required_ids)
+    imitation = OneShotImitation(task_rule, Demo(demo_cloud, the_demo.gripper_pose), source)
+    keypoints = np.asarray(detector.detect(cloud).xyz, dtype=np.float64)
+    pick = imitation.pick_pose(cloud, source)
+    seconds["keypoints_and_frame"] = time.perf_counter() - t
+    seconds["total"] = time.perf_counter() - start
+    return GraspResult(keypoints, source.semantic_keypoints(cloud), pick.frame, pick.pose, approach_pose(pick.pose, approach_distance), scene, seconds)
+
+
+def grasp_html(result: GraspResult, path: Path, title: str = "", max_scene_points: int = 20000) -> Path:
+    """An interactive view (plotly): the fused scene, the chosen cluster, the keypoints, the task
+    frame's axes and the gripper at the pick pose (fingers, palm and approach)."""
+    import plotly.graph_objects as go
+
+    from useek.visualization import channel_colors
+
+    fused = np.asarray(result.scene.fused if result.scene.fused is not None else result.scene.points)
+    if len(fused) > max_scene_points:
+        fused = fused[np.random.default_rng(0).choice(len(fused), max_scene_points, replace=False)]
+    P, K = np.asarray(result.scene.points), result.keypoints
+    colors = [f"rgb({int(255 * c[0])},{int(255 * c[1])},{int(255 * c[2])})" for c in channel_colors(len(K))]
+    T = result.pick
+    # a parallel gripper in its own frame: fingers along y (8 cm apart), approach along +z
+    local = np.array([[0, -0.04, 0], [0, -0.04, -0.05], [0, 0.04, -0.05], [0, 0.04, 0], [np.nan] * 3, [0, 0, -0.05], [0, 0, -0.12]])
+    G = local @ T[:3, :3].T + T[:3, 3]
+    traces = [
+        go.Scatter3d(x=fused[:, 0], y=fused[:, 1], z=fused[:, 2], mode="markers", marker={"size": 1, "color": "lightgray"}, name="fused scene"),
+        go.Scatter3d(x=P[:, 0], y=P[:, 1], z=P[:, 2], mode="markers", marker={"size": 1.5, "color": "steelblue"}, name="chosen cluster"),
+        go.Scatter3d(x=K[:, 0], y=K[:, 1], z=K[:, 2], mode="markers+text", text=[str(i) for i in range(len(K))], marker={"size": 6, "color": colors}, name="keypoints"),
+        go.Scatter3d(x=G[:, 0], y=G[:, 1], z=G[:, 2], mode="lines", line={"width": 8, "color": "black"}, name="gripper (pick)"),
+    ]
+    for axis, color in zip(range(3), ("red", "green", "blue")):
+        end = result.frame[:3, 3] + 0.08 * result.frame[:3, axis]
+        traces.append(go.Scatter3d(x=[result.frame[0, 3], end[0]], y=[result.frame[1, 3], end[1]], z=[result.frame[2, 3], end[2]], mode="lines",
+                                   line={"width": 6, "color": color}, name=f"task frame {'xyz'[axis]}"))
+    fig = go.Figure(traces)
+    fig.update_layout(title=title, scene={"aspectmode": "data"})
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.write_html(str(path), include_plotlyjs=True)
+    return path
+
+
+__all__ = ["GraspDemo", "GraspResult", "grasp_from_frames", "grasp_html", "load_demo"]

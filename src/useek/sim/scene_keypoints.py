@@ -1,0 +1,240 @@
+"""Recorded simulated scenes (``useek sim record``) and the keypoint comparison on them
+(``useek sim scene-keypoints``): the same objects' keypoints from the segmented cloud (the
+recorded masks) and from the scene path (no mask: table visible, distractors around).
+
+A recorded scene holds one test instance of a category in the task's random initial pose (held
+by a support), ``distractors`` test shapes of other categories standing on the table, and the
+four corner cameras' frames (:mod:`useek.perception.frames`, with the object's mask), plus a
+``truth.json`` the frames reader ignores: the object's ground-truth keypoints, the evaluation
+threshold, and where the object was put (the point the scene path picks the nearest cluster to).
+``demo/`` holds the demo object alone in its demo pose and ``demo.json`` (the demo grasp and the
+demo's keypoints that name the detector's channels) for ``useek grasp``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from useek.sim.cameras import CameraSettings, corner_cameras
+from useek.sim.recording import WORKSPACE_MAX, WORKSPACE_MIN, footprint, place_distractors, render_views, write_truth
+
+#: The evaluation threshold: this fraction of the shape's longest canonical span (the paper's).
+THRESHOLD_FACTOR = 0.1
+
+
+def record_scenes(
+    category: str, data_root: Path, out: Path, scenes: int, distractors: int = 2, seed: int = 0,
+    camera: CameraSettings | None = None, depth_scale: float = 1e-4, masks: bool = True, rgb: bool = True,
+) -> list[Path]:
+    """Write ``out/scene_XXXX`` (one per test instance, cycled) and ``out/demo``; returns the
+    scene folders. Distractors are drawn from the other procedural categories under ``data_root``.
+
+    Raises:
+        ValueError: no task for the category, no test shapes, or no other category for distractors.
+    """
+    from useek.data.categories import get_category
+    from useek.data.keypointnet import load_category
+    from useek.geometry.transforms import make_transform
+    from useek.perception.frames import write_frames
+    from useek.sim.episode import DEMO_POSITION
+    from useek.sim.scene import Scene, lift_for, procedural_vertices
+    from useek.sim.tasks import TASKS, demo_gripper_pose, task_spec
+
+    task = task_spec(category)
+    root, out = Path(data_root), Path(out)
+    eval_ids = [int(i) for i in get_category(category).eval_semantic_ids]
+    shapes = sorted(load_category(root, category, split="test").shapes, key=lambda s: s.model_id)
+    demos = sorted(s.model_id for s in load_category(root, category, split="train", semantic_ids=None).shapes)
+    if not shapes or not demos:
+        raise ValueError(f"{root} has no {category} test/train shapes")
+    others = [c for c in sorted(TASKS) if c != category and (root / "annotations" / f"{c}.json").is_file()]
+    if distractors and not others:
+        raise ValueError(f"{root} holds no other category to draw distractors from")
+    rng = np.random.default_rng(seed)
+    cam = camera or CameraSettings()
+    folders = []
+    with Scene(seed) as scene:
+        V = procedural_vertices(root, category, demos[0])
+        pose = make_transform(task.demo_rotation, np.asarray(DEMO_POSITION) + [0, 0, lift_for(V, task.demo_rotation, clearance=0.0)])
+        demo = scene.add_procedural_object(root, category, demos[0], pose)
+        truth = demo.world_keypoints(scene.client)
+        views = render_views(scene.client, corner_cameras(), cam, rng, rgb=rgb, mask_body=demo.body if masks else None)
+        write_frames(out / "demo", [v.frame for v in views], depth_scale)
+        gripper = demo_gripper_pose(task.grasps[0], truth, task.demo_rotation)
+        (out / "demo" / "demo.json").write_text(json.dumps({
+            "frames": ".", "category": category, "model_id": demos[0], "grasp": task.grasps[0].name, "gripper_pose": gripper.tolist(),
+            "keypoints": {str(k): v.tolist() for k, v in truth.items()}, "near": pose[:3, 3].tolist(),
+        }, indent=1) + "\n")
+        scene.release(demo)
+        scene.client.removeBody(demo.body)
+        for i in range(scenes):
+            shape = shapes[i % len(shapes)]
+            V = procedural_vertices(root, category, shape.model_id)
+            R = task.initial_rotation(rng)
+            pose = make_transform(R, task.initial_position(rng, lift_for(V, R, clearance=0.0)))
+            obj = scene.add_procedural_object(root, category, shape.model_id, pose)
+            extra = place_distractors(scene, root, others, distractors, rng, [footprint(V, pose)]) if distractors else []
+            views = render_views(scene.client, corner_cameras(), cam, rng, rgb=rgb, mask_body=obj.body if masks else None)
+            folder = out / f"scene_{i:04d}"
+            write_frames(folder, [v.frame for v in views], depth_scale)
+            kp = obj.world_keypoints(scene.client)
+            write_truth(folder, {
+                "category": category, "model_id": shape.model_id, "object_pose": pose.tolist(), "near": pose[:3, 3].tolist(),
+                "eval_ids": eval_ids, "keypoints": [kp[k].tolist() for k in eval_ids],
+                "threshold": THRESHOLD_FACTOR * shape.canonical_span(),
+                "distractors": [{"category": d.category, "model_id": d.model_id, "pose": d.pose(scene.client).tolist()} for d in extra],
+                "pixels": {"object": int(sum((v.segmentation == obj.body).sum() for v in views))},
+            })
+            folders.append(folder)
+            for body in [obj, *extra]:
+                scene.release(body)
+                scene.client.removeBody(body.body)
+    return folders
+
+
+def _cluster_quality(frames, cloud) -> tuple[float, float]:
+    """Precision and recall of a scene-path cloud against the recorded masks."""
+    from useek.perception.fusion import fuse_frames
+
+    fused = fuse_frames(frames)
+    labels = np.concatenate([f.mask.reshape(-1)[fused.pixel[fused.camera == i]] for i, f in enumerate(frames)])
+    hit = int(labels[cloud.source].sum())
+    return hit / max(1, len(cloud.source)), hit / max(1, int(labels.sum()))
+
+
+def compare_keypoints(recorded: Path, model: str | None = None, n_points: int = 2048) -> list[dict[str, Any]]:
+    """One row per recorded scene of ``recorded`` (``scene_*`` folders with masks): the pooled-mIoU
+    counts of the detector's keypoints on the segmented cloud (masks), on the scene path's cloud
+    with the cluster nearest the object's position, and with the largest cluster; the scene
+    path's per-step counts and times, and its cluster's precision and recall against the masks.
+
+    Raises:
+        ValueError: no scene folders, or scenes without masks.
+    """
+    from useek.detector import Detector
+    from useek.evaluation.metrics import iou_counts
+    from useek.geometry.sampling import resample_cloud
+    from useek.perception.frames import read_frames
+    from useek.perception.segmentation import SceneError, SceneSettings, scene_to_cloud
+
+    folders = sorted(Path(recorded).glob("scene_*"))
+    if not folders:
+        raise ValueError(f"{recorded} holds no scene_* folder (record some with `useek sim record`)")
+    detector = None
+    rows = []
+    for folder in folders:
+        truth = json.loads((folder / "truth.json").read_text())
+        frames = read_frames(folder)
+        if any(f.mask is None for f in frames):
+            raise ValueError(f"{folder}: the comparison needs the object masks (record without --no-masks)")
+        if detector is None:
+            detector = Detector.load(model or truth["category"], category=truth["category"])
+        gt, thr = np.asarray(truth["keypoints"]), float(truth["threshold"])
+        row: dict[str, Any] = {"scene": folder.name, "model_id": truth["model_id"], "category": truth["category"]}
+        clouds = {"segmented": scene_to_cloud(frames, use_masks=True)}
+        for name, select in (("scene", "nearest"), ("scene-largest", "largest")):
+            try:
+                clouds[name] = scene_to_cloud(frames, SceneSettings(WORKSPACE_MIN, WORKSPACE_MAX, select=select, near=tuple(truth["near"])), use_masks=False)
+            except SceneError as exc:
+                row[f"{name}_failure"] = str(exc)
+        for name, cloud in clouds.items():
+            P = cloud.points
+            start = time.perf_counter()
+            P = P[resample_cloud(P, n_points)] if len(P) > n_points else P
+            row[f"{name}_fps_s"] = time.perf_counter() - start
+            n_gt, fn, fp = iou_counts(np.asarray(detector.detect(P).xyz), gt, thr)
+            row[name] = {"n_gt": n_gt, "fn": fn, "fp": fp, "points": len(cloud.points)}
+            if name != "segmented":
+                row[name].update(cloud.report())
+                row[name]["precision"], row[name]["recall"] = _cluster_quality(frames, cloud)
+        rows.append(row)
+    return rows
+
+
+def _miou(rows: Sequence[dict[str, Any]], name: str) -> float:
+    hit = total = 0
+    for r in rows:
+        c = r.get(name)
+        if c is None:  # the scene path failed: every ground-truth keypoint missed
+            total += r["segmented"]["n_gt"]
+            continue
+        hit += c["n_gt"] - c["fn"]
+        total += c["n_gt"] + c["fp"]
+    return hit / total if total else 0.0
+
+
+def summarize_keypoints(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Pooled mIoU of each cloud, failures, cluster quality and the median per-step times."""
+    scene = [r["scene"] for r in rows if "scene" in r]
+    steps = ("fuse", "crop", "plane", "cluster", "select", "total")
+    return {
+        "scenes": len(rows),
+        "miou_segmented": _miou(rows, "segmented"),
+        "miou_scene": _miou(rows, "scene"),
+        "miou_scene_largest": _miou(rows, "scene-largest"),
+        "failures_scene": sum(1 for r in rows if "scene" not in r),
+        "failures_scene_largest": sum(1 for r in rows if "scene-largest" not in r),
+        "median_precision": float(np.median([s["precision"] for s in scene])) if scene else None,
+        "median_recall": float(np.median([s["recall"] for s in scene])) if scene else None,
+        "min_precision": float(np.min([s["precision"] for s in scene])) if scene else None,
+        "median_seconds": {k: float(np.median([s["seconds"][k] for s in scene])) for k in steps} if scene else {},
+        "max_total_seconds": float(np.max([s["seconds"]["total"] for s in scene])) if scene else None,
+        "median_counts": {k: float(np.median([s["counts"][k] for s in scene])) for k in scene[0]["counts"]} if scene else {},
+    }
+
+
+def keypoints_table(results: dict[str, Any]) -> str:
+    """Markdown of ``results.json`` of :func:`run_scene_keypoints`."""
+    lines = [
+        "# Keypoints from whole scenes (no mask) against segmented clouds",
+        "",
+        f"Command: `{results['command']}`  ",
+        "Recorded simulated scenes (`useek sim record`): four 320x240 corner cameras, table visible, the object in the task's random",
+        "initial pose, distractors of other categories on the table. segmented: the object's mask pixels; scene: workspace crop,",
+        "RANSAC support plane, clusters, the cluster nearest where the object was put; scene (largest): the largest cluster.",
+        "mIoU pooled per category at 0.1 x the longest canonical span; a failed cut counts every keypoint missed.",
+        "",
+        "| category | scenes | mIoU segmented | mIoU scene | difference | mIoU scene (largest) | cluster precision / recall (median) | min precision | failures |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for cat, s in results["categories"].items():
+        lines.append(
+            f"| {cat} | {s['scenes']} | {100 * s['miou_segmented']:.1f} | {100 * s['miou_scene']:.1f} | {100 * (s['miou_scene'] - s['miou_segmented']):+.1f} | "
+            f"{100 * s['miou_scene_largest']:.1f} | {s['median_precision']:.3f} / {s['median_recall']:.3f} | {s['min_precision']:.3f} | {s['failures_scene']} (largest {s['failures_scene_largest']}) |"
+        )
+    lines += ["", "Scene to cloud, median seconds per step (one thread) and median points after each step:", "",
+              "| category | fuse | crop | plane | cluster | select | total | max total | points fused / cropped / off plane / clustered / object |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for cat, s in results["categories"].items():
+        t, c = s["median_seconds"], s["median_counts"]
+        lines.append(
+            f"| {cat} | {t['fuse']:.3f} | {t['crop']:.3f} | {t['plane']:.3f} | {t['cluster']:.3f} | {t['select']:.4f} | {t['total']:.3f} | {s['max_total_seconds']:.3f} | "
+            + " / ".join(f"{c[k]:.0f}" for k in ("fused", "cropped", "off_plane", "clustered", "object")) + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def run_scene_keypoints(recorded: dict[str, Path], out: Path, models: dict[str, str] | None = None, command: str = "useek sim scene-keypoints") -> dict[str, Any]:
+    """:func:`compare_keypoints` per category (``recorded``: category -> folder); writes
+    ``rows.jsonl``, ``results.json`` and ``table.md`` under ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, Any] = {"command": command, "categories": {}}
+    with open(out / "rows.jsonl", "w") as sink:
+        for category, folder in recorded.items():
+            rows = compare_keypoints(folder, (models or {}).get(category))
+            for r in rows:
+                sink.write(json.dumps(r) + "\n")
+            results["categories"][category] = summarize_keypoints(rows)
+    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    (out / "table.md").write_text(keypoints_table(results))
+    return results
+
+
+__all__ = ["THRESHOLD_FACTOR", "compare_keypoints", "keypoints_table", "record_scenes", "run_scene_keypoints", "summarize_keypoints"]
