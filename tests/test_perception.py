@@ -197,3 +197,16 @@ def test_episode_with_scene_perception(scene_data, tmp_path):
     assert result.failure is None or not result.failure.startswith("error"), result.failure
     with pytest.raises(ValueError, match="perception must be one of"):
         plan_episodes("airplane", "oracle", scene_data, 1, perception="mask")
+
+
+def test_keypoint_summary_counts_a_failed_cut_as_all_missed():
+    from useek.sim.scene_keypoints import summarize_keypoints
+
+    report = {"counts": {"fused": 10, "cropped": 9, "off_plane": 5, "clustered": 5, "object": 4}, "precision": 1.0, "recall": 0.9,
+              "seconds": {k: 0.01 for k in ("fuse", "crop", "plane", "cluster", "select", "total")}}
+    ok = {"folder": "scene_0000", "segmented": {"n_gt": 4, "fn": 0, "fp": 0}, "scene": {"n_gt": 4, "fn": 1, "fp": 1, **report},
+          "scene-largest": {"n_gt": 4, "fn": 0, "fp": 0}}
+    failed = {"folder": "scene_0001", "segmented": {"n_gt": 4, "fn": 0, "fp": 0}, "scene_failure": "no object", "scene-largest_failure": "no object"}
+    s = summarize_keypoints([ok, failed])
+    assert s["miou_segmented"] == 1.0 and s["miou_scene"] == 3 / 9 and s["miou_scene_largest"] == 4 / 8
+    assert s["failures_scene"] == 1 and s["median_counts"]["object"] == 4

@@ -136,7 +136,7 @@ def compare_keypoints(recorded: Path, model: str | None = None, n_points: int = 
         if detector is None:
             detector = Detector.load(model or truth["category"], category=truth["category"])
         gt, thr = np.asarray(truth["keypoints"]), float(truth["threshold"])
-        row: dict[str, Any] = {"scene": folder.name, "model_id": truth["model_id"], "category": truth["category"]}
+        row: dict[str, Any] = {"folder": folder.name, "model_id": truth["model_id"], "category": truth["category"]}
         clouds = {"segmented": scene_to_cloud(frames, use_masks=True)}
         for name, select in (("scene", "nearest"), ("scene-largest", "largest")):
             try:
@@ -151,7 +151,8 @@ def compare_keypoints(recorded: Path, model: str | None = None, n_points: int = 
             n_gt, fn, fp = iou_counts(np.asarray(detector.detect(P).xyz), gt, thr)
             row[name] = {"n_gt": n_gt, "fn": fn, "fp": fp, "points": len(cloud.points)}
             if name != "segmented":
-                row[name].update(cloud.report())
+                if name == "scene":  # the largest-cluster cut differs only in its choice
+                    row[name].update(cloud.report())
                 row[name]["precision"], row[name]["recall"] = _cluster_quality(frames, cloud)
         rows.append(row)
     return rows
