@@ -9,7 +9,8 @@ Flow (all in a fresh headless scene):
 3. the test instance is put in its initial pose on a support and observed; the target instance
    is put at the target pose, observed and removed (observed: the object's pixels of the
    segmentation buffer, or with ``perception="scene"`` the whole images cut by
-   :mod:`useek.perception`, the cluster nearest where the object was put);
+   :mod:`useek.perception`, the cluster nearest where the object was put, the target recorded
+   with the object out of view);
 4. each demo's transferred grasp, its half-turn twin (the parallel gripper is symmetric under a
    half turn about its approach axis), then small seeded perturbations of them are tried: the
    first whose pre-grasp has a collision-free IK solution, whose straight approach is
@@ -24,6 +25,7 @@ Flow (all in a fresh headless scene):
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
@@ -425,6 +427,22 @@ def _vertices_of(cfg: EpisodeConfig, model_id: str) -> np.ndarray:
     return procedural_vertices(Path(cfg.data_root), cfg.category, model_id)
 
 
+@contextmanager
+def _set_aside(scene, obj, active: bool):
+    """With ``active``, move ``obj`` out of the cameras' view and back: the scene path records
+    the target cloud alone, as a target given beforehand would be (the segmentation buffer
+    needs no such care). No simulation step runs in between."""
+    if not active:
+        yield
+        return
+    position, orientation = scene.client.getBasePositionAndOrientation(obj.body)
+    scene.client.resetBasePositionAndOrientation(obj.body, [10.0, 10.0, -10.0], orientation)
+    try:
+        yield
+    finally:
+        scene.client.resetBasePositionAndOrientation(obj.body, position, orientation)
+
+
 def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene, recorder: _Recorder) -> EpisodeResult:
     from useek.sim.panda import Panda
 
@@ -455,7 +473,8 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
         cloud = _observe(scene, obj.body, cfg, sensing, poses.initial[:3, 3])
         recorder.snap(scene, "initial pose (held by a support)")
         target = _add_instance(scene, cfg, cfg.target_model, poses.target[:3, :3], lambda lift: poses.target[:3, 3])
-        target_cloud = _observe(scene, target.body, cfg, sensing, poses.target[:3, 3])
+        with _set_aside(scene, obj, cfg.perception == "scene"):
+            target_cloud = _observe(scene, target.body, cfg, sensing, poses.target[:3, 3])
     except SceneError as exc:  # the scene path found no object (--perception scene)
         result.failure = f"perception ({exc})"
         return result

@@ -21,6 +21,8 @@ from useek.sim.cameras import Camera, CameraSettings, _matrices, corner_cameras
 GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 #: Perception modes of episodes: PyBullet's segmentation buffer, or the scene path (no mask).
 PERCEPTIONS = ("segmentation", "scene")
+#: The least support-plane inlier distance of the simulator's scene path (m).
+SIM_PLANE_THRESHOLD = 0.001
 #: The episodes' workspace: the table in front of the robot, below the cameras (world frame, m).
 WORKSPACE_MIN, WORKSPACE_MAX = (0.15, -0.6, -0.1), (1.0, 0.6, 0.7)
 
@@ -100,7 +102,8 @@ def observe_scene_cloud(
     """What a method sees with ``--perception scene``: the four corner cameras' whole images cut
     by :func:`useek.perception.segmentation.scene_to_cloud` (workspace box, support plane,
     clusters; the cluster nearest ``near``, where the object was put), reduced to ``n_points`` by
-    farthest point sampling. ``body`` is unused (the scene path reads no segmentation).
+    farthest point sampling; the support plane's inlier distance is ``max(1 mm, 3 x depth_noise)``.
+    ``body`` is unused (the scene path reads no segmentation).
 
     Raises:
         ValueError: the scene path found no object.
@@ -108,8 +111,15 @@ def observe_scene_cloud(
     from useek.geometry.sampling import resample_cloud
     from useek.perception.segmentation import SceneSettings, scene_to_cloud
 
-    frames = [v.frame for v in render_views(client, corner_cameras(), settings, rng)]
-    cloud = scene_to_cloud(frames, SceneSettings(WORKSPACE_MIN, WORKSPACE_MAX, select="nearest", near=tuple(float(x) for x in near))).points
+    s = settings or CameraSettings()
+    frames = [v.frame for v in render_views(client, corner_cameras(), s, rng)]
+    # the support plane's inlier distance follows the sensor model: 1 mm for noise-free depth
+    # (the default 4 mm is for real cameras), three standard deviations with noise
+    plane = max(SIM_PLANE_THRESHOLD, 3.0 * s.depth_noise)
+    cut = scene_to_cloud(frames, SceneSettings(WORKSPACE_MIN, WORKSPACE_MAX, plane_threshold=plane, select="nearest", near=tuple(float(x) for x in near)))
+    # the fused float64 points, as the segmentation path gives them (float32 rounding alone
+    # changes the IK solutions and the grasp outcomes of some episodes)
+    cloud = cut.fused[cut.source]
     return cloud[resample_cloud(cloud, n_points)] if cloud.shape[0] > n_points else cloud
 
 
