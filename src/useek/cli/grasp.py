@@ -33,7 +33,7 @@ def grasp(
     html: Optional[Path] = typer.Option(None, help="Also write an interactive view: fused scene, chosen cluster, keypoints, task frame, gripper."),
     near: Optional[str] = typer.Option(None, help="X,Y,Z: take the cluster nearest this world point (default: the largest cluster)."),
     box_min: str = typer.Option("0.15,-0.6,-0.1", help="Workspace box corner X,Y,Z (world, m)."),
-    box_max: str = typer.Option("1.0,0.6,0.7", help="Workspace box corner X,Y,Z (world, m)."),
+    box_max: str = typer.Option("1.0,0.6,1.2", help="Workspace box corner X,Y,Z (world, m)."),
     masks: bool = typer.Option(True, help="Use the cameras' object masks where every camera has one (then nothing is segmented)."),
     threads: Threads = 1,
 ) -> None:

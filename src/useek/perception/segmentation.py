@@ -44,7 +44,7 @@ class SceneSettings:
     """
 
     box_min: tuple[float, float, float] = (0.15, -0.6, -0.1)
-    box_max: tuple[float, float, float] = (1.0, 0.6, 0.7)
+    box_max: tuple[float, float, float] = (1.0, 0.6, 1.2)
     plane_threshold: float = 0.004
     plane_min_fraction: float = 0.3
     plane_iterations: int = 100

@@ -24,7 +24,7 @@ PERCEPTIONS = ("segmentation", "scene")
 #: The least support-plane inlier distance of the simulator's scene path (m).
 SIM_PLANE_THRESHOLD = 0.001
 #: The episodes' workspace: the table in front of the robot, below the cameras (world frame, m).
-WORKSPACE_MIN, WORKSPACE_MAX = (0.15, -0.6, -0.1), (1.0, 0.6, 0.7)
+WORKSPACE_MIN, WORKSPACE_MAX = (0.15, -0.6, -0.1), (1.0, 0.6, 1.2)
 
 
 def pinhole_of(view: Sequence[float], proj: Sequence[float], width: int, height: int) -> tuple[Intrinsics, np.ndarray]:
