@@ -106,15 +106,15 @@ def test_shared_options_are_declared_once():
     import inspect
     import typing
 
-    from useek.cli import benchmarks, common, keypoints, sim
+    from useek.cli import benchmarks, common, grasp, keypoints, sim
 
     aliases = ("Threads", "ThreadsPerProcess", "DepthNoise", "Dropout")
     uses: dict[str, list[str]] = {alias: [] for alias in aliases}
-    for module in (keypoints, benchmarks, sim):
+    for module in (keypoints, benchmarks, sim, grasp):
         commands = [fn for fn in vars(module).values() if inspect.isfunction(fn) and fn.__module__ == module.__name__]
         for fn in commands:
             hints = typing.get_type_hints(fn, include_extras=True)
             for param in inspect.signature(fn).parameters:
                 uses.update({a: [*uses[a], fn.__name__] for a in aliases if hints.get(param) == getattr(common, a)})
-    assert len(uses["Threads"]) + len(uses["ThreadsPerProcess"]) == 10
-    assert len(uses["DepthNoise"]) == len(uses["Dropout"]) == 3
+    assert len(uses["Threads"]) + len(uses["ThreadsPerProcess"]) == 12
+    assert len(uses["DepthNoise"]) == len(uses["Dropout"]) == 4
