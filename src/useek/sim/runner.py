@@ -87,6 +87,7 @@ def plan_episodes(
     scanned_root: Path | None = None,
     scanned_scale: float = 1.0,
     objects_file: Path | None = None,
+    perception: str = "segmentation",
 ) -> list[EpisodeConfig]:
     """Episode ``i`` uses test instance ``i`` (cycling when there are fewer), the first
     training shape as the demo, and the same instance as the target (its cloud at the target
@@ -95,7 +96,7 @@ def plan_episodes(
     :mod:`useek.sim.scanned`), their folders under ``scanned_root``, scaled by
     ``scanned_scale``; the demo stays procedural, unless ``data_root`` has no shapes of this
     category: then the first declared object is the demo (and, when there are others, not an
-    instance).
+    instance). ``perception``: what methods see (:data:`useek.sim.recording.PERCEPTIONS`).
 
     Raises:
         ValueError: no shapes to run on, or no declared objects of this category (or some
@@ -145,7 +146,7 @@ def plan_episodes(
             category, method, str(data_root), demos[0], instances[i % n], instances[i % n], i, seed, model, cam,
             ndf_settings=ndf_settings, scanned_root=None if scanned_root is None else str(scanned_root), scanned_scale=float(scanned_scale),
             objects_file=None if objects_file is None else str(objects_file), demo_declared=demo_declared,
-            spare_models=spares(i),
+            spare_models=spares(i), perception=perception,
         )
         for i in range(episodes)
     ]
