@@ -1,4 +1,4 @@
-"""Worker for tests/test_distributed.py, launched with torchrun (2 CPU processes, gloo).
+"""Worker for tests/training/test_distributed.py, launched with torchrun (2 CPU processes, gloo).
 
 Computes one training step's gradients through the project's DDP plumbing
 (:class:`useek.training.distributed.DistributedContext`) and the task's own batch and loss, and

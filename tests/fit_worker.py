@@ -1,4 +1,4 @@
-"""Worker for tests/test_kill_resume.py: trains the tiny teacher into a run folder.
+"""Worker for tests/training/test_kill_resume.py: trains the tiny teacher into a run folder.
 
 Usage: python fit_worker.py DATA RUN EPOCHS [--resume] [--slow]
 

@@ -163,7 +163,7 @@ def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
 def test_committed_reports_render_to_their_committed_tables():
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1] / "docs" / "results" / "keypoints"
+    root = Path(__file__).resolve().parents[2] / "docs" / "results" / "keypoints"
     reports = sorted(root.rglob("results.json"))
     assert reports, "no committed keypoint report"
     for path in reports:

@@ -21,7 +21,7 @@ from tiny_configs import build_task
 from useek.training.labels import make_labels
 from useek.training.loop import FitConfig, fit
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[1]  # tests/: the worker scripts
 
 
 def _free_port() -> int:

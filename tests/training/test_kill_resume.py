@@ -15,7 +15,7 @@ import pytest
 from useek.training.checkpoints import load_state
 from useek.training.loop import completed_epochs
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[1]  # tests/: the worker scripts
 EPOCHS = 4
 
 
