@@ -68,12 +68,28 @@ class PipelineSettings:
 
 
 def _train_stage(task_factory, run_dir: Path, cfg: FitConfig, console: Console, name: str) -> None:
+    """Train, resume or reuse the run in ``run_dir``. A run made from other inputs than this
+    stage's (e.g. a student whose labels were remade from another teacher) is not reused: it is
+    moved aside to ``<run_dir>.stale`` and the stage trains afresh."""
+    import shutil
+
+    from useek.training.loop import run_matches
+
     done = completed_epochs(run_dir)
+    task = None
+    if done:
+        task = task_factory()
+        if not run_matches(run_dir, task, cfg):
+            stale = run_dir.with_name(run_dir.name + ".stale")
+            shutil.rmtree(stale, ignore_errors=True)
+            run_dir.rename(stale)
+            console.print(f"[yellow]{name}: {run_dir} was trained from other inputs; moved to {stale}, training afresh")
+            done = 0
     if done >= cfg.epochs:
         console.print(f"[green]{name}: finished earlier ({done} epochs), reusing {run_dir}")
         return
     console.print(f"[bold]{name}[/]: {'resuming at epoch ' + str(done + 1) if done else 'training'} -> {run_dir}")
-    fit(task_factory(), run_dir, cfg, resume=done > 0)
+    fit(task if task is not None else task_factory(), run_dir, cfg, resume=done > 0)
 
 
 @dataclass(frozen=True)

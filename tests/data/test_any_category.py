@@ -3,6 +3,7 @@ class id, evaluated ids and teacher K come from the data and documented rules.""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -135,6 +136,13 @@ def test_teacher_with_more_channels_than_ids_and_two_seeds(unknown_root, tmp_pat
     # re-running reuses every finished stage and makes the same choice
     again = train_pipeline_models(s, Console(quiet=True))
     assert again == models
+    # other kept channels remake the labels: the student trained on the old ones is not reused
+    other = sorted(set(range(8)) - set(chosen["channels"]))[:4]
+    before = (out / "student" / "model.safetensors").read_bytes()
+    remade = train_pipeline_models(dataclasses.replace(s, channels=other), Console(quiet=True))
+    assert remade.channels == other and (out / "student.stale").is_dir()
+    assert json.loads((out / "student" / "config.json").read_text())["channels"] == other
+    assert (out / "student.stale" / "model.safetensors").read_bytes() == before
 
 
 def json_cloud(root):

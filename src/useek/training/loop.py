@@ -133,6 +133,16 @@ def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
     return load_state(state_path)
 
 
+def run_matches(run_dir: Path, task: TrainingTask, cfg: FitConfig) -> bool:
+    """Whether the run saved in ``run_dir`` was made by ``task`` (same inputs and architecture;
+    optimiser settings may differ), i.e. whether ``fit(..., resume=True)`` would accept it."""
+    try:
+        _check_run_dir(Path(run_dir), {**task.run_config(), "fit": cfg.to_dict()}, resume=True)
+    except CheckpointError:
+        return False
+    return True
+
+
 def _evaluate(task: TrainingTask, model: torch.nn.Module, batch_size: int, seed: int) -> float:
     if task.n_val == 0:
         return float("nan")
