@@ -8,7 +8,7 @@
 2. every shape's ``mesh.obj`` copied to ``WORK/meshes/`` (no annotations, no splits);
 3. ``useek pipeline --objects WORK/meshes --name plane_objects --keypoints 5`` (the airplane's K, so
    that both detectors output five keypoints) and ``useek pipeline --data WORK/gen --category
-   airplane``, both with the default settings but one teacher seed, timed;
+   airplane``, both with the default settings (three teacher seeds), timed;
 4. both students scored against the annotations of ``--test-data``'s airplane test split (other
    shapes than the 100, seed 0, random SE(3)), the same protocol as every keypoint table.
 """
@@ -52,10 +52,10 @@ def main() -> None:
         shutil.copy(d / "mesh.obj", meshes / f"{d.name}.obj")
     runs = {
         "objects folder (.obj meshes)": PipelineSettings(
-            data=args.work / "run_objects" / "objects", category="plane_objects", out=args.work / "run_objects", objects=meshes, keypoints=5, teacher_seeds=1,
+            data=args.work / "run_objects" / "objects", category="plane_objects", out=args.work / "run_objects", objects=meshes, keypoints=5,
             progress=False,
         ),
-        "KeypointNet format": PipelineSettings(data=gen, category="airplane", out=args.work / "run_keypointnet", teacher_seeds=1, progress=False),
+        "KeypointNet format": PipelineSettings(data=gen, category="airplane", out=args.work / "run_keypointnet", progress=False),
     }
     test = list(load_category(args.test_data, "airplane", split="test").shapes)
     rows = []
@@ -78,7 +78,7 @@ def main() -> None:
         "",
         f"Command: `{meta['command']}`  ",
         f"Code version {meta['code_version']}. {args.count} generated airplanes (seed 11) trained both ways with the default settings "
-        "but one teacher seed (`teacher_seeds=1`; the default trains 3); "
+        "(three teacher seeds, the best kept); "
         f"both students scored on {len(test)} other airplanes (`{portable_path(args.test_data)}` test split), random SE(3), seed 0. "
         "Training time: the teacher and student epochs of the runs' logs; wall time: this invocation of the whole pipeline "
         f"(objects read, teacher, labels, student, its own evaluation; stages finished by an earlier invocation are reused), {args.threads} threads.",
