@@ -38,6 +38,7 @@ from useek.geometry.transforms import make_transform, rotation_angle
 from useek.manipulation.frames import frame_rule, task_frame
 from useek.manipulation.imitation import GraspTransfer, approach_pose
 from useek.sim.cameras import CameraSettings, observe_cloud
+from useek.sim.episode_recorder import EpisodeRecorder
 from useek.sim.feasibility import HALF_TURN_Z, InfeasibleEpisode, sample_feasible_poses
 from useek.sim.methods import FrameMethod, build_frame_method
 from useek.sim.settings import ExecutionSettings
@@ -177,7 +178,7 @@ def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
     task = task_spec(cfg.category)
     rng = np.random.default_rng([cfg.seed, cfg.episode])  # poses; sensing and candidates have their own streams
     result = EpisodeResult(cfg.episode, cfg.instance_model)
-    recorder = _Recorder(cfg.record)
+    recorder = EpisodeRecorder(cfg.record)
     with Scene(cfg.seed, cfg.execution.contact) as scene:
         recorder.attach(scene)
         try:
@@ -186,53 +187,6 @@ def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
             result.wall_s = time.perf_counter() - start
             outcome = "placed on target" if result.overall_success else (result.failure or "")
             recorder.save(f"{cfg.method}, {cfg.instance_model}: {outcome}")
-
-
-class _Recorder:
-    """Pictures of an episode (only when ``path`` is set): its key moments as one strip
-    (``.png``), or an animation (``.gif``) with a frame every ``every`` simulation steps and one
-    at each key moment, captioned with the latest moment."""
-
-    def __init__(self, path: str | None, every: int = 24) -> None:
-        self.path = path
-        self.gif = bool(path) and str(path).lower().endswith(".gif")
-        self.every = every
-        self.caption = "observing"
-        self.frames: list[tuple[np.ndarray, str]] = []
-        self._scene = None
-
-    def attach(self, scene) -> None:
-        self._scene = scene
-        if self.gif:
-            scene.step_hooks.append(self._tick)
-
-    def _frame(self) -> np.ndarray:
-        from useek.sim.cameras import render_rgb
-
-        return render_rgb(self._scene.client)
-
-    def _tick(self, steps: int) -> None:
-        if steps % self.every == 0:
-            self.frames.append((self._frame(), self.caption))
-
-    def phase(self, title: str) -> None:
-        """Caption the animation frames that follow."""
-        self.caption = title
-
-    def snap(self, scene, title: str) -> None:
-        if self.path:
-            self.caption = title
-            self.frames.append((self._frame(), title))
-
-    def save(self, title: str) -> None:
-        if self.path and self.frames:
-            from useek.visualization import save_gif, save_image_strip
-
-            images, titles = zip(*self.frames)
-            if self.gif:
-                save_gif(list(images) + [images[-1]] * 10, list(titles) + [title] * 10, Path(self.path))
-            else:
-                save_image_strip(list(images), list(titles), Path(self.path), title)
 
 
 @dataclass
@@ -312,7 +266,7 @@ def _slip(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
     return float(np.linalg.norm(after[:3, 3] - before[:3, 3])), float(rotation_angle(before[:3, :3].T @ after[:3, :3]))
 
 
-def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, recorder: _Recorder, result: EpisodeResult) -> tuple[np.ndarray, np.ndarray] | None:
+def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, recorder: EpisodeRecorder, result: EpisodeResult) -> tuple[np.ndarray, np.ndarray] | None:
     """Approach (planned, then straight in), close, release the support, lift straight up; the
     lifted joints and the object's pose in the hand after closing, or None (failure set)."""
     from useek.sim.panda import IKError
@@ -343,7 +297,7 @@ def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, recorder: 
 
 
 def _place_and_score(
-    panda, scene, obj, grasp: _Grasp, lifted: tuple[np.ndarray, np.ndarray], target, task: TaskSpec, category: str, recorder: _Recorder, result: EpisodeResult
+    panda, scene, obj, grasp: _Grasp, lifted: tuple[np.ndarray, np.ndarray], target, task: TaskSpec, category: str, recorder: EpisodeRecorder, result: EpisodeResult
 ) -> None:
     """Carry the object to the pre-place pose (planned with the object in the hand), lower it in
     a straight line to the place pose, and score its ground-truth frame against the target's."""
@@ -466,7 +420,7 @@ def _set_aside(scene, obj, active: bool):
         scene.client.resetBasePositionAndOrientation(obj.body, position, orientation)
 
 
-def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene, recorder: _Recorder) -> EpisodeResult:
+def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: EpisodeResult, scene, recorder: EpisodeRecorder) -> EpisodeResult:
     from useek.sim.panda import Panda
 
     panda = Panda(scene, cfg.execution)

@@ -1,0 +1,57 @@
+"""Pictures of one episode: a strip of its key moments, or a captioned animation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+class EpisodeRecorder:
+    """Pictures of an episode (only when ``path`` is set): its key moments as one strip
+    (``.png``), or an animation (``.gif``) with a frame every ``every`` simulation steps and one
+    at each key moment, captioned with the latest moment."""
+
+    def __init__(self, path: str | None, every: int = 24) -> None:
+        self.path = path
+        self.gif = bool(path) and str(path).lower().endswith(".gif")
+        self.every = every
+        self.caption = "observing"
+        self.frames: list[tuple[np.ndarray, str]] = []
+        self._scene = None
+
+    def attach(self, scene) -> None:
+        self._scene = scene
+        if self.gif:
+            scene.step_hooks.append(self._tick)
+
+    def _frame(self) -> np.ndarray:
+        from useek.sim.cameras import render_rgb
+
+        return render_rgb(self._scene.client)
+
+    def _tick(self, steps: int) -> None:
+        if steps % self.every == 0:
+            self.frames.append((self._frame(), self.caption))
+
+    def phase(self, title: str) -> None:
+        """Caption the animation frames that follow."""
+        self.caption = title
+
+    def snap(self, scene, title: str) -> None:
+        if self.path:
+            self.caption = title
+            self.frames.append((self._frame(), title))
+
+    def save(self, title: str) -> None:
+        if self.path and self.frames:
+            from useek.visualization import save_gif, save_image_strip
+
+            images, titles = zip(*self.frames)
+            if self.gif:
+                save_gif(list(images) + [images[-1]] * 10, list(titles) + [title] * 10, Path(self.path))
+            else:
+                save_image_strip(list(images), list(titles), Path(self.path), title)
+
+
+__all__ = ["EpisodeRecorder"]
