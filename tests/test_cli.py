@@ -55,7 +55,10 @@ def test_demo_auto_uses_the_shipped_student(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["keypoints"][0]["method"] == "useek"
     assert summary["pick_and_place"]["episodes"] == 1 and "pick and place" in result.output
-    assert (tmp_path / "pick_and_place_0.gif").stat().st_size > 10_000
+    from PIL import Image
+
+    with Image.open(tmp_path / "pick_and_place_0.gif") as gif:  # an animation, whatever the episode's outcome
+        assert gif.n_frames >= 2 and gif.size == (320, 240)
 
 
 def test_methods_lists_builtin_methods():
