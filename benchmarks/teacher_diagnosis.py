@@ -121,10 +121,9 @@ def evaluate_run(run: Path, data: Path, category: str) -> dict:
 
 
 def _plot_curves(results: dict, path: Path) -> None:
-    import matplotlib
+    from useek.visualization import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     cats = sorted(results)
     fig, axes = plt.subplots(len(cats), 3, figsize=(13, 3.2 * len(cats)), squeeze=False)
@@ -149,15 +148,13 @@ def _plot_curves(results: dict, path: Path) -> None:
             ax.set_xlabel("epoch")
         row[0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _plot_loss_terms(results: dict, path: Path) -> None:
-    import matplotlib
+    from useek.visualization import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     cats = sorted(results)
     fig, axes = plt.subplots(1, len(cats), figsize=(4.5 * len(cats), 3.4), squeeze=False)
@@ -171,16 +168,14 @@ def _plot_loss_terms(results: dict, path: Path) -> None:
         ax.set_xlabel("epoch")
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _plot_channels(best: dict[str, tuple[Path, Path, list[int]]], path: Path, shapes_per_category: int = 3) -> None:
     """Where each kept channel lands on the first test shapes of each category (side views)."""
-    import matplotlib
+    from useek.visualization import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from useek.baselines.skeleton_merger import TeacherDetector
     from useek.data.keypointnet import load_category
@@ -203,8 +198,7 @@ def _plot_channels(best: dict[str, tuple[Path, Path, list[int]]], path: Path, sh
             ax.set_axis_off()
         row[0].legend(fontsize=6, loc="upper left")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _table(results: dict) -> list[str]:

@@ -257,10 +257,8 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
     if not cat.eval_semantic_ids:
         return _label_free_summary(s, cat, models, console)
     shapes = list(load_category(s.data, cat.name, split=s.evaluate_split, semantic_ids=cat.eval_semantic_ids).shapes)
-    summary = {"settings": {k2: portable_path(v) if isinstance(v, Path) else v for k2, v in asdict(s).items()}, "results": []}
+    summary = {**_summary_head(s, cat, models), "results": []}
     kept = models.channels
-    summary["channels"] = kept
-    summary["category"] = {"name": cat.name, "class_id": cat.class_id, "eval_semantic_ids": list(cat.eval_semantic_ids), "teacher_keypoints": cat.teacher_keypoints}
     rows = [
         ("useek", {"model": str(models.student)}, True),
         ("teacher", {"model": str(models.teacher), "channels": kept}, True),
@@ -278,6 +276,16 @@ def run_pipeline(s: PipelineSettings, console: Console | None = None) -> dict:
     return summary
 
 
+def _summary_head(s: PipelineSettings, cat: Category, models: PipelineModels) -> dict:
+    """What every ``summary.json`` starts with: the settings (paths portable), the kept channels
+    and the category."""
+    return {
+        "settings": {k: portable_path(v) if isinstance(v, Path) else v for k, v in asdict(s).items()},
+        "channels": models.channels,
+        "category": {"name": cat.name, "class_id": cat.class_id, "eval_semantic_ids": list(cat.eval_semantic_ids), "teacher_keypoints": cat.teacher_keypoints},
+    }
+
+
 def _label_free_summary(s: PipelineSettings, cat: Category, models: PipelineModels, console: Console) -> dict:
     """The evaluation of a category without annotations (:mod:`useek.evaluation.label_free`)."""
     from useek.data.keypointnet import load_category
@@ -286,12 +294,7 @@ def _label_free_summary(s: PipelineSettings, cat: Category, models: PipelineMode
 
     train = list(load_category(s.data, cat.name, split="train", semantic_ids=None).shapes)
     test = list(load_category(s.data, cat.name, split=s.evaluate_split, semantic_ids=None).shapes)
-    summary = {
-        "settings": {k2: portable_path(v) if isinstance(v, Path) else v for k2, v in asdict(s).items()},
-        "channels": models.channels,
-        "category": {"name": cat.name, "class_id": cat.class_id, "eval_semantic_ids": [], "teacher_keypoints": cat.teacher_keypoints},
-        "label_free": [],
-    }
+    summary = {**_summary_head(s, cat, models), "label_free": []}
     for method, options in (("useek", {"model": str(models.student)}), ("teacher", {"model": str(models.teacher), "channels": models.channels})):
         result = label_free_metrics(build_method(method, cat.name, **options), train, test, s.seed).to_dict()
         summary["label_free"].append(result)

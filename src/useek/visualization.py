@@ -18,6 +18,16 @@ def pyplot():
     return plt
 
 
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+    """Save ``fig`` to ``path`` (its folder created), close it, return the path."""
+    plt = pyplot()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def channel_colors(k: int) -> np.ndarray:
     """``k`` distinct RGBA colours, one per keypoint channel."""
     plt = pyplot()
@@ -65,11 +75,7 @@ def plot_keypoint_grid(
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def keypoints_html(points: np.ndarray, keypoints: np.ndarray, path: Path, title: str = "") -> Path:
@@ -128,8 +134,4 @@ def save_image_strip(images: Sequence[np.ndarray], titles: Sequence[str], path: 
     if suptitle:
         fig.suptitle(suptitle, fontsize=9)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)

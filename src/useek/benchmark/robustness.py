@@ -206,10 +206,9 @@ def plot_axis(results: dict[str, Any], axis: str, path: Path) -> Path | None:
         ax.set_ylim(0, 100)
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    from useek.visualization import save_figure
+
+    return save_figure(fig, path, dpi=100)
 
 
 def write_robustness_report(results: dict[str, Any], out: Path) -> list[Path]:

@@ -108,6 +108,16 @@ def _ndf_settings(text: str | None) -> tuple[int, int, int] | None:
     return values  # type: ignore[return-value]
 
 
+def _emit_json(text: str, out: Optional[Path], done: str) -> None:
+    """Print a JSON document, or write it to ``out`` (its folder created) and say ``done``."""
+    if out is None:
+        console.print_json(text)
+        return
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text + "\n")
+    console.print(f"{done} -> {out}")
+
+
 def _fail(message: str) -> None:
     console.print(f"[bold red]error:[/] {message}")
     raise typer.Exit(code=2)

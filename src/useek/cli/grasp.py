@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from useek.cli.common import Threads, _fail, _threads, app, console
+from useek.cli.common import Threads, _emit_json, _fail, _threads, app
 
 
 def _floats(text: Optional[str], count: int, name: str) -> Optional[tuple[float, ...]]:
@@ -52,11 +52,6 @@ def grasp(
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     text = json.dumps({**result.to_dict(), "frames": str(frames), "model": model, "rule": rule}, indent=1)
-    if out is None:
-        console.print_json(text)
-    else:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text + "\n")
-        console.print(f"pick pose -> {out}")
+    _emit_json(text, out, "pick pose")
     if html is not None:
         grasp_html(result, html, title=f"{frames.name}: {rule} grasp")

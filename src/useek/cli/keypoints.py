@@ -29,6 +29,7 @@ from useek.cli.common import (
     ThreadsPerProcess,
     Workers,
     _csv,
+    _emit_json,
     _fail,
     _train,
     _parse_channels,
@@ -243,12 +244,7 @@ def detect(
         _fail(str(exc))
     payload = {**kp.to_dict(), "model": str(model), "category": detector.category, "cloud": str(cloud)}
     text = json.dumps(payload, indent=2)
-    if out is None:
-        console.print_json(text)
-    else:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text + "\n")
-        console.print(f"{len(kp.indices)} keypoints -> {out}")
+    _emit_json(text, out, f"{len(kp.indices)} keypoints")
     if png is not None:
         from useek.visualization import plot_keypoint_grid
 

@@ -196,11 +196,9 @@ def plot_curves(results: Mapping[str, Any], path: Path) -> Path:
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7)
     fig.tight_layout(rect=(0, 0.08, 1, 1))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    from useek.visualization import save_figure
+
+    return save_figure(fig, path)
 
 
 def plot_qualitative(panels: Mapping[str, Sequence[Panel]], path: Path) -> Path:

@@ -51,11 +51,9 @@ def curve_summary(rows: Sequence[Mapping[str, float]]) -> dict[str, float]:
 def plot_training_curves(runs: Mapping[str, str | Path], columns: Sequence[str], path: str | Path) -> Path:
     """One panel per column, one line per run (label -> run folder), against the epoch; a column
     a run did not log is left out of that run's panel. Writes and returns ``path``."""
-    import matplotlib
+    from useek.visualization import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     if not runs or not columns:
         raise ValueError("plot_training_curves needs at least one run and one column")
     logs = {label: read_log(run) for label, run in runs.items()}
@@ -68,11 +66,7 @@ def plot_training_curves(runs: Mapping[str, str | Path], columns: Sequence[str],
         ax.set_xlabel("epoch")
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 __all__ = ["curve_summary", "plot_training_curves", "read_log"]
