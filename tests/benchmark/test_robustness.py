@@ -40,6 +40,15 @@ def test_degradations_do_what_they_say():
         assert np.isfinite(fn(P, levels[-1], rng())).all()
 
 
+@pytest.mark.parametrize("axis", list(AXES))
+def test_level_zero_is_the_clean_cloud_in_its_order(axis):
+    """Every axis's first level is the clean input, point for point and in order, so its row is
+    the same on every axis (order matters: the table-removal RANSAC samples by index)."""
+    fn, levels, _ = AXES[axis]
+    P = _cloud(2048)
+    np.testing.assert_array_equal(fn(P, levels[0], np.random.default_rng(3)), P)
+
+
 def test_statistical_outliers_and_plane_removal():
     P = _cloud(500)
     far = np.array([[5.0, 5.0, 5.0], [-6.0, 4.0, 0.0]])

@@ -29,9 +29,12 @@ def gaussian_noise(points: np.ndarray, level: float, rng: np.random.Generator) -
 
 
 def add_outliers(points: np.ndarray, level: float, rng: np.random.Generator) -> np.ndarray:
-    """Add ``level`` x N points drawn uniformly in the bounding box (shuffled in)."""
+    """Add ``level`` x N points drawn uniformly in the bounding box (shuffled in; level 0 returns
+    the cloud unchanged, in its order)."""
     P = as_cloud(points)
     n = int(round(level * P.shape[0]))
+    if n == 0:
+        return P.copy()
     extra = rng.uniform(P.min(axis=0), P.max(axis=0), size=(n, 3))
     out = np.concatenate([P, extra])
     return out[rng.permutation(out.shape[0])]
@@ -56,8 +59,10 @@ def fewer_points(points: np.ndarray, count: float, rng: np.random.Generator) -> 
 
 def cut_slab(points: np.ndarray, level: float, rng: np.random.Generator) -> np.ndarray:
     """Remove a slab ``level`` x the extent thick, across a random direction, centred on a
-    random point of the cloud (a missing part, like half a wing)."""
+    random point of the cloud (a missing part, like half a wing; level 0 removes nothing)."""
     P = as_cloud(points)
+    if level <= 0:
+        return P.copy()
     d = _direction(rng)
     proj = P @ d
     centre = proj[rng.integers(P.shape[0])]
