@@ -3,6 +3,7 @@ channels, and mIoU of a teacher whose weights put each channel on a known point.
 
 from __future__ import annotations
 
+import json
 import numpy as np
 import pytest
 import torch
@@ -109,3 +110,15 @@ def test_teacher_choice_rejects_collapses_and_keeps_the_best_validation_channels
         choose_teacher([])
     with pytest.raises(ValueError, match="seeds >= 1"):
         seeds_to_train(0, 0, 2, [])
+
+
+def test_chosen_teacher_run_reads_the_selection_file(tmp_path):
+    from useek.training.teacher_selection import SELECTION_FILE, chosen_teacher_run
+
+    assert chosen_teacher_run(tmp_path) == tmp_path / "teacher"  # one seed: no selection file
+    (tmp_path / "teacher_seed2").mkdir()
+    (tmp_path / SELECTION_FILE).write_text(json.dumps({"chosen": "teacher_seed2", "candidates": []}))
+    assert chosen_teacher_run(tmp_path) == tmp_path / "teacher_seed2"
+    (tmp_path / SELECTION_FILE).write_text(json.dumps({"chosen": "teacher_seed7", "candidates": []}))
+    with pytest.raises(ValueError, match="names no run folder"):
+        chosen_teacher_run(tmp_path)

@@ -88,7 +88,8 @@ def level_perturbation(axis: str, level: float) -> Callable:
 
 def category_methods(category: str, runs: Path) -> dict[str, Callable[[], KeypointMethod]]:
     """Factories of the methods that exist for ``category``: USEEK needs a shipped model, the
-    teacher a run at ``runs/<category>/teacher``."""
+    teacher a pipeline run at ``runs/<category>`` (its kept seed, see
+    :func:`~useek.training.teacher_selection.chosen_teacher_run`)."""
     from useek.baselines.useek_method import DetectorMethod
     from useek.detector import Detector, shipped_models
     from useek.geometry.cleaning import Cleaning
@@ -100,7 +101,9 @@ def category_methods(category: str, runs: Path) -> dict[str, Callable[[], Keypoi
     out["useek"] = lambda: DetectorMethod(Detector.load(category))
     for label, (name, options) in CLEANUPS.items():
         out[label] = lambda name=name, options=options: DetectorMethod(Detector.load(category, cleaning=Cleaning(**options)), name)
-    teacher = Path(runs) / category / "teacher"
+    from useek.training.teacher_selection import chosen_teacher_run
+
+    teacher = chosen_teacher_run(Path(runs) / category)
     if (teacher / "model.safetensors").is_file():
         out["teacher"] = lambda: build_method("teacher", category, model=str(teacher), channels=channels)
     out["iss"] = lambda: build_method("iss", category, k=len(channels))

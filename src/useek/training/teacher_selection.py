@@ -74,4 +74,18 @@ def seeds_to_train(base_seed: int, seeds: int, restarts: int, trained: list[Teac
     return base_seed + len(trained) if len(trained) < wanted else None
 
 
-__all__ = ["SELECTION_FILE", "TeacherCandidate", "choose_teacher", "seeds_to_train"]
+def chosen_teacher_run(pipeline_out: Path) -> Path:
+    """The teacher run a pipeline folder kept: the one ``teacher_selection.json`` names, or
+    ``teacher/`` when a single seed was trained (no selection file)."""
+    from useek.io import read_json
+
+    out = Path(pipeline_out)
+    if not (out / SELECTION_FILE).is_file():
+        return out / "teacher"
+    chosen = read_json(out / SELECTION_FILE).get("chosen")
+    if not isinstance(chosen, str) or not (out / chosen).is_dir():
+        raise ValueError(f"{out / SELECTION_FILE}: 'chosen' names no run folder of {out} (got {chosen!r})")
+    return out / chosen
+
+
+__all__ = ["SELECTION_FILE", "TeacherCandidate", "choose_teacher", "chosen_teacher_run", "seeds_to_train"]
