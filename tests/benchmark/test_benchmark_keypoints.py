@@ -139,6 +139,10 @@ def test_benchmark_end_to_end_then_reuses_everything(tiny_procedural, tmp_path):
         assert (settings.out / name).is_file()
     for run in ("teacher", "labels", "student", "teacher_so3", "teacher_sprin", "student_kl"):
         assert (settings.runs / "airplane" / run).is_dir()
+    selection = entry["teacher_selection"]  # the seeds the pipeline trained, and the one it kept
+    assert selection["chosen"] in {c["run"] for c in selection["candidates"]}
+    seeds_time = entry["stage_seconds"][f"teacher, all {len(selection['candidates'])} seeds (recorded training)"]
+    assert seeds_time >= entry["stage_seconds"]["teacher (recorded training)"] > 0
 
     console = Console(record=True, width=200)
     second = run_keypoint_benchmark(settings, console)

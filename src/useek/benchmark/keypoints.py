@@ -215,7 +215,22 @@ def train_category(s: KeypointBenchmarkSettings, category: str, source: DataSour
     recorded = {"teacher": models.teacher, "student": models.student, **{extras[f].title: run for f, run in models.extra.items()}}
     for name, run in recorded.items():
         timings[f"{name} (recorded training)"] = _training_seconds(run)
+    seeds = teacher_seed_runs(Path(pipe.out))
+    if len(seeds) > 1:
+        timings[f"teacher, all {len(seeds)} seeds (recorded training)"] = sum(_training_seconds(run) for run in seeds)
     return models
+
+
+def teacher_seed_runs(pipeline_out: Path) -> list[Path]:
+    """Every teacher seed the pipeline run in ``pipeline_out`` trained (the candidates of its
+    ``teacher_selection.json``; just ``teacher/`` without one)."""
+    from useek.io import read_json
+    from useek.training.teacher_selection import SELECTION_FILE
+
+    selection = Path(pipeline_out) / SELECTION_FILE
+    if not selection.is_file():
+        return [Path(pipeline_out) / "teacher"]
+    return [Path(pipeline_out) / c["run"] for c in read_json(selection)["candidates"]]
 
 
 def row_method(row: BenchmarkRow, category: str, models: CategoryModels, source: DataSource) -> KeypointMethod:
@@ -253,7 +268,9 @@ def run_keypoint_benchmark(s: KeypointBenchmarkSettings, console: Console | None
     contents."""
     from useek import __version__
     from useek.evaluation.report import write_keypoint_report
+    from useek.io import read_json
     from useek.provenance import code_version
+    from useek.training.teacher_selection import SELECTION_FILE
 
     console = console or Console()
     out = Path(s.out)
@@ -286,6 +303,9 @@ def run_keypoint_benchmark(s: KeypointBenchmarkSettings, console: Console | None
             "rows": {},
             "stage_seconds": models.stage_seconds,
         }
+        selection = Path(s.runs) / category / SELECTION_FILE
+        if selection.is_file():
+            entry["teacher_selection"] = read_json(selection)
         eval_start = time.perf_counter()
         for row, factory, transform in row_methods(category, models, source, s.rows):
             metrics = _evaluate(factory(), shapes, category, "test", s, transform, cat_out / row)
