@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
-from useek.provenance import portable_path
+from useek.provenance import portable_path, provenance
 from useek.checks import check_fields
 from useek.data.categories import get_category
 from useek.data.records import KeypointShape
@@ -120,6 +120,7 @@ def run_robustness_benchmark(s: RobustnessSettings, console: Console | None = No
     started = time.perf_counter()
     results: dict[str, Any] = {
         "command": command,
+        **provenance(),
         "settings": {k: portable_path(v) if isinstance(v, Path) else v for k, v in asdict(s).items()},
         "axes": {a: {"label": AXES[a][2] if a in AXES else "cameras", "levels": list(AXES[a][1]) if a in AXES else list(VIEW_LEVELS)} for a in s.axes},
         "categories": {},

@@ -28,6 +28,7 @@ from useek.cli.common import (
     console,
     ndf_app,
 )
+from useek.provenance import portable_path, provenance
 
 
 @benchmark_app.command("keypoints")
@@ -163,7 +164,7 @@ def ndf_overfit(
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         _fail(str(exc))
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"command": _command_line(), "category": category, "shapes": shapes, "lr": lr, "seed": seed, "history": history}, indent=1))
+    out.write_text(json.dumps({"command": _command_line(), **provenance(), "category": category, "shapes": shapes, "lr": lr, "seed": seed, "history": history}, indent=1))
     last = history[-1]
     console.print(f"ndf {category}, one batch of {shapes}: loss {history[0]['loss']:.4f} -> {last['loss']:.4f}, accuracy {last['accuracy']:.3f}, IoU {last['iou']:.3f} -> {out}")
 
@@ -193,8 +194,8 @@ def ndf_evaluate(
         metrics = evaluate_occupancy(model, task, split)
     except (ValueError, FileNotFoundError, CheckpointError) as exc:
         _fail(str(exc))
-    report = {"command": _command_line(), "run": str(run), "category": config["category"], "split": split, **metrics}
+    report = {"command": _command_line(), **provenance(), "run": portable_path(run), "category": config["category"], "split": split, **metrics}
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(report, indent=1))
-    console.print(" ".join(f"{k} {v:.4f}" if isinstance(v, float) else f"{k} {v}" for k, v in report.items() if k != "command"))
+    console.print(" ".join(f"{k} {v:.4f}" if isinstance(v, float) else f"{k} {v}" for k, v in report.items() if k not in ("command", "code_version", "packages")))

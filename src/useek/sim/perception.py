@@ -190,7 +190,9 @@ def run_perception_study(
     s = settings or PerceptionSettings()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    results: dict[str, Any] = {"command": command, "instances": s.instances, "seed": s.seed, "categories": {}}
+    from useek.provenance import provenance
+
+    results: dict[str, Any] = {"command": command, **provenance(), "instances": s.instances, "seed": s.seed, "categories": {}}
     with open(out / "rows.jsonl", "w") as sink:
         for category in categories:
             rows = transfer_errors(category, methods, data_root, s, (models or {}).get(category))

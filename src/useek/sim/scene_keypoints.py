@@ -226,7 +226,9 @@ def run_scene_keypoints(recorded: dict[str, Path], out: Path, models: dict[str, 
     ``rows.jsonl``, ``results.json`` and ``table.md`` under ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    results: dict[str, Any] = {"command": command, "categories": {}}
+    from useek.provenance import provenance
+
+    results: dict[str, Any] = {"command": command, **provenance(), "categories": {}}
     with open(out / "rows.jsonl", "w") as sink:
         for category, folder in recorded.items():
             rows = compare_keypoints(folder, (models or {}).get(category))
