@@ -128,3 +128,78 @@ def test_a_recorded_path_is_usable_from_another_working_directory(tmp_path, monk
     monkeypatch.chdir(root)
     assert recorded_path(recorded, root) == Path("data/procedural")
     assert recorded_path("/abs/x", root) == Path("/abs/x")
+
+
+def _archived(results: Path) -> set[str]:
+    """Folders that docs/results/ARCHIVED.md lists (lines ``- `path/`: why``), relative to ``results``."""
+    import re
+
+    text = (results / "ARCHIVED.md").read_text() if (results / "ARCHIVED.md").is_file() else ""
+    return {m.group(1).rstrip("/") for m in re.finditer(r"^- `([^`]+)`", text, re.M)}
+
+
+def unprovenanced_reports(results: Path) -> list[str]:
+    """JSON files under ``results``, not archived, that record no command and code version
+    themselves and whose report does not either (the nearest ``results.json`` in their folder or
+    above: a per-category ``summary.json`` is part of its report)."""
+    import json
+
+    def recorded(path: Path) -> bool:
+        try:
+            data = json.loads(path.read_text())
+        except ValueError:
+            return False
+        return isinstance(data, dict) and bool(data.get("command")) and bool(data.get("code_version"))
+
+    archived = _archived(results)
+    bad = []
+    for path in sorted(results.rglob("*.json")):
+        rel = path.relative_to(results)
+        if any(rel.as_posix() == a or rel.as_posix().startswith(a + "/") for a in archived):
+            continue
+        owners = [p / "results.json" for p in [path.parent, *path.parent.parents] if p == results or results in p.parents]
+        owner = next((o for o in owners if o.is_file()), None)
+        if recorded(path) or (owner is not None and recorded(owner)):
+            continue
+        bad.append(rel.as_posix())
+    return bad
+
+
+def test_every_committed_report_records_its_command_and_code_version():
+    results = ROOT / "docs" / "results"
+    assert unprovenanced_reports(results) == [], "regenerate these with their command, or list them in docs/results/ARCHIVED.md"
+    for folder in _archived(results):
+        assert (results / folder).exists(), f"ARCHIVED.md lists {folder}, which does not exist"
+
+
+def test_the_provenance_check_sees_a_report_without_its_code_version(tmp_path):
+    import json
+
+    (tmp_path / "a" / "cat").mkdir(parents=True)
+    (tmp_path / "a" / "results.json").write_text(json.dumps({"command": "useek x", "code_version": "abc"}))
+    (tmp_path / "a" / "cat" / "summary.json").write_text("{}")  # a part of report a
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "results.json").write_text(json.dumps({"command": "useek y"}))
+    (tmp_path / "a" / "old").mkdir()
+    (tmp_path / "a" / "old" / "results.json").write_text(json.dumps({"command": "useek z"}))  # its own report, not a's
+    (tmp_path / "c.json").write_text("[1, 2]")
+    assert unprovenanced_reports(tmp_path) == ["a/old/results.json", "b/results.json", "c.json"]
+    (tmp_path / "ARCHIVED.md").write_text("# Archived\n\n- `b/`: made by an older simulator\n")
+    assert unprovenanced_reports(tmp_path) == ["a/old/results.json", "c.json"]
+
+
+def test_the_shipped_models_table_is_the_zoo():
+    """docs/results/shipped_models is rendered from the models' own config and metrics: a
+    re-shipped model with a stale table fails here."""
+    import json
+
+    spec = importlib.util.spec_from_file_location("shipped_models_table", ROOT / "scripts" / "shipped_models_table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    report = ROOT / "docs" / "results" / "shipped_models"
+    committed = json.loads((report / "results.json").read_text())
+    assert committed["rows"] == module.model_rows(), "run `python scripts/shipped_models_table.py`"
+    assert module.table_markdown(committed) == (report / "table.md").read_text()
+    changed = [dict(r) for r in committed["rows"]]
+    changed[0]["miou"] += 0.01
+    assert module.table_markdown({**committed, "rows": changed}) != (report / "table.md").read_text()
