@@ -83,7 +83,7 @@ def benchmark_robustness(
     data: Path = typer.Option(..., help="KeypointNet root (real clouds where it holds enough of a category)."),
     categories: str = typer.Option("bathtub,airplane,chair,guitar,knife", help="Comma-separated categories with a shipped model."),
     out: Path = typer.Option(..., help="Report folder: table.md, results.json, one PNG per axis."),
-    runs: Path = typer.Option(Path("runs/benchmark"), help="Benchmark runs (the teacher row reads RUNS/<category>/teacher)."),
+    runs: Path = typer.Option(Path("runs/benchmark"), help="Benchmark runs (the teacher row reads the kept teacher seed of RUNS/<category>)."),
     procedural: Path = typer.Option(Path("data/procedural"), help="Procedural data root (meshes for the camera views)."),
     axes: Optional[str] = typer.Option(None, help="Comma-separated axes: noise, outliers, density, points, slab, views (default: all)."),
     test_limit: int = typer.Option(50, min=2, help="Test shapes per category."),
