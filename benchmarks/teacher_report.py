@@ -73,12 +73,12 @@ def rows_from_keypoint_report(report: dict[str, Any]) -> list[dict[str, Any]]:
 
 def evaluate_run(category: str, run: Path, data: Path, kind: str, seed: int, out: Path) -> dict[str, Any]:
     """The three rows for a teacher ``run`` (or a pipeline folder's kept seed) on ``data``'s test split."""
-    from useek.benchmark.keypoints import _training_seconds, teacher_seed_runs
+    from useek.benchmark.keypoints import recorded_training_seconds
     from useek.data.categories import get_category
     from useek.data.keypointnet import load_category
     from useek.evaluation import build_method, evaluate_method
     from useek.training.channels import select_channels
-    from useek.training.teacher_selection import SELECTION_FILE, chosen_teacher_run
+    from useek.training.teacher_selection import SELECTION_FILE, chosen_teacher_run, teacher_seed_runs
 
     pipeline = (run / SELECTION_FILE).is_file() or (run / "teacher").is_dir()
     teacher = chosen_teacher_run(run) if pipeline else run
@@ -94,7 +94,7 @@ def evaluate_run(category: str, run: Path, data: Path, kind: str, seed: int, out
         "K": k,
         "channels": channels,
         "seeds": _seeds(read_json(run / SELECTION_FILE)) if (run / SELECTION_FILE).is_file() else None,
-        "train_minutes": sum(_training_seconds(r) for r in seeds) / 60,
+        "train_minutes": sum(recorded_training_seconds(r) for r in seeds) / 60,
         "source": portable_path(run),
     }
     for name, method, options, transform in (

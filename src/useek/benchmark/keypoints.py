@@ -162,7 +162,7 @@ class CategoryModels:
         return self.channels if name == "teacher" else self.extra_channels[name]
 
 
-def _training_seconds(run: Path) -> float:
+def recorded_training_seconds(run: Path) -> float:
     """Sum of the epoch times recorded in a run's ``log.csv`` (0 when absent)."""
     log = Path(run) / "log.csv"
     if not log.is_file():
@@ -214,23 +214,14 @@ def train_category(s: KeypointBenchmarkSettings, category: str, source: DataSour
         timings[f"{extra.title} (this run)"] = time.perf_counter() - start
     recorded = {"teacher": models.teacher, "student": models.student, **{extras[f].title: run for f, run in models.extra.items()}}
     for name, run in recorded.items():
-        timings[f"{name} (recorded training)"] = _training_seconds(run)
+        timings[f"{name} (recorded training)"] = recorded_training_seconds(run)
+    from useek.training.teacher_selection import teacher_seed_runs
+
     seeds = teacher_seed_runs(Path(pipe.out))
     if len(seeds) > 1:
-        timings[f"teacher, all {len(seeds)} seeds (recorded training)"] = sum(_training_seconds(run) for run in seeds)
+        timings[f"teacher, all {len(seeds)} seeds (recorded training)"] = sum(recorded_training_seconds(run) for run in seeds)
     return models
 
-
-def teacher_seed_runs(pipeline_out: Path) -> list[Path]:
-    """Every teacher seed the pipeline run in ``pipeline_out`` trained (the candidates of its
-    ``teacher_selection.json``; just ``teacher/`` without one)."""
-    from useek.io import read_json
-    from useek.training.teacher_selection import SELECTION_FILE
-
-    selection = Path(pipeline_out) / SELECTION_FILE
-    if not selection.is_file():
-        return [Path(pipeline_out) / "teacher"]
-    return [Path(pipeline_out) / c["run"] for c in read_json(selection)["candidates"]]
 
 
 def row_method(row: BenchmarkRow, category: str, models: CategoryModels, source: DataSource) -> KeypointMethod:

@@ -88,4 +88,15 @@ def chosen_teacher_run(pipeline_out: Path) -> Path:
     return out / chosen
 
 
-__all__ = ["SELECTION_FILE", "TeacherCandidate", "choose_teacher", "chosen_teacher_run", "seeds_to_train"]
+def teacher_seed_runs(pipeline_out: Path) -> list[Path]:
+    """Every teacher seed the pipeline run in ``pipeline_out`` trained (the candidates of its
+    ``teacher_selection.json``; just ``teacher/`` without one)."""
+    from useek.io import read_json
+
+    out = Path(pipeline_out)
+    if not (out / SELECTION_FILE).is_file():
+        return [out / "teacher"]
+    return [out / c["run"] for c in read_json(out / SELECTION_FILE)["candidates"]]
+
+
+__all__ = ["SELECTION_FILE", "TeacherCandidate", "choose_teacher", "chosen_teacher_run", "seeds_to_train", "teacher_seed_runs"]
