@@ -375,9 +375,9 @@ def test_declared_object_and_declared_task_run_an_oracle_episode(tmp_path_factor
 
     from useek.data.synthetic.dataset import generate_dataset, mesh_dir
     from useek.data.keypointnet import load_category
-    from useek.sim.runner import plan_episodes, run_episodes
+    from useek.sim.runner import plan_episodes
     from useek.sim.scanned import load_declarations
-    from useek.sim.tasks import TASKS, TASKS_FILE, load_tasks
+    from useek.sim.tasks import TASKS_FILE, load_tasks
 
     root = tmp_path_factory.mktemp("declared")
     generate_dataset("mug", 6, root, seed=3, workers=1, progress=False)
@@ -396,24 +396,13 @@ def test_declared_object_and_declared_task_run_an_oracle_episode(tmp_path_factor
     assert load_tasks(root / "tasks.yaml")["mug"].target_low == (0.45, -0.25, 0.06)
     configs = plan_episodes("mug", "oracle", root, 1, seed=0, scanned_root=root, objects_file=root / "objects.yaml")
     configs = [dataclasses.replace(c, tasks_file=str(root / "tasks.yaml")) for c in configs]
-    saved = dict(TASKS)
-    try:
-        summary = run_episodes(configs, root / "out", workers=1, progress=False)
-    finally:
-        TASKS.clear()
-        TASKS.update(saved)
-    record = json.loads((root / "out" / "episodes.jsonl").read_text().splitlines()[0])
+    summary, record = _run_one_restoring_registries(configs, root / "out")
     assert record["instance"] == "my_mug" and summary["episodes"] == 1
     assert record["grasp_success"], record
     # the episode really runs the declared task: a target out of the arm's reach makes it fail
     (root / "far.yaml").write_text(yaml.safe_dump({"mug": {**task["mug"], "target_low": [1.6, 1.6, 0.06], "target_high": [1.61, 1.61, 0.07]}}))
     far = [dataclasses.replace(c, tasks_file=str(root / "far.yaml")) for c in configs]
-    try:
-        run_episodes(far, root / "far", workers=1, progress=False)
-    finally:
-        TASKS.clear()
-        TASKS.update(saved)
-    failed = json.loads((root / "far" / "episodes.jsonl").read_text().splitlines()[0])
+    _, failed = _run_one_restoring_registries(far, root / "far")
     assert not failed["overall_success"] and failed["failure"], failed
     # bad declarations are refused, naming the problem
     bad = root / "bad.yaml"
@@ -438,9 +427,9 @@ def test_a_new_category_runs_from_declared_files_only(tmp_path_factory):
 
     from useek.data.synthetic.dataset import generate_dataset, mesh_dir
     from useek.data.keypointnet import load_category
-    from useek.manipulation.frames import RULES_FILE, _USER_RULES
-    from useek.sim.runner import plan_episodes, run_episodes
-    from useek.sim.tasks import TASKS, TASKS_FILE
+    from useek.manipulation.frames import RULES_FILE
+    from useek.sim.runner import plan_episodes
+    from useek.sim.tasks import TASKS_FILE
 
     root = tmp_path_factory.mktemp("cups")
     generate_dataset("mug", 6, root, seed=3, workers=1, progress=False)
@@ -464,12 +453,22 @@ def test_a_new_category_runs_from_declared_files_only(tmp_path_factory):
     configs = plan_episodes("cup", "oracle", empty, 1, seed=0, scanned_root=root, objects_file=root / "objects.yaml")
     assert configs[0].demo_declared and configs[0].demo_model == "cup0" and configs[0].instance_model == "cup1"
     configs = [dataclasses.replace(c, tasks_file=str(root / "tasks.yaml"), rules_file=str(root / "rules.yaml")) for c in configs]
+    summary, record = _run_one_restoring_registries(configs, root / "out")
+    assert summary["episodes"] == 1 and record["instance"] == "cup1" and record["grasp_success"], record
+
+
+def _run_one_restoring_registries(configs, out):
+    """Run the episodes in-process, then restore the task and frame-rule registries that the
+    episodes' declared files extended; returns the summary and the first episode record."""
+    from useek.manipulation.frames import _USER_RULES
+    from useek.sim.runner import run_episodes
+    from useek.sim.tasks import TASKS
+
     saved = dict(TASKS)
     try:
-        summary = run_episodes(configs, root / "out", workers=1, progress=False)
+        summary = run_episodes(configs, out, workers=1, progress=False)
     finally:
         TASKS.clear()
         TASKS.update(saved)
         _USER_RULES.clear()
-    record = json.loads((root / "out" / "episodes.jsonl").read_text().splitlines()[0])
-    assert summary["episodes"] == 1 and record["instance"] == "cup1" and record["grasp_success"], record
+    return summary, json.loads((out / "episodes.jsonl").read_text().splitlines()[0])
