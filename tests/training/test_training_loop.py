@@ -98,6 +98,25 @@ def test_resume_accepts_a_run_saved_with_an_absolute_data_root(tmp_path):
         fit(RootedTask("data/other"), tmp_path / "run", dataclasses.replace(CFG, epochs=3), resume=True)
 
 
+def test_resume_accepts_the_same_fingerprinted_data_under_another_root(tmp_path):
+    """A data set reached through a link, or moved, keeps its fingerprint: the run resumes. A
+    different fingerprint under the same root is refused."""
+
+    class FingerprintedTask(ToyTask):
+        def __init__(self, root: str, fingerprint: str) -> None:
+            super().__init__()
+            self.root, self.fingerprint = root, fingerprint
+
+        def run_config(self):
+            return {**super().run_config(), "data": {"n": self.n_train, "root": self.root, "fingerprint": self.fingerprint}}
+
+    fit(FingerprintedTask("/elsewhere/procedural", "abc"), tmp_path / "run", dataclasses.replace(CFG, epochs=1))
+    resumed = fit(FingerprintedTask("data/procedural", "abc"), tmp_path / "run", dataclasses.replace(CFG, epochs=2), resume=True)
+    assert len(resumed.history) == 2
+    with pytest.raises(CheckpointError, match="'data' differs"):
+        fit(FingerprintedTask("data/procedural", "other"), tmp_path / "run", dataclasses.replace(CFG, epochs=3), resume=True)
+
+
 def test_nan_loss_stops_with_step_named(tmp_path):
     with pytest.raises(TrainingError, match="epoch 0, step 0"):
         fit(ToyTask(poison=True), tmp_path / "run", CFG)

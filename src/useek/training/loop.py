@@ -114,6 +114,14 @@ def _same_but_path_spelling(saved: Any, now: Any) -> bool:
     return portable_text(json.dumps(saved, sort_keys=True)) == portable_text(json.dumps(now, sort_keys=True))
 
 
+def _same_data_elsewhere(saved: Any, now: Any) -> bool:
+    """Whether two ``data`` records name the same data under different roots: the same
+    fingerprint and counts (a data set moved, or its root spelled through a link)."""
+    if not (isinstance(saved, dict) and isinstance(now, dict)) or "fingerprint" not in saved:
+        return False
+    return {k: v for k, v in saved.items() if k != "root"} == {k: v for k, v in now.items() if k != "root"}
+
+
 def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
     """Refuse to overwrite a run; on resume, check the saved run is this run."""
     cfg_path, state_path = run_dir / CONFIG_FILE, run_dir / STATE_FILE
@@ -125,7 +133,8 @@ def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
         return None
     saved = read_json(cfg_path, "run config")
     for key in sorted((set(saved) | set(config)) - {"fit"}):  # optimiser settings may change
-        if saved.get(key) != config.get(key) and not _same_but_path_spelling(saved.get(key), config.get(key)):
+        same = saved.get(key) == config.get(key) or _same_but_path_spelling(saved.get(key), config.get(key))
+        if not same and not _same_data_elsewhere(saved.get(key), config.get(key)):
             raise CheckpointError(
                 f"cannot resume {run_dir}: its {key!r} differs from this run's "
                 f"(saved {saved.get(key)!r}, now {config.get(key)!r})"
