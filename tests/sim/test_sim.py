@@ -347,6 +347,12 @@ def test_perception_study_compares_methods_with_the_oracle(sim_data, tmp_path):
     summary = results["categories"]["airplane"]
     assert {s["observation"] for s in summary} == {"camera", "complete"} and all(0 <= s["close_fraction"] <= 1 for s in summary)
     assert "| airplane | useek | camera |" in (tmp_path / "table.md").read_text()
+    rule_ids = {"0", "2", "3", "5"}  # the airplane rule reads the nose, tail and wingtips
+    assert all(set(r["keypoint_err_m"]) == rule_ids and all(e >= 0 for e in r["keypoint_err_m"].values()) for r in rows)
+    for s in summary:
+        errs = [r["keypoint_err_m"] for r in rows if r["observation"] == s["observation"]]
+        assert s["median_keypoint_err_m"] == {sid: pytest.approx(float(np.median([e[sid] for e in errs]))) for sid in sorted(rule_ids, key=int)}
+    assert "keypoint error by id" in (tmp_path / "table.md").read_text()
     with pytest.raises(ValueError, match="oracle"):
         transfer_errors("airplane", ["oracle"], sim_data)
 
@@ -472,3 +478,11 @@ def _run_one_restoring_registries(configs, out):
         TASKS.update(saved)
         _USER_RULES.clear()
     return summary, json.loads((out / "episodes.jsonl").read_text().splitlines()[0])
+
+
+def test_keypoint_errors_are_distances_per_shared_id():
+    from useek.sim.perception import keypoint_errors
+
+    detected = {0: np.array([0.0, 0.0, 0.0]), 2: np.array([0.03, 0.04, 0.0]), 7: np.zeros(3)}
+    truth = {0: np.array([0.0, 0.0, 0.01]), 2: np.zeros(3), 5: np.zeros(3)}
+    assert keypoint_errors(detected, truth) == pytest.approx({"0": 0.01, "2": 0.05})

@@ -67,11 +67,19 @@ def pose_error(pose: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
     return float(np.linalg.norm(pose[:3, 3] - reference[:3, 3])), float(rotation_angle(reference[:3, :3].T @ pose[:3, :3]))
 
 
+def keypoint_errors(detected: dict[int, np.ndarray], truth: dict[int, np.ndarray]) -> dict[str, float]:
+    """``{semantic id (as a string): distance (m)}`` of each detected keypoint from the annotated
+    one, over the ids both name (the ids a frame rule reads, for a keypoint method)."""
+    return {str(sid): float(np.linalg.norm(np.asarray(detected[sid]) - np.asarray(truth[sid]))) for sid in sorted(detected) if sid in truth}
+
+
 def transfer_errors(
     category: str, methods: Sequence[str], data_root: Path, settings: PerceptionSettings | None = None, models: dict[str, str] | None = None
 ) -> list[dict[str, Any]]:
     """One row per (instance, method, observation): ``pos_err_m``, ``rot_err_rad`` of the pick
-    pose against the oracle's, ``seconds`` of inference, and ``failure`` (a method that raised).
+    pose against the oracle's, ``seconds`` of inference, ``failure`` (a method that raised) and,
+    for a detector's keypoints (``useek``), ``keypoint_err_m``: :func:`keypoint_errors` of the ids
+    its frame reads, which says which keypoint a far pick comes from.
 
     Raises:
         ValueError: unknown task or method, or no test/train shapes.
@@ -127,6 +135,9 @@ def transfer_errors(
                     row["pos_err_m"] = row["rot_err_rad"] = None
                     row["failure"] = str(exc)
                 row["seconds"] = time.perf_counter() - start
+                source = getattr(method, "detector_source", None)
+                if source is not None:  # after the timing: the detector is deterministic
+                    row["keypoint_err_m"] = keypoint_errors(source.semantic_keypoints(clouds[kind]), world_truth)
                 rows.append(row)
             scene.client.removeBody(obj.body)
     return rows
@@ -153,9 +164,22 @@ def summarize_perception(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
                 "close_fraction": close / len(rs),
                 "failures": len(rs) - len(ok),
                 "mean_seconds": float(np.mean([r["seconds"] for r in rs])),
+                **_keypoint_error_medians(rs),
             }
         )
     return out
+
+
+def _keypoint_error_medians(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """``{"median_keypoint_err_m": {id: median distance (m)}}`` over rows that carry
+    ``keypoint_err_m`` (none: empty)."""
+    per_id: dict[str, list[float]] = {}
+    for r in rows:
+        for sid, err in r.get("keypoint_err_m", {}).items():
+            per_id.setdefault(sid, []).append(err)
+    if not per_id:
+        return {}
+    return {"median_keypoint_err_m": {sid: float(np.median(v)) for sid, v in sorted(per_id.items(), key=lambda kv: int(kv[0]))}}
 
 
 def perception_table(results: dict[str, Any]) -> str:
@@ -178,6 +202,18 @@ def perception_table(results: dict[str, Any]) -> str:
             lines.append(
                 f"| {category} | {s['method']} | {s['observation']} | {s['close_fraction']:.2f} | {pos} | {rot} | {s['failures']} | {s['mean_seconds']:.3f} |"
             )
+    keypoint_rows = [(c, s) for c, summary in results["categories"].items() for s in summary if s.get("median_keypoint_err_m")]
+    if keypoint_rows:
+        lines += [
+            "",
+            "Median distance (cm) of each keypoint that the frame rule reads from its annotated position (semantic id: cm):",
+            "",
+            "| category | method | observation | keypoint error by id (cm) |",
+            "|---|---|---|---|",
+        ]
+        for category, s in keypoint_rows:
+            errs = ", ".join(f"{sid}: {100 * e:.1f}" for sid, e in s["median_keypoint_err_m"].items())
+            lines.append(f"| {category} | {s['method']} | {s['observation']} | {errs} |")
     return "\n".join(lines) + "\n"
 
 
@@ -204,4 +240,4 @@ def run_perception_study(
     return results
 
 
-__all__ = ["OBSERVATIONS", "PerceptionSettings", "perception_table", "pose_error", "run_perception_study", "summarize_perception", "transfer_errors"]
+__all__ = ["OBSERVATIONS", "PerceptionSettings", "keypoint_errors", "perception_table", "pose_error", "run_perception_study", "summarize_perception", "transfer_errors"]
