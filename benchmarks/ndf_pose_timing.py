@@ -28,7 +28,7 @@ from useek.baselines.ndf.training import load_ndf
 from useek.data.keypointnet import load_category
 from useek.detector import Detector
 from useek.geometry import random_transform
-from useek.provenance import portable_command
+from useek.provenance import script_provenance
 
 
 def main() -> None:
@@ -73,7 +73,7 @@ def main() -> None:
         }
         for setting, v in ndf.items()
     }
-    print(json.dumps({"command": "python " + portable_command(sys.argv), "category": args.category, "shapes": len(shapes), "threads": args.threads, "useek_seconds": useek_mean, "settings": summary}, indent=1))
+    print(json.dumps({**script_provenance(sys.argv), "category": args.category, "shapes": len(shapes), "threads": args.threads, "useek_seconds": useek_mean, "settings": summary}, indent=1))
 
 
 if __name__ == "__main__":

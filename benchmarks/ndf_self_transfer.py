@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 
 import numpy as np
 import torch
@@ -35,6 +36,7 @@ from useek.data.keypointnet import load_category
 from useek.data.synthetic.dataset import procedural_mesh, procedural_meta
 from useek.geometry import random_transform
 from useek.geometry.transforms import invert_transform, make_transform, rotation_angle
+from useek.provenance import script_provenance
 from useek.training.views import render_partial_view
 
 
@@ -103,7 +105,7 @@ def main() -> None:
         }
         if args.demo == "self":
             summary[kind]["median_rot_err_rad"] = statistics.median(r["rot_err_rad"] for r in mine)
-    print(json.dumps({"category": args.category, "ndf": args.ndf, "demo": args.demo, "view": args.view, "shapes": len(tests), "summary": summary, "rows": rows}, indent=1))
+    print(json.dumps({**script_provenance(sys.argv), "category": args.category, "ndf": args.ndf, "demo": args.demo, "view": args.view, "shapes": len(tests), "summary": summary, "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":
