@@ -76,6 +76,24 @@ def ndf_data(tmp_path_factory):
     return root
 
 
+def test_ndf_overfit_command_records_the_network_it_fitted(ndf_data, tmp_path):
+    """`useek ndf overfit --no-whitened` fits the ablation network and says so in its JSON."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from useek.cli import app
+
+    out = tmp_path / "overfit.json"
+    args = ["ndf", "overfit", "--data", str(ndf_data), "--category", "knife", "--labels", str(tmp_path), "--shapes", "2", "--steps", "2", "--threads", "1"]
+    result = CliRunner().invoke(app, [*args, "--out", str(out), "--no-whitened"])
+    assert result.exit_code == 0, result.output
+    saved = json.loads(out.read_text())
+    assert saved["model"]["whitened"] is False and len(saved["history"]) == 2 and saved["code_version"]
+    assert CliRunner().invoke(app, [*args, "--out", str(out)]).exit_code == 0
+    assert json.loads(out.read_text())["model"]["whitened"] is True
+
+
 @pytest.mark.slow
 def test_occupancy_labels_and_training(ndf_data, tmp_path):
     from useek.baselines.ndf.training import OCCUPANCY_FILE, NDFSettings, NDFTask, load_ndf

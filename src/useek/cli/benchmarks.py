@@ -148,23 +148,26 @@ def ndf_overfit(
     steps: int = typer.Option(300, min=1, help="Adam steps on it."),
     lr: LearningRate = 1e-3,
     seed: int = typer.Option(0, help="Seed."),
+    whitened: bool = typer.Option(True, "--whitened/--no-whitened", help="Feed the decoder the whitened (query, latent) dots (the default network) or not (the ablation)."),
     threads: Threads = 2,
 ) -> None:
     """Fit a fresh NDF occupancy network to one fixed batch: a capacity and optimisation check
     (the loss should approach zero) before training on the split."""
     import json
 
+    from useek.baselines.ndf.model import NDFConfig
     from useek.baselines.ndf.training import NDFSettings, NDFTask
     from useek.training.loop import overfit_batch
 
     _threads(threads)
+    model = NDFConfig(whitened=whitened)
     try:
-        task = NDFTask(data, NDFSettings(category), cache_dir=labels)
+        task = NDFTask(data, NDFSettings(category, model=model), cache_dir=labels)
         history = overfit_batch(task, shapes=shapes, steps=steps, lr=lr, seed=seed)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         _fail(str(exc))
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"command": _command_line(), **provenance(), "category": category, "shapes": shapes, "lr": lr, "seed": seed, "history": history}, indent=1))
+    out.write_text(json.dumps({"command": _command_line(), **provenance(), "category": category, "shapes": shapes, "lr": lr, "seed": seed, "model": model.to_dict(), "history": history}, indent=1))
     last = history[-1]
     console.print(f"ndf {category}, one batch of {shapes}: loss {history[0]['loss']:.4f} -> {last['loss']:.4f}, accuracy {last['accuracy']:.3f}, IoU {last['iou']:.3f} -> {out}")
 
