@@ -352,6 +352,8 @@ def test_perception_study_compares_methods_with_the_oracle(sim_data, tmp_path):
     for s in summary:
         errs = [r["keypoint_err_m"] for r in rows if r["observation"] == s["observation"]]
         assert s["median_keypoint_err_m"] == {sid: pytest.approx(float(np.median([e[sid] for e in errs]))) for sid in sorted(rule_ids, key=int)}
+    assert all(set(r["axis_err_rad"]) == {"x", "y", "z"} for r in rows if r["failure"] is None)
+    assert all(set(s["median_axis_err_rad"]) == {"x", "y", "z"} for s in summary)
     assert "keypoint error by id" in (tmp_path / "table.md").read_text()
     with pytest.raises(ValueError, match="oracle"):
         transfer_errors("airplane", ["oracle"], sim_data)
@@ -486,3 +488,13 @@ def test_keypoint_errors_are_distances_per_shared_id():
     detected = {0: np.array([0.0, 0.0, 0.0]), 2: np.array([0.03, 0.04, 0.0]), 7: np.zeros(3)}
     truth = {0: np.array([0.0, 0.0, 0.01]), 2: np.zeros(3), 5: np.zeros(3)}
     assert keypoint_errors(detected, truth) == pytest.approx({"0": 0.01, "2": 0.05})
+
+
+def test_axis_errors_name_the_axis_a_rotation_moves():
+    from scipy.spatial.transform import Rotation
+
+    from useek.sim.perception import axis_errors
+
+    about_y = make_transform(Rotation.from_rotvec([0.0, 0.3, 0.0]).as_matrix(), [1.0, 2.0, 3.0])
+    errs = axis_errors(about_y, np.eye(4))
+    assert errs == pytest.approx({"x": 0.3, "y": 0.0, "z": 0.3}, abs=1e-7)

@@ -73,13 +73,21 @@ def keypoint_errors(detected: dict[int, np.ndarray], truth: dict[int, np.ndarray
     return {str(sid): float(np.linalg.norm(np.asarray(detected[sid]) - np.asarray(truth[sid]))) for sid in sorted(detected) if sid in truth}
 
 
+def axis_errors(frame: np.ndarray, reference: np.ndarray) -> dict[str, float]:
+    """``{"x", "y", "z": angle (rad)}`` between each axis of the 4x4 ``frame`` and the same axis
+    of ``reference``: for two frames built by one rule, which axis a rotation error is in."""
+    cos = np.clip(np.sum(np.asarray(frame)[:3, :3] * np.asarray(reference)[:3, :3], axis=0), -1.0, 1.0)
+    return {axis: float(np.arccos(c)) for axis, c in zip("xyz", cos)}
+
+
 def transfer_errors(
     category: str, methods: Sequence[str], data_root: Path, settings: PerceptionSettings | None = None, models: dict[str, str] | None = None
 ) -> list[dict[str, Any]]:
     """One row per (instance, method, observation): ``pos_err_m``, ``rot_err_rad`` of the pick
     pose against the oracle's, ``seconds`` of inference, ``failure`` (a method that raised) and,
     for a detector's keypoints (``useek``), ``keypoint_err_m``: :func:`keypoint_errors` of the ids
-    its frame reads, which says which keypoint a far pick comes from.
+    its frame reads, which says which keypoint a far pick comes from, and ``axis_err_rad``
+    (:func:`axis_errors` of its frame against the oracle's), which says which axis.
 
     Raises:
         ValueError: unknown task or method, or no test/train shapes.
@@ -124,12 +132,14 @@ def transfer_errors(
             obj = scene.add_procedural_object(root, category, model_id, make_transform(R, task.initial_position(rng, lift)))
             clouds = _observations(scene, obj, s, rng)
             world_truth = obj.world_keypoints(scene.client)
-            reference = oracle.pick(clouds["complete"], oracle.frame(clouds["complete"], world_truth)[0])[0]
+            reference_frame = oracle.frame(clouds["complete"], world_truth)[0]
+            reference = oracle.pick(clouds["complete"], reference_frame)[0]
             for (m, kind), method in built.items():
                 row: dict[str, Any] = {"instance": model_id, "episode": i, "method": m, "observation": kind, "failure": None}
                 start = time.perf_counter()
                 try:
-                    pose = method.pick(clouds[kind], method.frame(clouds[kind], world_truth)[0])[0]
+                    frame = method.frame(clouds[kind], world_truth)[0]
+                    pose = method.pick(clouds[kind], frame)[0]
                     row["pos_err_m"], row["rot_err_rad"] = pose_error(pose, reference)
                 except ValueError as exc:  # a degenerate frame: recorded, the study goes on
                     row["pos_err_m"] = row["rot_err_rad"] = None
@@ -138,6 +148,8 @@ def transfer_errors(
                 source = getattr(method, "detector_source", None)
                 if source is not None:  # after the timing: the detector is deterministic
                     row["keypoint_err_m"] = keypoint_errors(source.semantic_keypoints(clouds[kind]), world_truth)
+                    if row["failure"] is None:  # the same rule as the oracle's frame: its axes compare
+                        row["axis_err_rad"] = axis_errors(frame, reference_frame)
                 rows.append(row)
             scene.client.removeBody(obj.body)
     return rows
@@ -171,15 +183,21 @@ def summarize_perception(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
 
 
 def _keypoint_error_medians(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """``{"median_keypoint_err_m": {id: median distance (m)}}`` over rows that carry
-    ``keypoint_err_m`` (none: empty)."""
+    """``{"median_keypoint_err_m": {id: median distance (m)}, "median_axis_err_rad": {axis:
+    median angle}}`` over rows that carry them (none: empty)."""
     per_id: dict[str, list[float]] = {}
+    per_axis: dict[str, list[float]] = {}
     for r in rows:
         for sid, err in r.get("keypoint_err_m", {}).items():
             per_id.setdefault(sid, []).append(err)
+        for axis, err in r.get("axis_err_rad", {}).items():
+            per_axis.setdefault(axis, []).append(err)
     if not per_id:
         return {}
-    return {"median_keypoint_err_m": {sid: float(np.median(v)) for sid, v in sorted(per_id.items(), key=lambda kv: int(kv[0]))}}
+    return {
+        "median_keypoint_err_m": {sid: float(np.median(v)) for sid, v in sorted(per_id.items(), key=lambda kv: int(kv[0]))},
+        "median_axis_err_rad": {axis: float(np.median(v)) for axis, v in sorted(per_axis.items())},
+    }
 
 
 def perception_table(results: dict[str, Any]) -> str:
@@ -206,14 +224,16 @@ def perception_table(results: dict[str, Any]) -> str:
     if keypoint_rows:
         lines += [
             "",
-            "Median distance (cm) of each keypoint that the frame rule reads from its annotated position (semantic id: cm):",
+            "Keypoint methods: the median distance (cm) of each keypoint that the frame rule reads from its annotated position,",
+            "and the median angle (rad) between each axis of the frame and the same axis of the oracle's frame:",
             "",
-            "| category | method | observation | keypoint error by id (cm) |",
-            "|---|---|---|---|",
+            "| category | method | observation | keypoint error by id (cm) | frame axis error (rad) |",
+            "|---|---|---|---|---|",
         ]
         for category, s in keypoint_rows:
             errs = ", ".join(f"{sid}: {100 * e:.1f}" for sid, e in s["median_keypoint_err_m"].items())
-            lines.append(f"| {category} | {s['method']} | {s['observation']} | {errs} |")
+            axes = ", ".join(f"{axis}: {e:.3f}" for axis, e in s.get("median_axis_err_rad", {}).items())
+            lines.append(f"| {category} | {s['method']} | {s['observation']} | {errs} | {axes} |")
     return "\n".join(lines) + "\n"
 
 
@@ -240,4 +260,4 @@ def run_perception_study(
     return results
 
 
-__all__ = ["OBSERVATIONS", "PerceptionSettings", "keypoint_errors", "perception_table", "pose_error", "run_perception_study", "summarize_perception", "transfer_errors"]
+__all__ = ["OBSERVATIONS", "PerceptionSettings", "axis_errors", "keypoint_errors", "perception_table", "pose_error", "run_perception_study", "summarize_perception", "transfer_errors"]
