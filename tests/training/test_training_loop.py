@@ -117,6 +117,29 @@ def test_resume_accepts_the_same_fingerprinted_data_under_another_root(tmp_path)
         fit(FingerprintedTask("data/procedural", "other"), tmp_path / "run", dataclasses.replace(CFG, epochs=3), resume=True)
 
 
+def test_a_log_resumed_with_new_columns_is_rewritten_aligned(tmp_path):
+    """Code that logs one more metric resumes an older run: the header gains the column, older
+    epochs read nan there, and every row has as many values as the header."""
+    import csv
+    import math
+
+    from useek.training.curves import read_log
+    from useek.training.loop import _append_log
+
+    log = tmp_path / "log.csv"
+    _append_log(log, {"epoch": 0, "train_loss": 1.0, "val_loss": 1.1})
+    _append_log(log, {"epoch": 1, "train_loss": 0.9, "val_loss": 1.0, "separation": 0.5})
+    _append_log(log, {"epoch": 2, "train_loss": 0.8, "val_loss": 0.9, "separation": 0.6})
+    with log.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["epoch", "train_loss", "val_loss", "separation"] and all(len(r) == 4 for r in rows)
+    parsed = read_log(tmp_path)
+    assert math.isnan(parsed[0]["separation"]) and [r["separation"] for r in parsed[1:]] == [0.5, 0.6]
+    log.write_text("epoch,train_loss\n0,1.0,7.0\n")  # a row longer than its header
+    with pytest.raises(ValueError, match="3 values under a header of 2 columns"):
+        read_log(tmp_path)
+
+
 def test_nan_loss_stops_with_step_named(tmp_path):
     with pytest.raises(TrainingError, match="epoch 0, step 0"):
         fit(ToyTask(poison=True), tmp_path / "run", CFG)

@@ -29,6 +29,8 @@ def read_log(run: str | Path) -> list[dict[str, float]]:
     rows = []
     with path.open(newline="") as fh:
         for line, row in enumerate(csv.DictReader(fh), start=2):
+            if None in row:
+                raise ValueError(f"{path}, line {line}: {len(row) - 1 + len(row[None])} values under a header of {len(row) - 1} columns")
             try:
                 rows.append({k: float(v) for k, v in row.items()})
             except (TypeError, ValueError) as err:

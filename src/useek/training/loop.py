@@ -287,10 +287,30 @@ def overfit_batch(task: TrainingTask, shapes: int = 8, steps: int = 300, lr: flo
 
 
 def _append_log(path: Path, row: dict[str, float]) -> None:
-    new = not path.exists()
+    """Append ``row`` to the CSV log. When the row's columns differ from the log's header (a run
+    resumed by code that logs another set of metrics), the log is rewritten once with the union
+    of the columns, ``nan`` where an epoch did not log one, so every row stays aligned."""
+    header: list[str] = []
+    if path.exists() and path.stat().st_size > 0:
+        with path.open(newline="") as fh:
+            header = next(csv.reader(fh), [])
+    if header and header != list(row):
+        with path.open(newline="") as fh:
+            old_rows = list(csv.DictReader(fh))
+        if any(None in r for r in old_rows):
+            raise ValueError(f"{path}: a row has more values than the header; repair the log before resuming")
+        fields = header + [k for k in row if k not in header]
+        tmp = path.with_name(path.name + ".tmp")
+        with tmp.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=fields, restval="nan")
+            writer.writeheader()
+            writer.writerows(old_rows)
+            writer.writerow(row)
+        tmp.replace(path)
+        return
     with path.open("a", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(row))
-        if new:
+        if not header:
             writer.writeheader()
         writer.writerow(row)
 
