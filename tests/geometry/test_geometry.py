@@ -265,6 +265,8 @@ def test_knn_to_centres_equals_the_brute_force_top_k():
     assert torch.equal(knn_to_centres(P, C, rows, down, 4), expect)
     assert torch.equal(knn_to_centres(P, C, rows, down, 4, knn_indices(C, C, 17)), expect)
     assert torch.equal(knn_to_centres(P, C, rows, down[..., :2], 4), expect)  # few points anchored: KD-tree
+    # more neighbours than the default candidate count (the SPRIN-sized student's 33)
+    assert torch.equal(knn_to_centres(P, C, rows, down, 33), smallest(square_distances(P, C), 33).indices)
     grid = np.stack(np.meshgrid(np.arange(12.0), np.arange(12.0), np.arange(8.0), indexing="ij"), -1).reshape(1, -1, 3)
     L = torch.from_numpy(grid / 12.0)  # a lattice: exact ties everywhere
     i2, r2 = farthest_point_sampling_rows(L, 200)

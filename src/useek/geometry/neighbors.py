@@ -175,7 +175,7 @@ def knn_to_centres(
     list, e.g. that of the level's down convolution). Each point is anchored at a centre whose
     list holds it; its candidates are the nearest centres of that anchor (``centre_centres``
     (B, M, c), sorted k-NN lists among the centres, when the caller has them with
-    ``c > k + 1``; else the ``KNN_CENTRE_CANDIDATES`` nearest, from a KD-tree). They are
+    ``c > k + 1``; else the ``max(KNN_CENTRE_CANDIDATES, k + 2)`` nearest, from a KD-tree). They are
     complete when ``d(anchor, farthest candidate) - d(anchor, point)`` exceeds the distance to
     the point's ``k + 1``-th candidate (triangle inequality). Points where that bound fails, or
     that no list holds, are searched with a KD-tree; any near-tie sends the batch to
@@ -206,7 +206,8 @@ def _knn_to_centres_np(
     for b in range(B):
         tree = cKDTree(C[b], balanced_tree=False, compact_nodes=False)
         if near_cc is None:
-            reach, lists_cc = tree.query(C[b], k=KNN_CENTRE_CANDIDATES)  # (M, K), each centre first
+            # (M, K), each centre first; K > span so that the candidates can hold the k + 1 nearest
+            reach, lists_cc = tree.query(C[b], k=min(M, max(KNN_CENTRE_CANDIDATES, span + 1)))
             reach = reach[:, -1]
         else:
             lists_cc = near_cc[b]
