@@ -114,6 +114,14 @@ def _same_but_path_spelling(saved: Any, now: Any) -> bool:
     return portable_text(json.dumps(saved, sort_keys=True)) == portable_text(json.dumps(now, sort_keys=True))
 
 
+def _same_data_elsewhere(saved: Any, now: Any) -> bool:
+    """Whether two ``data`` records name the same data under different roots: the same
+    fingerprint and counts (a data set moved, or its root spelled through a link)."""
+    if not (isinstance(saved, dict) and isinstance(now, dict)) or "fingerprint" not in saved:
+        return False
+    return {k: v for k, v in saved.items() if k != "root"} == {k: v for k, v in now.items() if k != "root"}
+
+
 def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
     """Refuse to overwrite a run; on resume, check the saved run is this run."""
     cfg_path, state_path = run_dir / CONFIG_FILE, run_dir / STATE_FILE
@@ -125,7 +133,8 @@ def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
         return None
     saved = read_json(cfg_path, "run config")
     for key in sorted((set(saved) | set(config)) - {"fit"}):  # optimiser settings may change
-        if saved.get(key) != config.get(key) and not _same_but_path_spelling(saved.get(key), config.get(key)):
+        same = saved.get(key) == config.get(key) or _same_but_path_spelling(saved.get(key), config.get(key))
+        if not same and not _same_data_elsewhere(saved.get(key), config.get(key)):
             raise CheckpointError(
                 f"cannot resume {run_dir}: its {key!r} differs from this run's "
                 f"(saved {saved.get(key)!r}, now {config.get(key)!r})"
@@ -278,10 +287,30 @@ def overfit_batch(task: TrainingTask, shapes: int = 8, steps: int = 300, lr: flo
 
 
 def _append_log(path: Path, row: dict[str, float]) -> None:
-    new = not path.exists()
+    """Append ``row`` to the CSV log. When the row's columns differ from the log's header (a run
+    resumed by code that logs another set of metrics), the log is rewritten once with the union
+    of the columns, ``nan`` where an epoch did not log one, so every row stays aligned."""
+    header: list[str] = []
+    if path.exists() and path.stat().st_size > 0:
+        with path.open(newline="") as fh:
+            header = next(csv.reader(fh), [])
+    if header and header != list(row):
+        with path.open(newline="") as fh:
+            old_rows = list(csv.DictReader(fh))
+        if any(None in r for r in old_rows):
+            raise ValueError(f"{path}: a row has more values than the header; repair the log before resuming")
+        fields = header + [k for k in row if k not in header]
+        tmp = path.with_name(path.name + ".tmp")
+        with tmp.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=fields, restval="nan")
+            writer.writeheader()
+            writer.writerows(old_rows)
+            writer.writerow(row)
+        tmp.replace(path)
+        return
     with path.open("a", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(row))
-        if new:
+        if not header:
             writer.writeheader()
         writer.writerow(row)
 
