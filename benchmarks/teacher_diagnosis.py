@@ -241,8 +241,9 @@ def _id_table(results: dict) -> list[str]:
 
 
 def report(args: argparse.Namespace) -> None:
-    from useek.provenance import code_version, portable_command
+    from useek.provenance import script_provenance
 
+    meta = script_provenance(sys.argv)  # before any output is written: they would make the tree dirty
     torch.set_num_threads(args.threads)
     roots = dict(item.split("=", 1) for item in args.data)
     results: dict[str, list[dict]] = {}
@@ -261,7 +262,6 @@ def report(args: argparse.Namespace) -> None:
         r = max(rs, key=lambda x: x["test_miou"])
         best[cat] = (args.runs / cat / r["run"], Path(roots[cat]), r["kept"])
     _plot_channels(best, args.out / "channels.png")
-    meta = {"command": portable_command([sys.executable.split("/")[-1], *sys.argv]), "code_version": code_version()}
     (args.out / "results.json").write_text(json.dumps({**meta, "results": results}, indent=1))
     text = [
         "# Teacher diagnosis: seeds, K and training length",
