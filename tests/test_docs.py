@@ -165,6 +165,43 @@ def unprovenanced_reports(results: Path) -> list[str]:
     return bad
 
 
+def dirty_reports(results: Path) -> list[str]:
+    """JSON files under ``results``, not archived, whose recorded code version is a dirty working
+    tree (``...-dirty``): made by code that no commit holds, so their command does not reproduce
+    them."""
+    import json
+
+    archived = _archived(results)
+    bad = []
+    for path in sorted(results.rglob("*.json")):
+        rel = path.relative_to(results).as_posix()
+        if any(rel == a or rel.startswith(a + "/") for a in archived):
+            continue
+        try:
+            data = json.loads(path.read_text())
+        except ValueError:
+            continue
+        if isinstance(data, dict) and str(data.get("code_version", "")).endswith("-dirty"):
+            bad.append(rel)
+    return bad
+
+
+def test_no_committed_report_was_made_by_a_dirty_tree():
+    assert dirty_reports(ROOT / "docs" / "results") == [], "regenerate these from a committed tree (e.g. a git worktree at HEAD)"
+
+
+def test_the_dirty_check_sees_a_dirty_version(tmp_path):
+    import json
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "results.json").write_text(json.dumps({"command": "useek x", "code_version": "abc1234-dirty"}))
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "results.json").write_text(json.dumps({"command": "useek y", "code_version": "abc1234"}))
+    assert dirty_reports(tmp_path) == ["a/results.json"]
+    (tmp_path / "ARCHIVED.md").write_text("# Archived\n\n- `a/`: made before reports were regenerated from commits\n")
+    assert dirty_reports(tmp_path) == []
+
+
 def test_every_committed_report_records_its_command_and_code_version():
     results = ROOT / "docs" / "results"
     assert unprovenanced_reports(results) == [], "regenerate these with their command, or list them in docs/results/ARCHIVED.md"
