@@ -72,7 +72,7 @@ def main() -> None:
 
     from useek.data.keypointnet import load_category
     from useek.evaluation import build_method, evaluate_method
-    from useek.provenance import code_version, package_versions, portable_command
+    from useek.provenance import script_provenance
     from useek.training.teacher_metrics import best_channels, hit_rates
 
     torch.set_num_threads(args.threads)
@@ -98,7 +98,7 @@ def main() -> None:
 
     handle_result = evaluate_method(_Subset(), test_h, "mug", "test", 0, True)
     six = evaluate_method(student, list(load_category(args.data, "mug", split="test").shapes), "mug", "test", 0, True)
-    meta = {"command": portable_command([Path(sys.executable).name, *sys.argv]), "code_version": code_version(), "packages": package_versions()}
+    meta = script_provenance(sys.argv, Path(sys.executable).name)
     args.out.mkdir(parents=True, exist_ok=True)
     results = {**meta, "per_id": rows, "handle_channels": kept, "handle_miou": handle_result.miou, "handle_das": handle_result.das,
                "registry_ids_miou": six.miou, "n_test": len(test)}

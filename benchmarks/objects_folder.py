@@ -40,7 +40,7 @@ def main() -> None:
     from useek.data.synthetic.dataset import generate_dataset
     from useek.evaluation import build_method, evaluate_method
     from useek.pipeline import PipelineSettings, run_pipeline
-    from useek.provenance import code_version, package_versions, portable_command, portable_path
+    from useek.provenance import portable_path, script_provenance
 
     torch.set_num_threads(args.threads)
     console = Console()
@@ -71,7 +71,7 @@ def main() -> None:
         rows.append({"path": label, "train_shapes": args.count, "wall_s": seconds, "training_s": train_s, "miou": result.miou, "das": result.das, "run": portable_path(settings.out)})
         console.print(f"{label}: mIoU {100 * result.miou:.1f}, DAS {100 * result.das:.1f}, {seconds:.0f} s")
     args.out.mkdir(parents=True, exist_ok=True)
-    meta = {"command": portable_command([Path(sys.executable).name, *sys.argv]), "code_version": code_version(), "packages": package_versions()}
+    meta = script_provenance(sys.argv, Path(sys.executable).name)
     (args.out / "results.json").write_text(json.dumps({**meta, "test_shapes": len(test), "rows": rows}, indent=1))
     lines = [
         "# Own objects (plain meshes) against the KeypointNet-format path",

@@ -43,7 +43,7 @@ def main() -> None:
     import torch
 
     from useek.data.keypointnet import load_category
-    from useek.provenance import code_version, package_versions, portable_command
+    from useek.provenance import script_provenance
 
     torch.set_num_threads(args.threads)
     import subprocess
@@ -80,7 +80,7 @@ def main() -> None:
         row["new_useek"] = _evaluate("useek", "airplane", shapes, True, model=str(zoo / "airplane"))
         rows.append(row)
         print(json.dumps(row), flush=True)
-    meta = {"command": portable_command([Path(sys.executable).name, *sys.argv]), "code_version": code_version(), "packages": package_versions()}
+    meta = script_provenance(sys.argv, Path(sys.executable).name)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps({**meta, "rows": rows}, indent=1))
 
