@@ -122,6 +122,12 @@ def _same_data_elsewhere(saved: Any, now: Any) -> bool:
     return {k: v for k, v in saved.items() if k != "root"} == {k: v for k, v in now.items() if k != "root"}
 
 
+def _same_record(saved: Any, now: Any) -> bool:
+    """Whether a saved run-config entry and this run's are the same: equal, equal but for how
+    paths are written, or the same fingerprinted data under another root."""
+    return saved == now or _same_but_path_spelling(saved, now) or _same_data_elsewhere(saved, now)
+
+
 def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
     """Refuse to overwrite a run; on resume, check the saved run is this run."""
     cfg_path, state_path = run_dir / CONFIG_FILE, run_dir / STATE_FILE
@@ -133,8 +139,7 @@ def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
         return None
     saved = read_json(cfg_path, "run config")
     for key in sorted((set(saved) | set(config)) - {"fit"}):  # optimiser settings may change
-        same = saved.get(key) == config.get(key) or _same_but_path_spelling(saved.get(key), config.get(key))
-        if not same and not _same_data_elsewhere(saved.get(key), config.get(key)):
+        if not _same_record(saved.get(key), config.get(key)):
             raise CheckpointError(
                 f"cannot resume {run_dir}: its {key!r} differs from this run's "
                 f"(saved {saved.get(key)!r}, now {config.get(key)!r})"
