@@ -140,6 +140,15 @@ def test_a_log_resumed_with_new_columns_is_rewritten_aligned(tmp_path):
         read_log(tmp_path)
 
 
+def test_resume_refuses_a_malformed_log_before_training(tmp_path):
+    fit(ToyTask(), tmp_path / "run", dataclasses.replace(CFG, epochs=1))
+    log = tmp_path / "run" / "log.csv"
+    log.write_text(log.read_text().rstrip("\n") + ",7.0\n")  # one value more than the header
+    with pytest.raises(CheckpointError, match="values under a header"):
+        fit(ToyTask(), tmp_path / "run", dataclasses.replace(CFG, epochs=2), resume=True)
+    assert len(log.read_text().strip().splitlines()) == 2  # no epoch ran
+
+
 def test_nan_loss_stops_with_step_named(tmp_path):
     with pytest.raises(TrainingError, match="epoch 0, step 0"):
         fit(ToyTask(poison=True), tmp_path / "run", CFG)

@@ -144,6 +144,13 @@ def _check_run_dir(run_dir: Path, config: dict, resume: bool) -> dict | None:
                 f"cannot resume {run_dir}: its {key!r} differs from this run's "
                 f"(saved {saved.get(key)!r}, now {config.get(key)!r})"
             )
+    if (run_dir / LOG_FILE).is_file():  # a log the appends cannot extend is refused before any epoch runs
+        from useek.training.curves import read_log
+
+        try:
+            read_log(run_dir)
+        except ValueError as exc:
+            raise CheckpointError(f"cannot resume {run_dir}: {exc}; repair its log first") from exc
     return load_state(state_path)
 
 
@@ -301,9 +308,7 @@ def _append_log(path: Path, row: dict[str, float]) -> None:
             header = next(csv.reader(fh), [])
     if header and header != list(row):
         with path.open(newline="") as fh:
-            old_rows = list(csv.DictReader(fh))
-        if any(None in r for r in old_rows):
-            raise ValueError(f"{path}: a row has more values than the header; repair the log before resuming")
+            old_rows = list(csv.DictReader(fh))  # aligned: a resume checks the log first
         fields = header + [k for k in row if k not in header]
         tmp = path.with_name(path.name + ".tmp")
         with tmp.open("w", newline="") as fh:
