@@ -64,6 +64,20 @@ def test_resume_matches_uninterrupted_run(tmp_path):
     assert all(torch.allclose(a[k], b[k]) for k in a)
 
 
+def test_a_resume_at_another_learning_rate_trains_at_that_rate(tmp_path):
+    """A step-decayed schedule is a run resumed at a lower --lr: the saved optimiser state must
+    not bring the old rate back. At a rate of 1e-12 the resumed epochs leave the weights where
+    the first run left them; the log records the rate of every epoch."""
+    from useek.training.curves import read_log
+
+    fit(ToyTask(), tmp_path / "run", dataclasses.replace(CFG, epochs=2))
+    before = load_state(tmp_path / "run" / "last.ckpt")["model"]
+    fit(ToyTask(), tmp_path / "run", dataclasses.replace(CFG, lr=1e-12), resume=True)
+    after = load_state(tmp_path / "run" / "last.ckpt")["model"]
+    assert all(torch.allclose(before[k], after[k], atol=1e-8) for k in before)
+    assert [r["lr"] for r in read_log(tmp_path / "run")] == pytest.approx([0.05, 0.05, 1e-12, 1e-12])
+
+
 def test_refuses_to_overwrite_and_mismatched_resume(tmp_path):
     fit(ToyTask(), tmp_path / "run", dataclasses.replace(CFG, epochs=1))
     with pytest.raises(CheckpointError, match="already holds"):

@@ -50,7 +50,7 @@ Epochs = Annotated[int, typer.Option(min=1, help="Epochs.")]
 GlobalBatch = Annotated[int, typer.Option(min=1, help="Global batch size (split over torchrun processes).")]
 KeypointNetRoot = Annotated[Path, typer.Option(help="KeypointNet-format data root.")]
 LabelFolder = Annotated[Path, typer.Option(help="Label folder written by `useek label`.")]
-LearningRate = Annotated[float, typer.Option(help="Adam learning rate.")]
+LearningRate = Annotated[float, typer.Option(help="Adam learning rate (on --resume, it replaces the saved run's rate).")]
 MaxSteps = Annotated[Optional[int], typer.Option(min=1, help="Cap on steps per epoch (smoke tests).")]
 NdfRuns = Annotated[
     Optional[Path], typer.Option(help="For --methods ...,ndf: a folder with one `useek ndf train` run per category.")

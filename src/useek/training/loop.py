@@ -7,6 +7,10 @@ atomic checkpoints; a CSV log; a progress bar with ETA; DDP; a clear stop on NaN
 Reproducibility: the permutation and the task's randomness of epoch ``e`` come from a generator
 seeded with ``(seed, e)``, so a run resumed at epoch ``e`` continues exactly as an uninterrupted
 run would.
+
+A resume may change the optimiser settings (epochs, learning rate, weight decay): this run's
+values replace the saved optimiser state's, and the log records each epoch's rate, so a
+step-decayed schedule is a run resumed at a lower rate.
 """
 
 from __future__ import annotations
@@ -202,6 +206,8 @@ def fit(task: TrainingTask, run_dir: Path, cfg: FitConfig, resume: bool = False)
     if state is not None:
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
+        for group in optimizer.param_groups:  # the saved state carries the old run's rate: this run's wins
+            group["lr"], group["weight_decay"] = cfg.lr, cfg.weight_decay
         start_epoch, best_val, best_epoch = int(state["epoch"]) + 1, float(state["best_val"]), int(state["best_epoch"])
         history = list(state.get("history", []))
     ddp_model = ctx.wrap(model)
@@ -249,6 +255,7 @@ def fit(task: TrainingTask, run_dir: Path, cfg: FitConfig, resume: bool = False)
                 "train_loss": train_loss,
                 "val_loss": val_loss,
                 "seconds": time.perf_counter() - epoch_t0,
+                "lr": optimizer.param_groups[0]["lr"],
                 **{f"train_{k}": v / max(1, len(losses)) for k, v in parts_sum.items()},
             }
             if ctx.is_main and hasattr(task, "epoch_metrics"):
