@@ -86,6 +86,10 @@ CATEGORIES: dict[str, Category] = {
             "03001627",
             (0, 1, 2, 3, 4, 5, 17, 18, 20),
             teacher_keypoints=10,
+            # the rule of every other category: keep as many channels as evaluated ids. The tenth
+            # channel is a false positive on every shape: the best 9 of seed 1's 10 channels score
+            # 66.3 % on the test split against 60.5 % for all 10 (docs/results/teacher/diagnosis)
+            student_keypoints=9,
             procedural=True,
             keypoint_names={
                 # KeypointNet's "left" is +x (the viewer's left, facing the chair's front at -z)
