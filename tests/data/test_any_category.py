@@ -63,6 +63,16 @@ def test_rules_for_evaluated_ids_and_teacher_keypoints():
     assert [default_teacher_keypoints(n) for n in (1, 2, 4, 6, 9)] == [4, 4, 8, 12, 16]
 
 
+def test_every_built_in_category_keeps_as_many_channels_as_evaluated_ids():
+    """The rule for new categories holds for the built-in ones: a teacher with spare channels
+    hands the student (and the detector) one channel per evaluated id, never a spare one that
+    can only be a false positive."""
+    from useek.data.categories import CATEGORIES
+
+    for cat in CATEGORIES.values():
+        assert cat.detector_keypoints == len(cat.eval_semantic_ids) <= cat.teacher_keypoints, cat.name
+
+
 def test_unknown_category_is_read_from_the_data(unknown_root, forget_new_category):
     with pytest.raises(ValueError, match="unknown category 'cutter'"):
         get_category(NEW_NAME)
