@@ -5,12 +5,13 @@
         --real-airplanes ../shared/data/keypointnet --out docs/results/teacher/retrained
 
 For every ``--data CATEGORY=ROOT``: the old student (``useek/models_zoo/<category>`` as committed
-at ``--old-commit``, read from git into a temporary folder) and the new one (``useek/models_zoo/<category>``) on the same test split, under the same
-seeded random SE(3) transforms (seed 0), and the teacher on canonical clouds: the old number read
-from the committed teacher report (``docs/results/teacher/results.json``, its runs are gone),
-the new one measured on the run recorded in the new model's ``TEACHER`` line of
-``TRAINED_WITH.md`` when ``--teachers CATEGORY=RUN`` is given. ``--real-airplanes`` adds the
-real KeypointNet airplanes (all 13 clouds there) with both procedural-airplane models.
+at ``--old-commit``, read from git into a temporary folder) and the new one
+(``useek/models_zoo/<category>``) on the same test split, under the same seeded random SE(3)
+transforms (seed 0); and the teacher on canonical clouds. Its old number is read from the teacher
+report as committed at ``--old-commit`` (``docs/results/teacher/results.json``; the old runs are
+gone), the new one is measured on ``--teachers CATEGORY=RUN`` with the channels kept in
+``RUN/../channels.json``. ``--real-airplanes`` adds the real KeypointNet airplanes (every cloud
+there with all evaluated ids annotated) with both procedural-airplane models.
 """
 
 from __future__ import annotations
@@ -58,7 +59,9 @@ def main() -> None:
             (old_root / category / name).write_bytes(blob)
     args.old = old_root
     teachers = dict(t.split("=", 1) for t in args.teachers)
-    old_teacher = {r["category"]: r["teacher_canonical"]["miou"] for r in json.loads((REPO / "docs/results/teacher/results.json").read_text())["rows"]}
+    # the teacher report as committed with the old models: today's report holds the new teachers
+    old_report = subprocess.run(["git", "show", f"{args.old_commit}:docs/results/teacher/results.json"], cwd=REPO, capture_output=True, check=True).stdout
+    old_teacher = {r["category"]: r["teacher_canonical"]["miou"] for r in json.loads(old_report)["rows"]}
     zoo = REPO / "src" / "useek" / "models_zoo"
     rows = []
     for item in args.data:
@@ -92,7 +95,7 @@ def main() -> None:
         "",
         f"Command: `{meta['command']}`  ",
         f"Code version {meta['code_version']}. USEEK: the shipped student under seeded random SE(3) (seed 0), mIoU / DAS %, old and new on the "
-        "same shapes in this run. Teacher canonical: old from the committed teacher report (its runs are gone), new measured here.",
+        "same shapes in this run. Teacher canonical: old from the teacher report committed with the old models (its runs are gone), new measured here.",
         "",
         "| category | test shapes | teacher canonical: old | new | USEEK SE(3): old | new |",
         "|---|---|---|---|---|---|",
