@@ -166,6 +166,7 @@ def main() -> None:
     from useek.data.categories import get_category
 
     torch.set_num_threads(args.threads)
+    version = code_version()  # before the evaluations below write their metrics under --out
     rows = rows_from_keypoint_report(read_json(args.keypoints))
     for category, run in _pairs(args.run, "--run").items():
         procedural = get_category(category).procedural
@@ -176,7 +177,7 @@ def main() -> None:
     previous = read_json(args.previous) if args.previous is not None else None
     results = {
         "command": portable_command(["python", *sys.argv]),
-        "code_version": code_version(),
+        "code_version": version,
         "seed": args.seed,
         "keypoints": portable_path(args.keypoints),
         "previous": None if args.previous is None else portable_path(args.previous),
