@@ -5,8 +5,8 @@ evaluated with :func:`useek.baselines.ndf.training.evaluate_occupancy` on the va
 occupancy labels cached in ``LABELS/C/occupancy.npz`` (the current query protocol: half near the
 surface, half uniform in the bounding cube), so every run is scored on the same queries. The
 table gives IoU, accuracy and BCE beside the label prior (inside rate, the BCE of always
-predicting it, the accuracy of always answering "outside"), the epochs run, the summed training
-seconds of the log (validation excluded) and the median latent singular values s2/s1 and s3/s1
+predicting it, the accuracy of always answering "outside"), the epochs run with their logged
+learning rates, the summed training seconds of the log (validation excluded) and the median latent singular values s2/s1 and s3/s1
 over the validation shapes (0: the latent's vectors all lie on one axis).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/ndf_occupancy_report.py --data data/procedural \\
@@ -16,8 +16,8 @@ over the validation shapes (0: the latent's vectors all lie on one axis).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -25,13 +25,23 @@ import torch
 
 from useek.baselines.ndf.training import NDFSettings, NDFTask, evaluate_occupancy, load_ndf
 from useek.provenance import portable_command, portable_path, provenance
+from useek.training.curves import read_log
 
 
-def training_log(run: Path) -> tuple[int, float]:
-    """``(epochs run, summed epoch seconds)`` from the run's ``log.csv``."""
-    with (run / "log.csv").open() as fh:
-        rows = list(csv.DictReader(fh))
-    return len(rows), sum(float(r["seconds"]) for r in rows)
+def training_log(run: Path) -> tuple[int, float, str]:
+    """``(epochs run, summed epoch seconds, learning-rate schedule)`` from the run's ``log.csv``;
+    the schedule groups consecutive epochs by their logged rate ("4 unlogged, 8 at 0.0001":
+    epochs logged before the loop recorded its rate)."""
+    rows = read_log(run)
+    groups: list[list] = []
+    for r in rows:
+        lr = r.get("lr", math.nan)
+        label = "unlogged" if math.isnan(lr) else f"at {lr:g}"
+        if groups and groups[-1][0] == label:
+            groups[-1][1] += 1
+        else:
+            groups.append([label, 1])
+    return len(rows), sum(r["seconds"] for r in rows), ", ".join(f"{n} {label}" for label, n in groups)
 
 
 def main() -> None:
@@ -55,9 +65,9 @@ def main() -> None:
             model, config = load_ndf(run, category)
             if task is None:
                 task = NDFTask(args.data, NDFSettings(category, n_points=int(config["n_points"])), cache_dir=args.labels / category)
-            epochs, seconds = training_log(run)
+            epochs, seconds, schedule = training_log(run)
             metrics = evaluate_occupancy(model, task, "val")
-            rows.append({"category": category, "run": name, "path": portable_path(run.resolve()), "epochs": epochs, "train_seconds": seconds, "model": config["model"], **metrics})
+            rows.append({"category": category, "run": name, "path": portable_path(run.resolve()), "epochs": epochs, "train_seconds": seconds, "lr_schedule": schedule, "model": config["model"], **metrics})
             print(category, name, {k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()}, flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     command = "python " + portable_command(sys.argv)
@@ -67,12 +77,12 @@ def main() -> None:
         "",
         f"`{command}`",
         "",
-        "| category | run | epochs | train s | val IoU | val accuracy | val BCE | inside rate | prior BCE | always-outside accuracy | latent s2/s1 | latent s3/s1 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| category | run | epochs | learning rate per epoch | train s | val IoU | val accuracy | val BCE | inside rate | prior BCE | always-outside accuracy | latent s2/s1 | latent s3/s1 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['category']} | {r['run']} | {r['epochs']} | {r['train_seconds']:.0f} | {r['iou']:.3f} | {r['accuracy']:.3f} | {r['bce']:.3f} | "
+            f"| {r['category']} | {r['run']} | {r['epochs']} | {r['lr_schedule']} | {r['train_seconds']:.0f} | {r['iou']:.3f} | {r['accuracy']:.3f} | {r['bce']:.3f} | "
             f"{r['inside_rate']:.3f} | {r['prior_bce']:.3f} | {r['outside_accuracy']:.3f} | {r['latent_s2']:.3f} | {r['latent_s3']:.3f} |"
         )
     (args.out / "table.md").write_text("\n".join(lines) + "\n")
