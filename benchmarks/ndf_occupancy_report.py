@@ -6,8 +6,9 @@ occupancy labels cached in ``LABELS/C/occupancy.npz`` (the current query protoco
 surface, half uniform in the bounding cube), so every run is scored on the same queries. The
 table gives IoU, accuracy and BCE beside the label prior (inside rate, the BCE of always
 predicting it, the accuracy of always answering "outside"), the epochs run with their logged
-learning rates, the summed training seconds of the log (validation excluded) and the median latent singular values s2/s1 and s3/s1
-over the validation shapes (0: the latent's vectors all lie on one axis).
+learning rates, the summed training seconds of the log (validation excluded) and the median
+latent singular values s2/s1 and s3/s1 over the validation shapes (0: the latent's vectors all
+lie on one axis).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/ndf_occupancy_report.py --data data/procedural \\
         --runs old=runs/ndf --runs new=runs/ndf_v2 --labels runs/ndf_v2 --out docs/results/ndf/occupancy
