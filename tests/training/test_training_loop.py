@@ -149,6 +149,10 @@ def test_a_log_resumed_with_new_columns_is_rewritten_aligned(tmp_path):
     assert rows[0] == ["epoch", "train_loss", "val_loss", "separation"] and all(len(r) == 4 for r in rows)
     parsed = read_log(tmp_path)
     assert math.isnan(parsed[0]["separation"]) and [r["separation"] for r in parsed[1:]] == [0.5, 0.6]
+    # the header's columns in another order, one missing: appended under the header, not rewritten
+    _append_log(log, {"epoch": 3, "separation": 0.7, "train_loss": 0.7})
+    last = read_log(tmp_path)[-1]
+    assert (last["epoch"], last["train_loss"], last["separation"]) == (3, 0.7, 0.7) and math.isnan(last["val_loss"])
     log.write_text("epoch,train_loss\n0,1.0,7.0\n")  # a row longer than its header
     with pytest.raises(ValueError, match="3 values under a header of 2 columns"):
         read_log(tmp_path)

@@ -306,14 +306,15 @@ def overfit_batch(task: TrainingTask, shapes: int = 8, steps: int = 300, lr: flo
 
 
 def _append_log(path: Path, row: dict[str, float]) -> None:
-    """Append ``row`` to the CSV log. When the row's columns differ from the log's header (a run
-    resumed by code that logs another set of metrics), the log is rewritten once with the union
-    of the columns, ``nan`` where an epoch did not log one, so every row stays aligned."""
+    """Append ``row`` to the CSV log, in the header's column order (``nan`` for a column the row
+    lacks). When the row has a column the header lacks (a run resumed by code that logs more
+    metrics), the log is rewritten once with the union of the columns, ``nan`` where an earlier
+    epoch did not log one, so every row stays aligned."""
     header: list[str] = []
     if path.exists() and path.stat().st_size > 0:
         with path.open(newline="") as fh:
             header = next(csv.reader(fh), [])
-    if header and header != list(row):
+    if header and not set(row) <= set(header):
         with path.open(newline="") as fh:
             old_rows = list(csv.DictReader(fh))  # aligned: a resume checks the log first
         fields = header + [k for k in row if k not in header]
@@ -326,7 +327,7 @@ def _append_log(path: Path, row: dict[str, float]) -> None:
         tmp.replace(path)
         return
     with path.open("a", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(row))
+        writer = csv.DictWriter(fh, fieldnames=header or list(row), restval="nan")
         if not header:
             writer.writeheader()
         writer.writerow(row)
