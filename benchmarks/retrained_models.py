@@ -24,6 +24,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
+def _git_show(commit: str, path: str) -> bytes:
+    """The bytes of ``path`` as committed at ``commit`` in this repository."""
+    import subprocess
+
+    return subprocess.run(["git", "show", f"{commit}:{path}"], cwd=REPO, capture_output=True, check=True).stdout
+
+
 def _evaluate(method: str, category: str, shapes: list, transform: bool, **options) -> dict:
     from useek.evaluation import build_method, evaluate_method
 
@@ -47,7 +54,6 @@ def main() -> None:
     from useek.provenance import script_provenance
 
     torch.set_num_threads(args.threads)
-    import subprocess
     import tempfile
 
     old_root = Path(tempfile.mkdtemp(prefix="old_zoo_"))
@@ -55,13 +61,12 @@ def main() -> None:
         category = item.split("=", 1)[0]
         (old_root / category).mkdir()
         for name in ("config.json", "model.safetensors"):
-            blob = subprocess.run(["git", "show", f"{args.old_commit}:src/useek/models_zoo/{category}/{name}"], cwd=REPO, capture_output=True, check=True).stdout
-            (old_root / category / name).write_bytes(blob)
+            (old_root / category / name).write_bytes(_git_show(args.old_commit, f"src/useek/models_zoo/{category}/{name}"))
     args.old = old_root
     teachers = dict(t.split("=", 1) for t in args.teachers)
     # the teacher report as committed with the old models: today's report holds the new teachers
-    old_report = subprocess.run(["git", "show", f"{args.old_commit}:docs/results/teacher/results.json"], cwd=REPO, capture_output=True, check=True).stdout
-    old_teacher = {r["category"]: r["teacher_canonical"]["miou"] for r in json.loads(old_report)["rows"]}
+    old_report = json.loads(_git_show(args.old_commit, "docs/results/teacher/results.json"))
+    old_teacher = {r["category"]: r["teacher_canonical"]["miou"] for r in old_report["rows"]}
     zoo = REPO / "src" / "useek" / "models_zoo"
     rows = []
     for item in args.data:
