@@ -149,21 +149,33 @@ def test_partial_view_training_draws_ring_views_with_the_complete_cloud(ndf_data
 
 
 def _the_trained_run_drives_the_simulator_method(run, cloud: np.ndarray) -> None:
-    """``build_frame_method("ndf")``: the object frame and the pick are rigid poses, each with
-    its own search time; without a run it asks for one."""
+    """``build_frame_method("ndf")`` and ``("ndf-object")``: the object frame and the pick are
+    rigid poses. ``ndf``'s frame is the gripper query's match, so its pick is that match with no
+    second search; ``ndf-object`` searches the object query, then the gripper. Without a run
+    each asks for one."""
     from useek.manipulation.frames import frame_rule
-    from useek.sim.methods import NDFFrameMethod, build_frame_method
+    from useek.sim.methods import NDFFrameMethod, build_frame_method, needs_ndf_run
 
     grip = make_transform(None, cloud[0])
-    method = build_frame_method("ndf", frame_rule("knife"), cloud, grip, {}, model=str(run), ndf_settings=(2, 32, 5))
-    assert isinstance(method, NDFFrameMethod)
-    frame, frame_s = method.frame(cloud + [0.1, 0.0, 0.0], {})
-    pick, pick_s = method.pick(cloud + [0.1, 0.0, 0.0], frame)
-    for pose in (frame, pick):
-        np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5)
-    assert frame_s > 0 and pick_s > 0
-    with pytest.raises(ValueError, match="--model"):
-        build_frame_method("ndf", frame_rule("knife"), cloud, grip, {})
+    moved = cloud + [0.1, 0.0, 0.0]
+    for name in ("ndf", "ndf-object"):
+        method = build_frame_method(name, frame_rule("knife"), cloud, grip, {}, model=str(run), ndf_settings=(2, 32, 5))
+        assert isinstance(method, NDFFrameMethod) and method.name == name and needs_ndf_run(name)
+        frame, frame_s = method.frame(moved, {})
+        pick, pick_s = method.pick(moved, frame)
+        for pose in (frame, pick):
+            np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5)
+        assert frame_s > 0
+        if name == "ndf":  # the frame is the grasp's motion: the pick is the demo grasp moved by it
+            assert pick_s == 0.0 and method.frame_query is method.grasp
+            np.testing.assert_allclose(pick, frame @ grip, atol=1e-9)
+            searched, _, _ = method.finder.find(moved, method.grasp)
+            np.testing.assert_allclose(pick, searched, atol=1e-9)
+        else:
+            assert pick_s > 0 and method.frame_query is method.demo_object
+        with pytest.raises(ValueError, match="--model"):
+            build_frame_method(name, frame_rule("knife"), cloud, grip, {})
+    assert not needs_ndf_run("useek")
 
 
 def test_convex_part_occupancy_equals_the_union_mesh_inside_test(ndf_data):

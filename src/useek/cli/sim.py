@@ -35,7 +35,7 @@ def sim_evaluate(
     category: str = typer.Option("airplane", help="Task category (see useek.sim.tasks)."),
     method: str = typer.Option(
         "useek",
-        help="useek (shipped student, task-frame rule), useek-fit (its keypoints fitted rigidly to the demo's), oracle (ground-truth keypoints), icp, or ndf (needs --model NDF_RUN).",
+        help="useek (shipped student, task-frame rule), useek-fit (its keypoints fitted rigidly to the demo's), oracle (ground-truth keypoints), icp, ndf (Neural Descriptor Fields: the demo grasp's query cloud matched on both clouds; needs --model NDF_RUN) or ndf-object (NDF with the object's pose from a query of its own points).",
     ),
     episodes: int = typer.Option(100, min=1, help="Episodes (test instances, cycled)."),
     out: Path = typer.Option(..., help="Folder for episodes.jsonl and summary.json."),
@@ -44,7 +44,7 @@ def sim_evaluate(
     ),
     seed: SimSeed = 0,
     workers: Workers = 2,
-    model: Optional[str] = typer.Option(None, help="--method useek: student name or run folder (default: the shipped one); --method ndf: the NDF run folder."),
+    model: Optional[str] = typer.Option(None, help="--method useek: student name or run folder (default: the shipped one); --method ndf / ndf-object: the NDF run folder."),
     time_limit: TimeLimit = 60.0,
     depth_noise: DepthNoise = 0.0,
     dropout: Dropout = 0.0,
@@ -74,7 +74,7 @@ def sim_evaluate(
     from useek.sim.runner import plan_episodes, run_episodes
     from useek.sim.tasks import task_spec
 
-    from useek.sim.methods import METHODS
+    from useek.sim.methods import METHODS, needs_ndf_run
 
     try:
         from useek.sim.episode import register_user_files
@@ -83,8 +83,8 @@ def sim_evaluate(
         task_spec(category)
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
-        if method == "ndf" and model is None:
-            raise ValueError("--method ndf needs --model NDF_RUN (train one with `useek ndf train`)")
+        if needs_ndf_run(method) and model is None:
+            raise ValueError(f"--method {method} needs --model NDF_RUN (train one with `useek ndf train`)")
         from useek.data.categories import procedural_categories
 
         if count_shapes(data, category, "test") == 0 and category in procedural_categories():
@@ -127,6 +127,7 @@ def sim_perception(
     """Grasp transfer without physics: each method's pick pose against the oracle's, on the
     cameras' partial clouds and on complete clouds of the same objects."""
     from useek.sim.cameras import CameraSettings
+    from useek.sim.methods import needs_ndf_run
     from useek.sim.perception import PerceptionSettings, run_perception_study
     from useek.sim.tasks import task_spec
 
@@ -138,10 +139,10 @@ def sim_perception(
             task_spec(c)
             if useek_model:
                 models[c]["useek"] = models[c]["useek-fit"] = useek_model.replace("{category}", c)
-            if "ndf" in chosen:
+            for method in filter(needs_ndf_run, chosen):
                 if ndf_runs is None:
-                    raise ValueError("--methods ndf needs --ndf-runs DIR")
-                models[c]["ndf"] = str(ndf_runs / c)
+                    raise ValueError(f"--methods {method} needs --ndf-runs DIR")
+                models[c][method] = str(ndf_runs / c)
         settings = PerceptionSettings(instances, seed, CameraSettings(depth_noise=depth_noise, dropout=dropout))
         results = run_perception_study(cats, chosen, data, out, settings, models, _command_line())
     except (ValueError, FileNotFoundError) as exc:

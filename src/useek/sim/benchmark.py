@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from useek.sim.cameras import CameraSettings
+from useek.sim.methods import needs_ndf_run
 from useek.sim.runner import plan_episodes, run_episodes, with_method
 
 #: The paper's success rates (grasp, overall) per method and task.
@@ -65,7 +66,8 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "",
         "Inference per execution = half an episode's inference (each episode perceives two clouds: the observed",
         "object and the target). Keypoint methods and ICP: detection (or registration) plus the frame, per cloud.",
-        "NDF: a pose search for the object frame on each cloud plus one gripper search for the pick (three per episode).",
+        "NDF: one pose search of the demo gripper's query cloud per cloud, whose match on the observed cloud is the pick (two per",
+        "episode); ndf-object: a search of the demo object's points per cloud plus one gripper search for the pick (three).",
         "",
     ]
     return "\n".join(lines)
@@ -118,9 +120,9 @@ def run_manipulation_benchmark(
         results["categories"][category] = {}
         for method in methods:
             configs = with_method(base, method)
-            if method == "ndf":
+            if needs_ndf_run(method):
                 if ndf_runs is None:
-                    raise ValueError("the ndf method needs ndf_runs (a folder with one NDF run per category)")
+                    raise ValueError(f"the {method} method needs ndf_runs (a folder with one NDF run per category)")
                 configs = [replace(c, model=str(Path(ndf_runs) / category)) for c in configs]
             for perception in perceptions:
                 scene = perception == "scene"

@@ -1,13 +1,14 @@
 """Grasp-transfer methods run in the simulator, registered by name: keypoint frames (``useek``,
 ``oracle``), the keypoint fit (``useek-fit``), registration (``icp``) and Neural Descriptor
-Fields (``ndf``).
+Fields (``ndf``, ``ndf-object``).
 
 Every method turns a newly observed cloud into an object "frame". For keypoint methods the frame
 is the task frame; for ICP, useek-fit and NDF it is the motion of the demo object onto the
 observed one (demo frame = identity). The pick and the place go through the one transfer of
 :class:`useek.manipulation.imitation.GraspTransfer`: pick ``frame @ inv(demo_frame) @
-demo_gripper``, place ``target_frame @ inv(frame) @ executed_pick``. NDF alone finds its pick
-itself, by matching the descriptors of query points around the demo gripper.
+demo_gripper``, place ``target_frame @ inv(frame) @ executed_pick``. NDF finds its frames by
+matching the descriptors of query points around the demo gripper (``ndf-object``: of the demo
+object's own points, with a separate gripper search for the pick).
 
 A new method is a builder registered with :func:`register_manipulation_method`; it receives the
 demo as a :class:`MethodDemo`.
@@ -18,6 +19,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -132,20 +134,37 @@ class RegistrationFrameMethod(FramePick):
 
 @dataclass
 class NDFFrameMethod:
-    """Neural Descriptor Fields. The pick is the demo grasp found on the new cloud by matching the
-    descriptors of query points around the gripper; the frame (for the place) is the demo object's
-    pose found the same way from query points on the demo object (demo frame = identity)."""
+    """Neural Descriptor Fields. The frame of a cloud is the demo object's motion onto it, found by
+    matching the descriptors of one query cloud (demo frame = identity).
+
+    - ``ndf``: the query is the box around the demo gripper, for the pick and the place alike.
+      The pose found on the observed cloud is the grasp (``pick`` reuses that search), and the
+      pose found on the target cloud is where the same grasp sits there. So the place carries
+      the object by the relation that was matched on both clouds, as the original NDF encodes a
+      place by query points at the part that matters.
+    - ``ndf-object`` (``demo_object`` set): the frame comes from a second query made of the demo
+      object's own points about its centroid, and the pick from its own gripper search: three
+      searches per episode instead of two."""
 
     finder: NDFPoseFinder
     grasp: QueryCloud
-    demo_object: QueryCloud
+    demo_object: QueryCloud | None = None
     name: str = "ndf"
 
+    @property
+    def frame_query(self) -> QueryCloud:
+        """The query cloud whose match gives the frame."""
+        return self.grasp if self.demo_object is None else self.demo_object
+
     def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
-        pose, _, seconds = self.finder.find(cloud, self.demo_object)
-        return pose @ invert_transform(self.demo_object.reference), seconds
+        query = self.frame_query
+        pose, _, seconds = self.finder.find(cloud, query)
+        return pose @ invert_transform(query.reference), seconds
 
     def pick(self, cloud: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, float]:
+        """The grasp on ``cloud``; ``frame`` must be this method's frame of the same cloud."""
+        if self.demo_object is None:  # the frame's search was the gripper's: no second search
+            return frame @ self.grasp.reference, 0.0
         pose, _, seconds = self.finder.find(cloud, self.grasp)
         return pose, seconds
 
@@ -203,18 +222,32 @@ def _build_icp(demo: MethodDemo) -> FrameMethod:
     return RegistrationFrameMethod(np.asarray(demo.cloud, dtype=np.float64), _identity_transfer(demo))
 
 
-@register_manipulation_method("ndf")
-def _build_ndf(demo: MethodDemo) -> FrameMethod:
+#: The NDF methods (each needs a trained NDF run as its model) and the query that gives their frame.
+NDF_METHODS: dict[str, str] = {"ndf": "grasp", "ndf-object": "object"}
+
+
+def needs_ndf_run(method: str) -> bool:
+    """Whether ``method`` is an NDF method (its model is an NDF run, not a student)."""
+    return method in NDF_METHODS
+
+
+def _build_ndf(demo: MethodDemo, name: str) -> FrameMethod:
     from useek.baselines.ndf.pose import NDFPoseFinder, NDFPoseSettings
     from useek.baselines.ndf.training import load_ndf
 
     if demo.model is None:
-        raise ValueError("method 'ndf' needs --model NDF_RUN (train one with `useek ndf train`)")
+        raise ValueError(f"method {name!r} needs --model NDF_RUN (train one with `useek ndf train`)")
     net, _ = load_ndf(demo.model, demo.rule.category)
     settings = NDFPoseSettings() if demo.ndf_settings is None else NDFPoseSettings(*[int(v) for v in demo.ndf_settings])
     finder = NDFPoseFinder(net, settings)
     cloud = np.asarray(demo.cloud, dtype=np.float64)
-    return NDFFrameMethod(finder, finder.encode_gripper(cloud, np.asarray(demo.gripper, dtype=np.float64)), finder.encode_object(cloud))
+    grasp = finder.encode_gripper(cloud, np.asarray(demo.gripper, dtype=np.float64))
+    demo_object = finder.encode_object(cloud) if NDF_METHODS[name] == "object" else None
+    return NDFFrameMethod(finder, grasp, demo_object, name)
+
+
+for _name in NDF_METHODS:
+    register_manipulation_method(_name)(partial(_build_ndf, name=_name))
 
 
 #: The registered methods (the built-in ones above; the CLI validates names against this).
