@@ -7,8 +7,9 @@ encoded on a demo: the shape itself in its canonical pose (``--demo self``) or t
 shape (``--demo other``, as in the simulator), and searched for on both observations
 (``NDFPoseFinder.find``, the settings given):
 
-* ``object``: the demo object's own points about its centroid (the simulator's place);
-* ``gripper``: the gripper box at a surface point of the demo (the pick), identity orientation.
+* ``object``: the demo object's own points about its centroid (the frame of ``--method ndf-object``);
+* ``gripper``: the gripper box at a surface point of the demo, identity orientation (the pick, and
+  the frame of ``--method ndf``).
 
 Reported per query: the error of the relative motion found between A and B (found_B @ inv(found_A)
 against B @ inv(A), translation of the query frame in metres and rotation angle in radians): the
