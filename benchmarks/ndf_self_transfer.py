@@ -13,8 +13,16 @@ shape (``--demo other``, as in the simulator), and searched for on both observat
 
 Reported per query: the error of the relative motion found between A and B (found_B @ inv(found_A)
 against B @ inv(A), translation of the query frame in metres and rotation angle in radians): the
-error the place inherits. With ``--demo self`` also the absolute error on A (the motion of the
-demo itself). Both with the final L1 distance and the seconds per search.
+error the place inherits, with the axis of that rotation error in the query's frame (both query
+frames are the demo's canonical axes). With ``--demo self`` also the absolute error on A (the
+motion of the demo itself). Both with the final L1 distance and the seconds per search.
+
+Whether a wrong relative motion is the search's fault or the descriptors': each search's answer
+is carried to the other observation (found_A moved by B @ inv(A), and back) and its L1 distance
+there is compared with what that search found. A carried answer more than 1 % below the distance
+found (``search_missed``; the margin keeps out the float noise of equal answers) means that the
+search stopped in a worse minimum than one that exists. When neither is lower, both searches
+found their best, and the descriptors of the two observations disagree.
 
     OMP_NUM_THREADS=2 .venv/bin/python benchmarks/ndf_self_transfer.py --run runs/ndf/airplane \\
         --data data/procedural --category airplane [--shapes 8] [--ndf 4,200,150] \\
@@ -62,6 +70,18 @@ def pose_error(found: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     return float(np.linalg.norm(found[:3, 3] - truth[:3, 3])), rotation_angle(found[:3, :3].T @ truth[:3, :3])
 
 
+#: a carried answer must beat the found one by this fraction of its distance to count as missed
+SEARCH_MARGIN = 0.01
+
+
+def error_axis(found: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Unit axis, in the frame of ``truth``, of the rotation taking ``truth`` to ``found``."""
+    from scipy.spatial.transform import Rotation
+
+    rotvec = Rotation.from_matrix(truth[:3, :3].T @ found[:3, :3]).as_rotvec()
+    return rotvec / max(float(np.linalg.norm(rotvec)), 1e-12)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", required=True, help="useek ndf train run folder")
@@ -91,7 +111,12 @@ def main() -> None:
             found_b, l1_b, s_b = finder.find(seen_b, query)
             row = {"shape": shape.model_id, "query": kind, "l1": (l1_a + l1_b) / 2, "seconds": (s_a + s_b) / 2}
             # the query frame's motion from A to B, found against true
-            row["rel_pos_err_m"], row["rel_rot_err_rad"] = pose_error(found_b, B @ invert_transform(A) @ found_a)
+            carried_b, carried_a = B @ invert_transform(A) @ found_a, A @ invert_transform(B) @ found_b
+            row["rel_pos_err_m"], row["rel_rot_err_rad"] = pose_error(found_b, carried_b)
+            row["rel_rot_axis"] = error_axis(found_b, carried_b).round(3).tolist()
+            row["l1_found"] = [l1_a, l1_b]
+            row["l1_carried"] = [finder.distance(seen_a, query, carried_a), finder.distance(seen_b, query, carried_b)]
+            row["search_missed"] = any(c < (1 - SEARCH_MARGIN) * f for c, f in zip(row["l1_carried"], row["l1_found"]))
             if args.demo == "self":
                 row["pos_err_m"], row["rot_err_rad"] = pose_error(found_a, A @ query.reference)
             rows.append(row)
@@ -103,6 +128,7 @@ def main() -> None:
             "median_rel_rot_err_rad": statistics.median(r["rel_rot_err_rad"] for r in mine),
             "rel_within_0.05m_0.2rad": sum(r["rel_pos_err_m"] < 0.05 and r["rel_rot_err_rad"] < 0.2 for r in mine) / len(mine),
             "mean_seconds": statistics.fmean(r["seconds"] for r in mine),
+            "search_missed": sum(r["search_missed"] for r in mine) / len(mine),
         }
         if args.demo == "self":
             summary[kind]["median_rot_err_rad"] = statistics.median(r["rot_err_rad"] for r in mine)
