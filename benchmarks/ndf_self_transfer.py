@@ -74,6 +74,11 @@ def pose_error(found: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
 SEARCH_MARGIN = 0.01
 
 
+def transferred(row: dict) -> bool:
+    """Whether a row's relative motion is right: within 5 cm and 0.2 rad."""
+    return row["rel_pos_err_m"] < 0.05 and row["rel_rot_err_rad"] < 0.2
+
+
 def error_axis(found: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """Unit axis, in the frame of ``truth``, of the rotation taking ``truth`` to ``found``."""
     from scipy.spatial.transform import Rotation
@@ -126,10 +131,12 @@ def main() -> None:
         summary[kind] = {
             "median_rel_pos_err_m": statistics.median(r["rel_pos_err_m"] for r in mine),
             "median_rel_rot_err_rad": statistics.median(r["rel_rot_err_rad"] for r in mine),
-            "rel_within_0.05m_0.2rad": sum(r["rel_pos_err_m"] < 0.05 and r["rel_rot_err_rad"] < 0.2 for r in mine) / len(mine),
+            "rel_within_0.05m_0.2rad": sum(map(transferred, mine)) / len(mine),
             "mean_seconds": statistics.fmean(r["seconds"] for r in mine),
-            "search_missed": sum(r["search_missed"] for r in mine) / len(mine),
         }
+        wrong = [r for r in mine if not transferred(r)]
+        summary[kind]["wrong"] = len(wrong)
+        summary[kind]["wrong_where_the_search_missed"] = sum(r["search_missed"] for r in wrong)
         if args.demo == "self":
             summary[kind]["median_rot_err_rad"] = statistics.median(r["rot_err_rad"] for r in mine)
     print(json.dumps({**script_provenance(sys.argv), "category": args.category, "ndf": args.ndf, "demo": args.demo, "view": args.view, "shapes": len(tests), "summary": summary, "rows": rows}, indent=1))
