@@ -264,7 +264,7 @@ def build_frame_method(
     ndf_settings: tuple[int, int, int] | None = None,
 ) -> FrameMethod:
     """The method registered as ``name``, built for one demo (``model``: a student name or run
-    for ``useek``/``useek-fit``, the NDF run for ``ndf``; ``ndf_settings``: NDF starts, query
+    for ``useek``/``useek-fit``, the NDF run for ``ndf``/``ndf-object``; ``ndf_settings``: NDF starts, query
     points and iterations, default :class:`~useek.baselines.ndf.pose.NDFPoseSettings`).
 
     Raises:
@@ -276,6 +276,6 @@ def build_frame_method(
 
 
 __all__ = [
-    "METHODS", "FrameMethod", "FramePick", "KeypointFitFrameMethod", "KeypointFrameMethod", "MethodDemo", "NDFFrameMethod",
-    "RegistrationFrameMethod", "build_frame_method", "manipulation_methods", "register_manipulation_method",
+    "METHODS", "NDF_METHODS", "FrameMethod", "FramePick", "KeypointFitFrameMethod", "KeypointFrameMethod", "MethodDemo", "NDFFrameMethod",
+    "RegistrationFrameMethod", "build_frame_method", "manipulation_methods", "needs_ndf_run", "register_manipulation_method",
 ]
