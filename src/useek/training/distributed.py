@@ -7,6 +7,7 @@ averages gradients, so a step equals a single-process step on the whole batch.
 
 from __future__ import annotations
 
+import atexit
 import os
 from dataclasses import dataclass
 
@@ -38,6 +39,7 @@ class DistributedContext:
         if not dist.is_initialized():
             backend = "nccl" if torch.cuda.is_available() else "gloo"
             dist.init_process_group(backend=backend)
+            atexit.register(_destroy_process_group)
         return cls(rank=dist.get_rank(), world_size=dist.get_world_size())
 
     def wrap(self, model: torch.nn.Module) -> torch.nn.Module:
@@ -74,6 +76,16 @@ class DistributedContext:
     def barrier(self) -> None:
         if self.enabled:
             dist.barrier()
+
+
+def _destroy_process_group() -> None:
+    """Shut down the process group this module started, before the interpreter tears down.
+
+    Left to the interpreter's exit, the backend's threads can be destroyed while still joinable,
+    and the process aborts ("terminate called without an active exception", SIGABRT) after its
+    work is done: torchrun then reports the run as failed."""
+    if dist.is_initialized():
+        dist.destroy_process_group()
 
 
 def unwrap(model: torch.nn.Module) -> torch.nn.Module:
