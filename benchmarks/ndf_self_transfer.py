@@ -44,8 +44,9 @@ from useek.baselines.ndf.training import load_ndf
 from useek.data.keypointnet import load_category
 from useek.data.synthetic.dataset import procedural_mesh, procedural_meta
 from useek.geometry import random_transform
-from useek.geometry.transforms import invert_transform, make_transform, rotation_angle
+from useek.geometry.transforms import invert_transform, make_transform
 from useek.provenance import script_provenance
+from useek.sim.perception import pose_error
 from useek.training.views import render_partial_view
 
 
@@ -64,10 +65,6 @@ def observe(data: str, shape, pose: np.ndarray, view: str, rng: np.random.Genera
         moved = np.asarray(mesh.vertices) @ pose[:3, :3].T + pose[:3, 3]
         return render_partial_view(moved, np.asarray(mesh.faces), "ring", 2048, rng)
     return cloud @ pose[:3, :3].T + pose[:3, 3]
-
-
-def pose_error(found: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
-    return float(np.linalg.norm(found[:3, 3] - truth[:3, 3])), rotation_angle(found[:3, :3].T @ truth[:3, :3])
 
 
 #: a carried answer must beat the found one by this fraction of its distance to count as missed

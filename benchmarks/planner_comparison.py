@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -25,7 +24,9 @@ OLD_REV = "28c522d"
 
 
 def load_old_planner(rev: str):
-    source = subprocess.run(["git", "show", f"{rev}:src/useek/sim/planner.py"], capture_output=True, text=True, check=True).stdout
+    from useek.provenance import committed_file
+
+    source = committed_file(rev, "src/useek/sim/planner.py").decode()
     path = Path("/tmp") / f"old_planner_{rev}.py"
     path.write_text(source)
     spec = importlib.util.spec_from_file_location(f"old_planner_{rev}", path)

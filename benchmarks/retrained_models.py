@@ -24,13 +24,6 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _git_show(commit: str, path: str) -> bytes:
-    """The bytes of ``path`` as committed at ``commit`` in this repository."""
-    import subprocess
-
-    return subprocess.run(["git", "show", f"{commit}:{path}"], cwd=REPO, capture_output=True, check=True).stdout
-
-
 def _evaluate(method: str, category: str, shapes: list, transform: bool, **options) -> dict:
     from useek.evaluation import build_method, evaluate_method
 
@@ -51,7 +44,7 @@ def main() -> None:
     import torch
 
     from useek.data.keypointnet import load_category
-    from useek.provenance import script_provenance
+    from useek.provenance import committed_file, script_provenance
 
     torch.set_num_threads(args.threads)
     import tempfile
@@ -61,11 +54,11 @@ def main() -> None:
         category = item.split("=", 1)[0]
         (old_root / category).mkdir()
         for name in ("config.json", "model.safetensors"):
-            (old_root / category / name).write_bytes(_git_show(args.old_commit, f"src/useek/models_zoo/{category}/{name}"))
+            (old_root / category / name).write_bytes(committed_file(args.old_commit, f"src/useek/models_zoo/{category}/{name}"))
     args.old = old_root
     teachers = dict(t.split("=", 1) for t in args.teachers)
     # the teacher report as committed with the old models: today's report holds the new teachers
-    old_report = json.loads(_git_show(args.old_commit, "docs/results/teacher/results.json"))
+    old_report = json.loads(committed_file(args.old_commit, "docs/results/teacher/results.json"))
     old_teacher = {r["category"]: r["teacher_canonical"]["miou"] for r in old_report["rows"]}
     zoo = REPO / "src" / "useek" / "models_zoo"
     rows = []

@@ -240,3 +240,17 @@ def test_the_shipped_models_table_is_the_zoo():
     changed = [dict(r) for r in committed["rows"]]
     changed[0]["miou"] += 0.01
     assert module.table_markdown({**committed, "rows": changed}) != (report / "table.md").read_text()
+
+
+def test_committed_file_reads_a_file_as_committed_and_refuses_a_missing_one():
+    import subprocess
+
+    from useek.provenance import REPO_ROOT, committed_file
+
+    if not (REPO_ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, check=True).stdout.strip()
+    expected = subprocess.run(["git", "cat-file", "blob", f"{head}:pyproject.toml"], cwd=REPO_ROOT, capture_output=True, check=True).stdout
+    assert expected and committed_file(head, "pyproject.toml") == expected
+    with pytest.raises(subprocess.CalledProcessError):
+        committed_file(head, "no/such/file.txt")

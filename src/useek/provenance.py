@@ -28,6 +28,15 @@ def code_version() -> str:
         return "unknown"
 
 
+def committed_file(commit: str, path: str) -> bytes:
+    """The bytes of ``path`` (relative to the repository root) as committed at ``commit``.
+
+    Raises:
+        subprocess.CalledProcessError: unknown commit, or no such file in it.
+    """
+    return subprocess.run(["git", "show", f"{commit}:{path}"], cwd=REPO_ROOT, capture_output=True, check=True).stdout
+
+
 def package_versions(names: tuple[str, ...] = TRACKED_PACKAGES) -> dict[str, str]:
     """Installed versions of ``names`` (absent ones left out)."""
     versions = {}
