@@ -8,10 +8,12 @@ table gives IoU, accuracy and BCE beside the label prior (inside rate, the BCE o
 predicting it, the accuracy of always answering "outside"), the epochs run with their logged
 learning rates, the summed training seconds of the log (validation excluded) and the median
 latent singular values s2/s1 and s3/s1 over the validation shapes (0: the latent's vectors all
-lie on one axis).
+lie on one axis). With ``--views V`` every run is also scored with the encoder reading each of V
+four-camera ring views of every validation shape (seeded, cached beside the labels as
+``views.npz``; the queries normalised by the view, as in the simulator), against the same labels.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/ndf_occupancy_report.py --data data/procedural \\
-        --runs old=runs/ndf --runs new=runs/ndf_v2 --labels runs/ndf_v2 --out docs/results/ndf/occupancy
+        --runs old=runs/ndf --runs new=runs/ndf_v2 --labels runs/ndf_v2 --out docs/results/ndf/occupancy [--views 3]
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ def main() -> None:
     ap.add_argument("--runs", action="append", required=True, help="NAME=DIR (DIR/C is a `useek ndf train` run); repeat")
     ap.add_argument("--labels", required=True, type=Path, help="DIR/C/occupancy.npz holds (or receives) the labels")
     ap.add_argument("--categories", default="airplane,guitar,knife,mug")
+    ap.add_argument("--views", type=int, default=0, help="also score on V ring views per validation shape")
     ap.add_argument("--out", required=True, type=Path)
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -65,10 +68,13 @@ def main() -> None:
                 continue
             model, config = load_ndf(run, category)
             if task is None:
-                task = NDFTask(args.data, NDFSettings(category, n_points=int(config["n_points"])), cache_dir=args.labels / category)
+                task = NDFTask(args.data, NDFSettings(category, n_points=int(config["n_points"]), partial_views=args.views), cache_dir=args.labels / category)
             epochs, seconds, schedule = training_log(run)
             metrics = evaluate_occupancy(model, task, "val")
-            rows.append({"category": category, "run": name, "path": portable_path(run.resolve()), "epochs": epochs, "train_seconds": seconds, "lr_schedule": schedule, "model": config["model"], **metrics})
+            if args.views:
+                on_views = evaluate_occupancy(model, task, "val", inputs="views")
+                metrics |= {f"views_{key}": on_views[key] for key in ("iou", "accuracy", "bce", "clouds")}
+            rows.append({"category": category, "run": name, "path": portable_path(run.resolve()), "epochs": epochs, "train_seconds": seconds, "lr_schedule": schedule, "partial_views": int(config.get("partial_views", 0)), "model": config["model"], **metrics})
             print(category, name, {k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()}, flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     command = "python " + portable_command(sys.argv)
@@ -78,13 +84,16 @@ def main() -> None:
         "",
         f"`{command}`",
         "",
-        "| category | run | epochs | learning rate per epoch | train s | val IoU | val accuracy | val BCE | inside rate | prior BCE | always-outside accuracy | latent s2/s1 | latent s3/s1 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| category | run | trained on | epochs | learning rate per epoch | train s | val IoU | val accuracy | val BCE | inside rate | prior BCE | always-outside accuracy | latent s2/s1 | latent s3/s1 |"
+        + (" ring-view IoU | ring-view accuracy | ring-view BCE |" if args.views else ""),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|---|" if args.views else ""),
     ]
     for r in rows:
+        trained_on = f"complete + {r['partial_views']} ring views" if r["partial_views"] else "complete"
         lines.append(
-            f"| {r['category']} | {r['run']} | {r['epochs']} | {r['lr_schedule']} | {r['train_seconds']:.0f} | {r['iou']:.3f} | {r['accuracy']:.3f} | {r['bce']:.3f} | "
+            f"| {r['category']} | {r['run']} | {trained_on} | {r['epochs']} | {r['lr_schedule']} | {r['train_seconds']:.0f} | {r['iou']:.3f} | {r['accuracy']:.3f} | {r['bce']:.3f} | "
             f"{r['inside_rate']:.3f} | {r['prior_bce']:.3f} | {r['outside_accuracy']:.3f} | {r['latent_s2']:.3f} | {r['latent_s3']:.3f} |"
+            + (f" {r['views_iou']:.3f} | {r['views_accuracy']:.3f} | {r['views_bce']:.3f} |" if args.views else "")
         )
     (args.out / "table.md").write_text("\n".join(lines) + "\n")
     print(f"report -> {args.out / 'table.md'}")

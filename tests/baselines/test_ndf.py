@@ -96,7 +96,7 @@ def test_ndf_overfit_command_records_the_network_it_fitted(ndf_data, tmp_path):
 
 @pytest.mark.slow
 def test_occupancy_labels_and_training(ndf_data, tmp_path):
-    from useek.baselines.ndf.training import OCCUPANCY_FILE, NDFSettings, NDFTask, load_ndf
+    from useek.baselines.ndf.training import OCCUPANCY_FILE, NDFSettings, NDFTask, evaluate_occupancy, load_ndf
     from useek.training.loop import FitConfig, fit
 
     task = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=1024), cache_dir=tmp_path)
@@ -111,8 +111,32 @@ def test_occupancy_labels_and_training(ndf_data, tmp_path):
     net, config = load_ndf(tmp_path / "run", "knife")
     assert config["kind"] == "ndf"
     _the_trained_run_drives_the_simulator_method(tmp_path / "run", clouds[0, 0].double().numpy())
+    with pytest.raises(ValueError, match="partial_views > 0"):  # a complete-cloud task has no views to score
+        evaluate_occupancy(net, task, inputs="views")
+    _the_evaluate_command_scores_complete_clouds_or_views(tmp_path / "run", ndf_data, tmp_path)
     with pytest.raises(ValueError, match="procedural"):
         NDFSettings("bathtub")
+
+
+def _the_evaluate_command_scores_complete_clouds_or_views(run, data, tmp_path) -> None:
+    """`useek ndf evaluate` records what the encoder read; `--views 2` scores two ring views of
+    each validation shape against the same labels."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from useek.cli import app
+
+    reports = {}
+    for extra in ([], ["--views", "2"]):
+        out = tmp_path / f"evaluate{len(extra)}.json"
+        result = CliRunner().invoke(app, ["ndf", "evaluate", "--run", str(run), "--data", str(data), "--labels", str(tmp_path), "--threads", "1", "--out", str(out), *extra])
+        assert result.exit_code == 0, result.output
+        reports[len(extra)] = json.loads(out.read_text())
+    complete, views = reports[0], reports[2]
+    assert complete["inputs"] == "complete" and views["inputs"] == "2 ring views"
+    assert views["clouds"] == 2 * complete["clouds"] == 2 * complete["shapes"]
+    assert views["inside_rate"] == pytest.approx(complete["inside_rate"]) and views["bce"] != pytest.approx(complete["bce"])
 
 
 def test_partial_view_training_draws_ring_views_with_the_complete_cloud(ndf_data, tmp_path):
@@ -146,6 +170,27 @@ def test_partial_view_training_draws_ring_views_with_the_complete_cloud(ndf_data
         assert all(any(torch.equal(q, row) for row in queries[i, v]) for q in batch["queries"][i][:5])
     with pytest.raises(ValueError, match="partial_views"):
         NDFSettings("knife", partial_views=-1)
+    _occupancy_is_scored_on_each_view(task)
+
+
+def _occupancy_is_scored_on_each_view(task) -> None:
+    """``evaluate_occupancy(inputs="views")`` encodes each ring view in turn, with the queries
+    normalised by that view, against the whole shape's labels: its BCE is the mean of the views'."""
+    from useek.baselines.ndf.training import evaluate_occupancy
+
+    torch.manual_seed(0)
+    net = task.build_model().eval()
+    clouds, queries, occ = task.data["train"]
+    complete = evaluate_occupancy(net, task, "train")
+    on_views = evaluate_occupancy(net, task, "train", inputs="views")
+    assert complete["clouds"] == len(clouds) and on_views["clouds"] == 2 * len(clouds)
+    assert on_views["inside_rate"] == pytest.approx(complete["inside_rate"])  # the same labels
+    with torch.no_grad():
+        per_view = [float(torch.nn.functional.binary_cross_entropy_with_logits(net.occupancy_logits(net.encode(clouds[:, v]), queries[:, v]), occ)) for v in (1, 2)]
+    assert on_views["bce"] == pytest.approx(sum(per_view) / 2, rel=1e-4)
+    assert on_views["bce"] != pytest.approx(complete["bce"], rel=1e-4)
+    with pytest.raises(ValueError, match="inputs"):
+        evaluate_occupancy(net, task, "train", inputs="partial")
 
 
 def _the_trained_run_drives_the_simulator_method(run, cloud: np.ndarray) -> None:

@@ -179,10 +179,12 @@ def ndf_evaluate(
     labels: Optional[Path] = typer.Option(None, help="Folder caching the occupancy labels of the current query protocol (default: the run folder); evaluate old runs on a new run's labels to compare them on the same queries."),
     split: str = typer.Option("val", help="Split: val or train."),
     out: Optional[Path] = typer.Option(None, help="JSON file for the metrics (default: print only)."),
+    views: int = typer.Option(0, min=0, help="Score the encoder on this many four-camera ring views of each shape (cached in views.npz beside the labels) instead of the complete clouds."),
     threads: Threads = 2,
 ) -> None:
     """Occupancy IoU, accuracy and BCE of an NDF run on every stored query of a split, beside the
-    label prior, and the median latent singular values (second and third over the first)."""
+    label prior, and the median latent singular values (second and third over the first); the
+    encoder reads the complete clouds, or with --views the ring views, as in the simulator."""
     import json
 
     from useek.baselines.ndf.training import NDFSettings, NDFTask, evaluate_occupancy, load_ndf
@@ -193,11 +195,11 @@ def ndf_evaluate(
         _fail(f"--split must be val or train, got {split!r}")
     try:
         model, config = load_ndf(run)
-        task = NDFTask(data, NDFSettings(config["category"], n_points=int(config["n_points"])), cache_dir=labels if labels is not None else run)
-        metrics = evaluate_occupancy(model, task, split)
+        task = NDFTask(data, NDFSettings(config["category"], n_points=int(config["n_points"]), partial_views=views), cache_dir=labels if labels is not None else run)
+        metrics = evaluate_occupancy(model, task, split, inputs="views" if views else "complete")
     except (ValueError, FileNotFoundError, CheckpointError) as exc:
         _fail(str(exc))
-    report = {"command": _command_line(), **provenance(), "run": portable_path(run), "category": config["category"], "split": split, **metrics}
+    report = {"command": _command_line(), **provenance(), "run": portable_path(run), "category": config["category"], "split": split, "inputs": f"{views} ring views" if views else "complete", **metrics}
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(report, indent=1))

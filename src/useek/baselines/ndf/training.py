@@ -204,29 +204,42 @@ def occupancy_iou(predicted: torch.Tensor, inside: torch.Tensor) -> torch.Tensor
     return torch.where(union > 0, inter / union.clamp_min(1), torch.ones_like(union))
 
 
-def evaluate_occupancy(model: NDFNet, task: NDFTask, split: str = "val", batch_size: int = 8) -> dict[str, float]:
-    """Occupancy metrics of ``model`` on every stored query of every ``split`` shape (complete
-    clouds): mean per-shape IoU, accuracy and BCE, beside the label prior (inside rate, the BCE of
-    always predicting it, the accuracy of always answering "outside"), and the median second and
-    third singular values of the shapes' latents relative to the first
-    (:func:`~useek.baselines.ndf.model.latent_singular_values`)."""
+def evaluate_occupancy(model: NDFNet, task: NDFTask, split: str = "val", batch_size: int = 8, inputs: str = "complete") -> dict[str, float]:
+    """Occupancy metrics of ``model`` on every stored query of every ``split`` shape: mean
+    per-shape IoU, accuracy and BCE, beside the label prior (inside rate, the BCE of always
+    predicting it, the accuracy of always answering "outside"), and the median second and third
+    singular values of the shapes' latents relative to the first
+    (:func:`~useek.baselines.ndf.model.latent_singular_values`).
+
+    ``inputs`` is what the encoder reads: ``"complete"`` clouds, or ``"views"``, each of the task's
+    ring views (``partial_views`` > 0) in turn, with the queries normalised by that view, as at
+    test time (the labels stay the whole shape's; every view counts as one sample)."""
     from useek.baselines.ndf.model import latent_singular_values
 
     clouds, queries, occ = task.data[split]
     if len(clouds) == 0:
         raise ValueError(f"the {split!r} split has no shapes")
+    if inputs == "complete":
+        columns = [0]
+    elif inputs == "views":
+        columns = list(range(1, clouds.shape[1]))
+        if not columns:
+            raise ValueError("inputs='views' needs a task built with partial_views > 0")
+    else:
+        raise ValueError(f"inputs must be 'complete' or 'views', got {inputs!r}")
     ious, correct, bce, svs = [], 0.0, 0.0, []
     model = model.eval()
     with torch.no_grad():
-        for start in range(0, len(clouds), batch_size):
-            P, Q, O = clouds[start : start + batch_size, 0], queries[start : start + batch_size, 0], occ[start : start + batch_size]
-            latent = model.encode(P)
-            logits = model.occupancy_logits(latent, Q)
-            ious.append(occupancy_iou(logits > 0, O > 0.5))
-            correct += float(((logits > 0) == (O > 0.5)).double().sum())
-            bce += float(torch.nn.functional.binary_cross_entropy_with_logits(logits, O, reduction="sum"))
-            svs.append(latent_singular_values(latent))
-    n = occ.numel()
+        for column in columns:
+            for start in range(0, len(clouds), batch_size):
+                P, Q, O = clouds[start : start + batch_size, column], queries[start : start + batch_size, column], occ[start : start + batch_size]
+                latent = model.encode(P)
+                logits = model.occupancy_logits(latent, Q)
+                ious.append(occupancy_iou(logits > 0, O > 0.5))
+                correct += float(((logits > 0) == (O > 0.5)).double().sum())
+                bce += float(torch.nn.functional.binary_cross_entropy_with_logits(logits, O, reduction="sum"))
+                svs.append(latent_singular_values(latent))
+    n = occ.numel() * len(columns)
     rate = float(occ.double().mean())
     sv = torch.cat(svs).median(dim=0).values
     return {
@@ -239,6 +252,7 @@ def evaluate_occupancy(model: NDFNet, task: NDFTask, split: str = "val", batch_s
         "latent_s2": float(sv[1]),
         "latent_s3": float(sv[2]),
         "shapes": len(clouds),
+        "clouds": len(clouds) * len(columns),
     }
 
 
