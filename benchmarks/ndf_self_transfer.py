@@ -14,8 +14,12 @@ shape (``--demo other``, as in the simulator), and searched for on both observat
 Reported per query: the error of the relative motion found between A and B (found_B @ inv(found_A)
 against B @ inv(A), translation of the query frame in metres and rotation angle in radians): the
 error the place inherits, with the axis of that rotation error in the query's frame (both query
-frames are the demo's canonical axes). With ``--demo self`` also the absolute error on A (the
-motion of the demo itself). Both with the final L1 distance and the seconds per search.
+frames are the demo's canonical axes). Also the absolute error on A: the found frame against the
+demo's query frame moved by A. With ``--demo self`` that is the motion of the demo itself; with
+``--demo other`` it is the category-level transfer that the simulator's pick relies on (the
+category's shapes share their canonical axes, so its rotation part is meaningful; its position
+part also holds the two shapes' difference). Both with the final L1 distance and the seconds per
+search.
 
 Whether a wrong relative motion is the search's fault or the descriptors': each search's answer
 is carried to the other observation (found_A moved by B @ inv(A), and back) and its L1 distance
@@ -119,8 +123,7 @@ def main() -> None:
             row["l1_found"] = [l1_a, l1_b]
             row["l1_carried"] = [finder.distance(seen_a, query, carried_a), finder.distance(seen_b, query, carried_b)]
             row["search_missed"] = any(c < (1 - SEARCH_MARGIN) * f for c, f in zip(row["l1_carried"], row["l1_found"]))
-            if args.demo == "self":
-                row["pos_err_m"], row["rot_err_rad"] = pose_error(found_a, A @ query.reference)
+            row["pos_err_m"], row["rot_err_rad"] = pose_error(found_a, A @ query.reference)
             rows.append(row)
     summary = {}
     for kind in ("object", "gripper"):
@@ -134,8 +137,7 @@ def main() -> None:
         wrong = [r for r in mine if not transferred(r)]
         summary[kind]["wrong"] = len(wrong)
         summary[kind]["wrong_where_the_search_missed"] = sum(r["search_missed"] for r in wrong)
-        if args.demo == "self":
-            summary[kind]["median_rot_err_rad"] = statistics.median(r["rot_err_rad"] for r in mine)
+        summary[kind]["median_rot_err_rad"] = statistics.median(r["rot_err_rad"] for r in mine)
     print(json.dumps({**script_provenance(sys.argv), "category": args.category, "ndf": args.ndf, "demo": args.demo, "view": args.view, "shapes": len(tests), "summary": summary, "rows": rows}, indent=1))
 
 
