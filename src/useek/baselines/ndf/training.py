@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -204,7 +204,7 @@ def occupancy_iou(predicted: torch.Tensor, inside: torch.Tensor) -> torch.Tensor
     return torch.where(union > 0, inter / union.clamp_min(1), torch.ones_like(union))
 
 
-def evaluate_occupancy(model: NDFNet, task: NDFTask, split: str = "val", batch_size: int = 8, inputs: str = "complete") -> dict[str, float]:
+def evaluate_occupancy(model: NDFNet, task: NDFTask, split: str = "val", batch_size: int = 8, inputs: Literal["complete", "views"] = "complete") -> dict[str, float]:
     """Occupancy metrics of ``model`` on every stored query of every ``split`` shape: mean
     per-shape IoU, accuracy and BCE, beside the label prior (inside rate, the BCE of always
     predicting it, the accuracy of always answering "outside"), and the median second and third
