@@ -10,7 +10,7 @@ learning rates, the summed training seconds of the log (validation excluded) and
 latent singular values s2/s1 and s3/s1 over the validation shapes (0: the latent's vectors all
 lie on one axis). With ``--views V`` every run is also scored with the encoder reading each of V
 four-camera ring views of every validation shape (seeded, cached beside the labels as
-``views.npz``; the queries normalised by the view, as in the simulator), against the same labels.
+``views_<V>.npz``; the queries normalised by the view, as in the simulator), against the same labels.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/ndf_occupancy_report.py --data data/procedural \\
         --runs old=runs/ndf --runs new=runs/ndf_v2 --labels runs/ndf_v2 --out docs/results/ndf/occupancy [--views 3]

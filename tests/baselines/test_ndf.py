@@ -140,13 +140,13 @@ def _the_evaluate_command_scores_complete_clouds_or_views(run, data, tmp_path) -
 
 
 def test_partial_view_training_draws_ring_views_with_the_complete_cloud(ndf_data, tmp_path):
-    from useek.baselines.ndf.training import VIEWS_FILE, NDFSettings, NDFTask
+    from useek.baselines.ndf.training import NDFSettings, NDFTask, views_file
 
     settings = NDFSettings("knife", samples_per_shape=256, partial_views=2)
     task = NDFTask(ndf_data, settings, cache_dir=tmp_path)
     clouds, queries, occ = task.data["train"]
     assert clouds.shape[1:] == (3, 512, 3) and queries.shape[1:] == (3, 256, 3)
-    assert (tmp_path / VIEWS_FILE).is_file() and task.run_config()["partial_views"] == 2
+    assert (tmp_path / views_file(2)).is_file() and task.run_config()["partial_views"] == 2
     # every variant is centred and scaled on its own: a view's centroid is not the complete cloud's
     assert torch.allclose(clouds.mean(dim=2), torch.zeros(3), atol=1e-5)
     assert torch.allclose(clouds.norm(dim=-1).amax(dim=2), torch.ones(1), atol=1e-5)
@@ -157,11 +157,16 @@ def test_partial_view_training_draws_ring_views_with_the_complete_cloud(ndf_data
     from useek.data.keypointnet import load_category
 
     first = list(load_category(ndf_data, "knife", split="train", semantic_ids=None).shapes)[0].points
-    views = np.load(tmp_path / VIEWS_FILE)["views"]
+    views = np.load(tmp_path / views_file(2))["views"]
     gap, _ = cKDTree(first).query(views[0].reshape(-1, 3))
     assert gap.max() < 0.05 * np.ptp(first, axis=0).max()
     again = NDFTask(ndf_data, settings, cache_dir=tmp_path)  # views from the cache
     assert torch.equal(again.data["train"][0], clouds)
+    # another view count (as `useek ndf evaluate --views 1` on this folder) has its own cache file
+    saved = (tmp_path / views_file(2)).read_bytes()
+    one = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, partial_views=1), cache_dir=tmp_path)
+    assert one.data["train"][0].shape[1] == 2 and (tmp_path / views_file(1)).is_file()
+    assert (tmp_path / views_file(2)).read_bytes() == saved
     batch = task.batch("train", torch.arange(6), torch.Generator().manual_seed(0))
     assert batch["points"].shape == (6, 512, 3) and batch["queries"].shape == (6, settings.queries, 3) and batch["occupancy"].shape == (6, settings.queries)
     drawn = [int(next(v for v in range(3) if torch.equal(batch["points"][i], clouds[i, v]))) for i in range(6)]

@@ -9,7 +9,7 @@ shape's cloud and queries are normalised together (centroid, largest point norm)
 learns in the frame it is used in. Plugs into :func:`useek.training.loop.fit`.
 
 With ``partial_views`` > 0 every shape also gets that many four-camera ring views (what the
-simulator's cameras see; rendered once and cached as ``views.npz``), and each time a shape is
+simulator's cameras see; rendered once and cached as ``views_<V>.npz``), and each time a shape is
 drawn one of its ``1 + V`` clouds is drawn uniformly, as for the student. The occupancy labels
 stay those of the whole shape; the queries are normalised with the drawn cloud's own centroid
 and scale, as they are at test time.
@@ -33,7 +33,12 @@ from useek.geometry.normalization import normalize_unit_sphere
 from useek.training.checkpoints import array_fingerprint
 
 OCCUPANCY_FILE = "occupancy.npz"
-VIEWS_FILE = "views.npz"
+
+
+def views_file(count: int) -> str:
+    """The cache file name of ``count`` ring views per shape: one file per count, so scoring a run
+    on another number of views (``useek ndf evaluate --views N``) never replaces its training views."""
+    return f"views_{count}.npz"
 
 
 def convex_parts_contain(parts: list[np.ndarray], queries: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
@@ -273,11 +278,11 @@ def cached_arrays(cache: Path | None, fingerprint: str, compute: Callable[[], di
 def ring_views(data_root: Path, class_id: str, shapes: list, count: int, n_points: int, cache_dir: Path | None = None, seed: int = 0) -> np.ndarray:
     """``(shapes, count, n_points, 3)``: ``count`` four-camera ring views of each shape's mesh in
     its cloud's frame (:func:`useek.training.views.render_views`), seeded; cached in
-    ``cache_dir/views.npz`` keyed by the shapes, count, size and seed."""
+    ``cache_dir/views_<count>.npz`` (:func:`views_file`) keyed by the shapes, count, size and seed."""
     from useek.training.views import render_views
 
     fingerprint = array_fingerprint("|".join(sh.model_id for sh in shapes), f"ring {count} {n_points} {seed}")
-    cache = Path(cache_dir) / VIEWS_FILE if cache_dir is not None else None
+    cache = Path(cache_dir) / views_file(count) if cache_dir is not None else None
     def render() -> dict[str, np.ndarray]:
         return {"views": render_views(data_root, class_id, [sh.model_id for sh in shapes], count, ("ring",), n_points, np.random.default_rng(seed))}
 
@@ -297,4 +302,4 @@ def load_ndf(run: Path, category: str | None = None) -> tuple[NDFNet, dict]:
     return load_run_model(run, model).eval(), config
 
 
-__all__ = ["NDFSettings", "NDFTask", "SAMPLING", "convex_parts_contain", "evaluate_occupancy", "load_ndf", "cached_arrays", "occupancy_iou", "occupancy_loss", "occupancy_samples", "procedural_occupancy_input", "ring_views"]
+__all__ = ["NDFSettings", "NDFTask", "SAMPLING", "convex_parts_contain", "evaluate_occupancy", "load_ndf", "cached_arrays", "occupancy_iou", "occupancy_loss", "occupancy_samples", "procedural_occupancy_input", "ring_views", "views_file"]
