@@ -125,7 +125,7 @@ def ndf_train(
     threads: Threads = 2,
     max_steps: MaxSteps = None,
     progress: Progress = True,
-    partial_views: int = typer.Option(0, min=0, help="Four-camera ring views per shape (cached in views_<V>.npz), drawn in turn with the complete cloud."),
+    partial_views: int = typer.Option(0, min=0, help="Four-camera ring views per shape (cached in the run as views_V.npz), drawn in turn with the complete cloud."),
 ) -> None:
     """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
     occupancy labels are computed from the meshes once and cached in the run folder."""
@@ -179,7 +179,7 @@ def ndf_evaluate(
     labels: Optional[Path] = typer.Option(None, help="Folder caching the occupancy labels of the current query protocol (default: the run folder); evaluate old runs on a new run's labels to compare them on the same queries."),
     split: str = typer.Option("val", help="Split: val or train."),
     out: Optional[Path] = typer.Option(None, help="JSON file for the metrics (default: print only)."),
-    views: int = typer.Option(0, min=0, help="Score the encoder on this many four-camera ring views of each shape (cached in views_<N>.npz beside the labels, one file per count) instead of the complete clouds."),
+    views: int = typer.Option(0, min=0, help="Score the encoder on this many four-camera ring views of each shape (cached beside the labels as views_N.npz, one file per count N) instead of the complete clouds."),
     threads: Threads = 2,
 ) -> None:
     """Occupancy IoU, accuracy and BCE of an NDF run on every stored query of a split, beside the
