@@ -216,8 +216,8 @@ def test_a_dropped_object_is_scored_dropped(airplanes):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("category", ["airplane", "guitar", "knife", "mug"])
-def test_oracle_episodes_succeed_on_every_task(category, tmp_path_factory):
+@pytest.mark.parametrize(("category", "episodes"), [("airplane", 3), ("guitar", 3), ("knife", 3), ("mug", 6)])
+def test_oracle_episodes_succeed_on_every_task(category, episodes, tmp_path_factory):
     """With a fixed seed, oracle episodes of every task pick and place (feasible poses, OMPL,
     Cartesian moves and the tuned contact model): at least two of three. The mug gets six
     episodes: its oracle places 0.72 of the main table's 100, and on a second CPU its three
@@ -232,7 +232,6 @@ def test_oracle_episodes_succeed_on_every_task(category, tmp_path_factory):
     # most procedural mugs are wider than the open fingers (8 cm): 20 shapes give spare test mugs
     generate_dataset(category, 20 if category == "mug" else 10, root, seed=3, workers=1, progress=False)
     out = tmp_path_factory.mktemp("out")
-    episodes = 6 if category == "mug" else 3
     summary = run_episodes(plan_episodes(category, "oracle", root, episodes, seed=0), out, workers=1, progress=False)
     records = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
     assert summary["overall_success"] >= 2 / 3, records
