@@ -145,6 +145,23 @@ def test_grasp_candidates_are_the_grasp_its_twin_then_small_seeded_perturbations
         ExecutionSettings(cartesian_step=0.0)
 
 
+def test_grasp_offset_is_distance_and_angle_up_to_the_grippers_half_turn():
+    from useek.geometry.transforms import axis_angle_to_matrix
+    from useek.sim.feasibility import HALF_TURN_Z, grasp_offset
+
+    reference = make_transform(np.diag([1.0, -1.0, -1.0]), [0.5, 0.0, 0.2])
+    assert grasp_offset(reference, reference) == pytest.approx((0.0, 0.0), abs=1e-7)
+    assert grasp_offset(reference @ HALF_TURN_Z, reference) == pytest.approx((0.0, 0.0), abs=1e-7)  # the same grasp
+    tilted = reference @ make_transform(axis_angle_to_matrix(np.array([1.0, 0.0, 0.0]), 0.3), [0.03, 0.0, 0.04])
+    assert grasp_offset(tilted, reference) == pytest.approx((0.05, 0.3))
+    turned = reference @ make_transform(axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.pi / 2))
+    assert grasp_offset(turned, reference)[1] == pytest.approx(np.pi / 2)  # a quarter turn is as far as it gets
+    flipped = reference @ make_transform(axis_angle_to_matrix(np.array([1.0, 0.0, 0.0]), np.pi))
+    assert grasp_offset(flipped, reference)[1] == pytest.approx(np.pi)  # approaching from the other side
+    with pytest.raises(ValueError, match="4x4"):
+        grasp_offset(np.eye(3), reference)
+
+
 def test_placement_scoring_rejects_a_wrong_frame():
     from useek.sim.episode import EpisodeResult, score_placement
     from useek.sim.tasks import UPRIGHT, task_spec
@@ -238,3 +255,4 @@ def test_oracle_episodes_succeed_on_every_task(category, episodes, tmp_path_fact
     for r in records:
         if r["overall_success"]:
             assert r["pose_draws"] >= 1 and r["candidate"] is not None and r["slip_carry_rad"] < 0.2, r
+            assert r["pick_offset_m"] < 0.02, r  # the oracle's grasp is the scripted one, up to its frame rule

@@ -22,6 +22,12 @@ PAPER_SUCCESS: dict[str, dict[str, tuple[float, float]]] = {
 }
 
 
+def _mm_rad(summary: dict[str, Any], prefix: str) -> str:
+    """``"mm / rad"`` of a summary's ``<prefix>_m`` and ``<prefix>_rad`` ("-" when not measured)."""
+    metres = summary.get(f"{prefix}_m")
+    return "-" if metres is None else f"{1000 * metres:.1f} / {summary[f'{prefix}_rad']:.3f}"
+
+
 def manipulation_table(results: dict[str, Any]) -> str:
     """Markdown of a benchmark's ``results.json`` contents."""
     lines = [
@@ -36,8 +42,8 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "Methods see the object's pixels of PyBullet's segmentation buffer; a `(scene)` row sees the whole images cut by the scene",
         "path instead (`--perception scene`: workspace crop, RANSAC support plane, clusters, the cluster nearest where the object was put).",
         "",
-        "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | wall s / episode | planning s / episode | median slip in hand (mm / rad) | failures |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | wall s / episode | planning s / episode | median slip in hand (mm / rad) | median pick offset (mm / rad) | failures |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for category, per_method in results["categories"].items():
         for method, s in per_method.items():
@@ -46,11 +52,12 @@ def manipulation_table(results: dict[str, Any]) -> str:
             pos = "-" if s["mean_pos_err_m"] is None else f"{s['mean_pos_err_m']:.3f}"
             rot = "-" if s["mean_rot_err_rad"] is None else f"{s['mean_rot_err_rad']:.3f}"
             fails = ", ".join(f"{k} {v}" for k, v in s["failures"].items() if k != "none")
-            slip = "-" if s.get("median_slip_carry_m") is None else f"{1000 * s['median_slip_carry_m']:.1f} / {s['median_slip_carry_rad']:.3f}"
+            slip = _mm_rad(s, "median_slip_carry")
+            offset = _mm_rad(s, "median_pick_offset")
             planning = "-" if s.get("mean_planning_s") is None else f"{s['mean_planning_s']:.3f}"
             lines.append(
                 f"| {category} | {method} | {s['grasp_success']:.2f} | {s['overall_success']:.2f} | {paper_txt} | {pos} | {rot} | "
-                f"{s['mean_inference_s'] / 2:.3f} | {s['mean_wall_s']:.2f} | {planning} | {slip} | {fails} |"
+                f"{s['mean_inference_s'] / 2:.3f} | {s['mean_wall_s']:.2f} | {planning} | {slip} | {offset} | {fails} |"
             )
     rejection = [
         f"{category} {s['pose_rejection_rate']:.2f} ({s['pose_draws']} draws, {s['skipped_instances']} instances replaced)"
@@ -63,6 +70,8 @@ def manipulation_table(results: dict[str, Any]) -> str:
     lines += [
         "",
         "Slip: the object's motion in the hand from closing the fingers to the place pose (median over the episodes that got there).",
+        "Pick offset: the transferred grasp against the instance's own ground-truth grasp (the scripted demo grasp put on its",
+        "annotated keypoints), the smaller over the gripper's half turn; median over the episodes with a transferred grasp.",
         "",
         "Inference per execution = half an episode's inference (each episode perceives two clouds: the observed",
         "object and the target). Keypoint methods and ICP: detection (or registration) plus the frame, per cloud.",

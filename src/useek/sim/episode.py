@@ -14,7 +14,9 @@ Flow (all in a fresh headless scene):
 4. each demo's transferred grasp, its half-turn twin (the parallel gripper is symmetric under a
    half turn about its approach axis), then small seeded perturbations of them are tried: the
    first whose pre-grasp has a collision-free IK solution, whose straight approach is
-   continuous, and to whose pre-grasp OMPL plans a path, is executed;
+   continuous, and to whose pre-grasp OMPL plans a path, is executed; how far each transferred
+   grasp lies from the instance's own ground-truth grasp of that demo is recorded (a diagnostic,
+   read by no method);
 5. approach, move straight in, close, release the support, lift straight up: grasp success =
    lifted by ``success_lift`` with a finger still on the object;
 6. move to the pre-place pose (planned with the object in hand), lower it straight to the place
@@ -39,7 +41,7 @@ from useek.manipulation.frames import frame_rule, task_frame
 from useek.manipulation.imitation import GraspTransfer, approach_pose
 from useek.sim.cameras import CameraSettings, observe_cloud
 from useek.sim.episode_recorder import EpisodeRecorder
-from useek.sim.feasibility import HALF_TURN_Z, InfeasibleEpisode, sample_feasible_poses
+from useek.sim.feasibility import HALF_TURN_Z, InfeasibleEpisode, grasp_offset, ground_truth_picks, sample_feasible_poses
 from useek.sim.methods import FrameMethod, build_frame_method
 from useek.sim.settings import ExecutionSettings
 from useek.sim.tasks import TaskSpec, demo_gripper_pose, rotation_errors, task_spec
@@ -107,6 +109,10 @@ class EpisodeResult:
     slip_lift_rad: float | None = None
     slip_carry_m: float | None = None  # ... from closing to the place pose
     slip_carry_rad: float | None = None
+    # the transferred (nominal) grasp against the instance's ground-truth grasp of the same demo,
+    # the smaller over its half-turn twin; of the demo whose angle is smallest (None: no frame)
+    pick_offset_m: float | None = None
+    pick_offset_rad: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -218,11 +224,12 @@ def grasp_candidates(pick: np.ndarray, settings: ExecutionSettings, rng: np.rand
     return out
 
 
-def _choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.ndarray, target_truth, result: EpisodeResult, rng) -> _Grasp | None:
+def _choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.ndarray, target_truth, intended: dict[str, np.ndarray], result: EpisodeResult, rng) -> _Grasp | None:
     """Transfer every demo; try each one's nominal grasp and half-turn twin, then their
     perturbations; the first candidate that IK reaches (pre-grasp free of the table and the
     object), with a straight, continuous approach and a planned path to the pre-grasp, is used.
-    None, with ``result.failure`` set, when there is none."""
+    None, with ``result.failure`` set, when there is none. ``intended``: the instance's
+    ground-truth grasp per demo name, against which ``result.pick_offset_*`` is measured."""
     from useek.sim.panda import IKError
     from useek.sim.planner import PlanningError
 
@@ -238,6 +245,9 @@ def _choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.
             reasons.append(f"{demo.name}: no frame ({exc})")
             continue
         result.inference_s = max(result.inference_s, seconds + seconds2 + seconds3)
+        offset = grasp_offset(grasp_pose, intended[demo.name])
+        if result.pick_offset_rad is None or offset[1] < result.pick_offset_rad:
+            result.pick_offset_m, result.pick_offset_rad = offset
         for i, (label, pick) in enumerate(grasp_candidates(grasp_pose, s, rng)):
             staged[0 if i < 2 else 1].append((demo.name, label, pick, frame, target_frame))
     free_of_both = panda.collision_checker([scene.table, obj.body])
@@ -460,7 +470,8 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     scene.release(target)
     scene.client.removeBody(target.body)
 
-    grasp = _choose_grasp(panda, scene, demos, obj, cloud, target_cloud, target_truth, result, np.random.default_rng([cfg.seed, cfg.episode, 2]))
+    intended = dict(ground_truth_picks(task.grasps, obj.world_keypoints(scene.client), poses.initial[:3, :3]))
+    grasp = _choose_grasp(panda, scene, demos, obj, cloud, target_cloud, target_truth, intended, result, np.random.default_rng([cfg.seed, cfg.episode, 2]))
     if grasp is None:
         return result
     result.demo, result.candidate = grasp.demo, grasp.candidate

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from useek.geometry.transforms import make_transform
+from useek.geometry.transforms import make_transform, rotation_angle
 from useek.manipulation.imitation import GraspTransfer, approach_pose
 from useek.sim.tasks import GraspSpec, demo_gripper_pose
 
@@ -64,6 +64,17 @@ def ground_truth_picks(grasps: Sequence[GraspSpec], keypoints: dict[int, np.ndar
         pick = demo_gripper_pose(g, keypoints, rotation)
         out += [(g.name, pick), (f"{g.name} (half turn)", pick @ HALF_TURN_Z)]
     return out
+
+
+def grasp_offset(pick: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
+    """``(metres, radians)`` between two gripper poses (4x4): the distance of their origins and the
+    rotation angle between them, the smaller over ``reference`` and its half-turn twin (the
+    parallel gripper is the same after a half turn about its approach axis)."""
+    pick, reference = np.asarray(pick, dtype=np.float64), np.asarray(reference, dtype=np.float64)
+    if pick.shape != (4, 4) or reference.shape != (4, 4):
+        raise ValueError(f"grasp_offset: expected two 4x4 poses, got {pick.shape} and {reference.shape}")
+    angle = min(rotation_angle(pick[:3, :3].T @ r[:3, :3]) for r in (reference, reference @ HALF_TURN_Z))
+    return float(np.linalg.norm(pick[:3, 3] - reference[:3, 3])), angle
 
 
 def grasp_is_executable(panda, table: int, body: int, pick: np.ndarray, approach_distance: float) -> bool:
@@ -142,6 +153,6 @@ def sample_feasible_poses(
 
 
 __all__ = [
-    "EpisodePoses", "InfeasibleEpisode", "MAX_APPROACH_RISE", "TARGET_CLEARANCE", "ground_truth_picks", "grasp_is_executable",
+    "EpisodePoses", "InfeasibleEpisode", "MAX_APPROACH_RISE", "TARGET_CLEARANCE", "ground_truth_picks", "grasp_is_executable", "grasp_offset",
     "place_is_executable", "sample_feasible_poses",
 ]

@@ -154,7 +154,8 @@ def plan_episodes(
 
 def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Success rates, errors of the placed episodes, failure counts, timings, how many pose
-    draws the feasibility filter rejected, and the median slip of the object in the hand."""
+    draws the feasibility filter rejected, the median slip of the object in the hand and the median
+    offset of the transferred grasp from the ground-truth one."""
     n = len(records)
     if n == 0:
         raise ValueError("no episodes to summarize")
@@ -169,11 +170,11 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "failures": dict(sorted(kinds.items())),
         "mean_inference_s": float(np.mean([r["inference_s"] for r in records])),
         "mean_wall_s": float(np.mean([r["wall_s"] for r in records])),
-        **_filter_and_slip(records),
+        **_filter_slip_and_offset(records),
     }
 
 
-def _filter_and_slip(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def _filter_slip_and_offset(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     draws = sum(r.get("pose_draws") or 0 for r in records)
     feasible = sum(1 for r in records if r.get("pose_draws") and not (r.get("failure") or "").startswith("infeasible"))
     out: dict[str, Any] = {
@@ -182,7 +183,7 @@ def _filter_and_slip(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "skipped_instances": sum(r.get("skipped_instances") or 0 for r in records),
         "mean_planning_s": float(np.mean([r.get("planning_s") or 0.0 for r in records])),
     }
-    for key in ("slip_lift_m", "slip_lift_rad", "slip_carry_m", "slip_carry_rad"):
+    for key in ("slip_lift_m", "slip_lift_rad", "slip_carry_m", "slip_carry_rad", "pick_offset_m", "pick_offset_rad"):
         values = [r[key] for r in records if r.get(key) is not None]
         out[f"median_{key}"] = float(np.median(values)) if values else None
     return out
