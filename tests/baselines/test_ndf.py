@@ -264,6 +264,19 @@ def test_pose_finder_returns_rigid_poses_and_lowers_the_distance():
     assert dist <= no_steps.find(cloud, no_steps.encode_gripper(cloud, grip))[1] + 1e-6
 
 
+def test_pose_settings_from_values_take_an_optional_query_box():
+    from useek.cli.common import _ndf_settings
+
+    assert NDFPoseSettings.from_values(None) == NDFPoseSettings()
+    assert NDFPoseSettings.from_values((10, 500, 500)) == NDFPoseSettings.original()
+    wide = NDFPoseSettings.from_values(_ndf_settings("4,200,150,0.1,0.08,0.06"))
+    assert (wide.starts, wide.queries, wide.iterations, wide.box) == (4, 200, 150, (0.1, 0.08, 0.06))
+    assert np.abs(NDFPoseFinder(_net().float(), wide).encode_gripper(np.random.default_rng(0).normal(size=(50, 3)), np.eye(4)).local).max(axis=0)[0] > 0.08
+    for text, message in [("4,200", "got 2 values"), ("4,200,150,0.1", "got 4 values"), ("4,x,150", "integers, then metres"), ("0,200,150", ">= 1"), ("4,200,150,0,0.1,0.1", "positive")]:
+        with pytest.raises(ValueError, match=message):
+            _ndf_settings(text)
+
+
 def test_query_clouds_match_exactly_where_the_moved_demo_puts_them():
     """The optimum the search looks for is the right one: on the demo cloud moved by T, a query
     cloud (gripper box or object points) has distance 0 at T @ reference and not elsewhere."""

@@ -98,14 +98,20 @@ def _command_line() -> str:
     return "useek " + portable_command(sys.argv[1:])
 
 
-def _ndf_settings(text: str | None) -> tuple[int, int, int] | None:
-    """``--ndf STARTS,QUERIES,ITERATIONS`` as a tuple (None when not given)."""
+def _ndf_settings(text: str | None) -> tuple[float, ...] | None:
+    """``--ndf STARTS,QUERIES,ITERATIONS[,BOX_X,BOX_Y,BOX_Z]`` as a tuple, checked by
+    :meth:`~useek.baselines.ndf.pose.NDFPoseSettings.from_values` (None when not given)."""
     if not text:
         return None
-    values = tuple(int(v) for v in _csv(text))
-    if len(values) != 3:
-        raise ValueError("--ndf takes STARTS,QUERIES,ITERATIONS")
-    return values  # type: ignore[return-value]
+    from useek.baselines.ndf.pose import NDFPoseSettings
+
+    parts = _csv(text)
+    try:
+        values = tuple(int(v) for v in parts[:3]) + tuple(float(v) for v in parts[3:])
+    except ValueError as exc:
+        raise ValueError(f"--ndf takes STARTS,QUERIES,ITERATIONS[,BOX_X,BOX_Y,BOX_Z] (integers, then metres), got {text!r}") from exc
+    NDFPoseSettings.from_values(values)
+    return values
 
 
 def _emit_json(text: str, out: Optional[Path], done: str) -> None:

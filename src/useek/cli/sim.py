@@ -48,7 +48,7 @@ def sim_evaluate(
     time_limit: TimeLimit = 60.0,
     depth_noise: DepthNoise = 0.0,
     dropout: Dropout = 0.0,
-    ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150; the paper's 10,500,500)."),
+    ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150; the paper's 10,500,500), optionally followed by the gripper query box's half-extents BOX_X,BOX_Y,BOX_Z in metres, gripper frame (default 0.04,0.08,0.06)."),
     record: int = typer.Option(0, min=0, help="Record the first N episodes as OUT/episode_XXXX.gif (or .png strips, see --record-as)."),
     scanned: Optional[Path] = typer.Option(
         None,
@@ -165,7 +165,7 @@ def sim_benchmark(
     depth_noise: DepthNoise = 0.0,
     dropout: Dropout = 0.0,
     ndf_runs: NdfRuns = None,
-    ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150)."),
+    ndf: Optional[str] = typer.Option(None, help="NDF optimisation as STARTS,QUERIES,ITERATIONS (default 4,200,150), optionally followed by the gripper query box's half-extents BOX_X,BOX_Y,BOX_Z in metres (default 0.04,0.08,0.06)."),
     all_poses: AllPoses = False,
     perception: str = typer.Option(
         "segmentation", help="Comma-separated perceptions, each run on the same episodes: segmentation (PyBullet's buffer) and/or scene (no mask)."

@@ -94,7 +94,7 @@ def run_manipulation_benchmark(
     command: str = "",
     camera: CameraSettings | None = None,
     ndf_runs: Path | None = None,
-    ndf_settings: tuple[int, int, int] | None = None,
+    ndf_settings: tuple[float, ...] | None = None,
     all_poses: bool = False,
     perceptions: Sequence[str] = ("segmentation",),
 ) -> dict[str, Any]:

@@ -66,7 +66,7 @@ class EpisodeConfig:
     camera: CameraSettings = field(default_factory=CameraSettings)
     n_points: int = 2048
     record: str | None = None  # a picture strip of the episode (.png) or an animation (.gif)
-    ndf_settings: tuple[int, int, int] | None = None  # NDF (starts, queries, iterations)
+    ndf_settings: tuple[float, ...] | None = None  # NDF (starts, queries, iterations[, box half-extents])
     scanned_root: str | None = None  # instance and target are declared objects under it
     scanned_scale: float = 1.0
     objects_file: str | None = None  # their declarations (None: the shipped scanned mug and cups)

@@ -61,7 +61,7 @@ class MethodDemo:
     gripper: np.ndarray
     truth: dict[int, np.ndarray]
     model: str | None = None
-    ndf_settings: tuple[int, int, int] | None = None
+    ndf_settings: tuple[float, ...] | None = None
 
 
 class FramePick:
@@ -238,7 +238,7 @@ def _build_ndf(demo: MethodDemo, name: str) -> FrameMethod:
     if demo.model is None:
         raise ValueError(f"method {name!r} needs --model NDF_RUN (train one with `useek ndf train`)")
     net, _ = load_ndf(demo.model, demo.rule.category)
-    settings = NDFPoseSettings() if demo.ndf_settings is None else NDFPoseSettings(*[int(v) for v in demo.ndf_settings])
+    settings = NDFPoseSettings.from_values(demo.ndf_settings)
     finder = NDFPoseFinder(net, settings)
     cloud = np.asarray(demo.cloud, dtype=np.float64)
     grasp = finder.encode_gripper(cloud, np.asarray(demo.gripper, dtype=np.float64))
@@ -261,11 +261,12 @@ def build_frame_method(
     demo_gripper: np.ndarray,
     demo_truth: dict[int, np.ndarray],
     model: str | None = None,
-    ndf_settings: tuple[int, int, int] | None = None,
+    ndf_settings: tuple[float, ...] | None = None,
 ) -> FrameMethod:
     """The method registered as ``name``, built for one demo (``model``: a student name or run
     for ``useek``/``useek-fit``, the NDF run for ``ndf``/``ndf-object``; ``ndf_settings``: NDF starts, query
-    points and iterations, default :class:`~useek.baselines.ndf.pose.NDFPoseSettings`).
+    points, iterations and optionally the query box, read by
+    :meth:`~useek.baselines.ndf.pose.NDFPoseSettings.from_values`; default its defaults).
 
     Raises:
         ValueError: unknown method name (the message lists the registered ones).

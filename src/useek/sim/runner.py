@@ -83,7 +83,7 @@ def plan_episodes(
     model: str | None = None,
     split: str = "test",
     camera: CameraSettings | None = None,
-    ndf_settings: tuple[int, int, int] | None = None,
+    ndf_settings: tuple[float, ...] | None = None,
     scanned_root: Path | None = None,
     scanned_scale: float = 1.0,
     objects_file: Path | None = None,

@@ -31,10 +31,26 @@ class NDFPoseSettings:
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if min(self.starts, self.queries, self.iterations) < 1:
+            raise ValueError(f"starts, queries and iterations must be >= 1, got {self.starts}, {self.queries}, {self.iterations}")
+        if len(self.box) != 3 or min(self.box) <= 0:
+            raise ValueError(f"box: expected three positive half-extents (m), got {self.box}")
 
     @classmethod
     def original(cls) -> NDFPoseSettings:
         return cls(starts=10, queries=500, iterations=500)
+
+    @classmethod
+    def from_values(cls, values: tuple[float, ...] | None) -> NDFPoseSettings:
+        """Settings from ``(starts, queries, iterations)`` or ``(starts, queries, iterations,
+        box_x, box_y, box_z)`` (the box's half-extents in metres, in the gripper frame); the
+        defaults when None."""
+        if values is None:
+            return cls()
+        if len(values) not in (3, 6):
+            raise ValueError(f"NDF settings: expected STARTS,QUERIES,ITERATIONS[,BOX_X,BOX_Y,BOX_Z], got {len(values)} values")
+        box = {"box": tuple(float(v) for v in values[3:])} if len(values) == 6 else {}
+        return cls(*values[:3], **box)
 
 
 def _so3_exp(w: torch.Tensor) -> torch.Tensor:
