@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 
 import pytest
@@ -94,6 +95,32 @@ def test_the_scanned_mug_report_is_written_from_its_episodes():
     table = module.scanned_table(results)
     assert "| scale | method | grasp | overall | blue_cup | mug | failures |" in table
     assert "| 1.0 | oracle | 0.80 | 0.60 | 1/2 | 2/3 | ik 2 |" in table
+
+
+def test_the_pick_offset_report_splits_episodes_by_outcome(tmp_path):
+    """benchmarks/pick_offsets.py reads a report's episodes and counts flipped grasps per outcome;
+    a report without pick offsets is refused."""
+    spec = importlib.util.spec_from_file_location("pick_offsets", ROOT / "benchmarks" / "pick_offsets.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    folder = tmp_path / "report" / "knife" / "ndf"
+    folder.mkdir(parents=True)
+    records = [
+        {"episode": 0, "grasp_success": True, "failure": "placed off target", "pick_offset_m": 0.01, "pick_offset_rad": 0.1},
+        {"episode": 1, "grasp_success": False, "failure": "ik (handle nominal: ik)", "pick_offset_m": 0.02, "pick_offset_rad": 3.0},
+        {"episode": 2, "grasp_success": False, "failure": "ik (handle nominal: ik)", "pick_offset_m": 0.04, "pick_offset_rad": 0.2},
+        {"episode": 3, "grasp_success": False, "failure": "grasp", "pick_offset_m": 0.05, "pick_offset_rad": 2.0},
+        {"episode": 4, "grasp_success": False, "failure": "infeasible (k: no pose)", "pick_offset_m": None, "pick_offset_rad": None},
+    ]
+    (folder / "episodes.jsonl").write_text("\n".join(json.dumps(r) for r in records))
+    rows = {r["outcome"]: r for r in module.offset_rows(tmp_path / "report")}
+    assert set(rows) == {"grasped", "ik", "other"}
+    assert rows["ik"]["episodes"] == 2 and rows["ik"]["flipped"] == 1 and rows["ik"]["median_mm"] == pytest.approx(30.0)
+    assert rows["other"]["flipped"] == 1 and rows["grasped"]["flipped"] == 0
+    records[0]["pick_offset_rad"] = None
+    (folder / "episodes.jsonl").write_text("\n".join(json.dumps(r) for r in records))
+    with pytest.raises(ValueError, match="no pick offset"):
+        module.offset_rows(tmp_path / "report")
 
 
 def test_committed_reports_record_no_absolute_paths():
