@@ -257,3 +257,5 @@ def test_oracle_episodes_succeed_on_every_task(category, episodes, tmp_path_fact
             assert r["pose_draws"] >= 1 and r["candidate"] is not None and r["slip_carry_rad"] < 0.2, r
             # the oracle's grasp is the scripted one up to its frame rule (here 0 to 3.2 cm, under 0.07 rad)
             assert r["pick_offset_m"] < 0.05 and r["pick_offset_rad"] < 0.2, r
+            # and its place is the exact one up to the same rule (here under 0.06 rad, all of it the knife's cloud-read roll)
+            assert r["place_offset_m"] < 0.01 and r["place_offset_rad"] < 0.1, r

@@ -42,7 +42,7 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "Methods see the object's pixels of PyBullet's segmentation buffer; a `(scene)` row sees the whole images cut by the scene",
         "path instead (`--perception scene`: workspace crop, RANSAC support plane, clusters, the cluster nearest where the object was put).",
         "",
-        "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | wall s / episode | planning s / episode | median slip in hand (mm / rad) | median pick offset (mm / rad) | failures |",
+        "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | wall s / episode | planning s / episode | median slip in hand (mm / rad) | median offset of pick; place (mm / rad) | failures |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for category, per_method in results["categories"].items():
@@ -53,7 +53,7 @@ def manipulation_table(results: dict[str, Any]) -> str:
             rot = "-" if s["mean_rot_err_rad"] is None else f"{s['mean_rot_err_rad']:.3f}"
             fails = ", ".join(f"{k} {v}" for k, v in s["failures"].items() if k != "none")
             slip = _mm_rad(s, "median_slip_carry")
-            offset = _mm_rad(s, "median_pick_offset")
+            offset = f"{_mm_rad(s, 'median_pick_offset')}; {_mm_rad(s, 'median_place_offset')}"
             planning = "-" if s.get("mean_planning_s") is None else f"{s['mean_planning_s']:.3f}"
             lines.append(
                 f"| {category} | {method} | {s['grasp_success']:.2f} | {s['overall_success']:.2f} | {paper_txt} | {pos} | {rot} | "
@@ -72,6 +72,8 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "Slip: the object's motion in the hand from closing the fingers to the place pose (median over the episodes that got there).",
         "Pick offset: the transferred grasp against the instance's own ground-truth grasp (the scripted demo grasp put on its",
         "annotated keypoints), the smaller over the gripper's half turn; median over the episodes with a transferred grasp.",
+        "Place offset: the commanded place pose against the one that moves the object exactly from its initial to its target",
+        "pose with the executed pick (the method's place error before any slip); median over the episodes that got a place pose.",
         "",
         "Inference per execution = half an episode's inference (each episode perceives two clouds: the observed",
         "object and the target). Keypoint methods and ICP: detection (or registration) plus the frame, per cloud.",

@@ -16,7 +16,7 @@ Flow (all in a fresh headless scene):
    first whose pre-grasp has a collision-free IK solution, whose straight approach is
    continuous, and to whose pre-grasp OMPL plans a path, is executed; how far each transferred
    grasp lies from the instance's own ground-truth grasp of that demo is recorded (a diagnostic,
-   read by no method);
+   read by no method), and at step 6 how far the commanded place lies from the exact one;
 5. approach, move straight in, close, release the support, lift straight up: grasp success =
    lifted by ``success_lift`` with a finger still on the object;
 6. move to the pre-place pose (planned with the object in hand), lower it straight to the place
@@ -113,6 +113,11 @@ class EpisodeResult:
     # the smaller over its half-turn twin; of the demo whose angle is smallest (None: no frame)
     pick_offset_m: float | None = None
     pick_offset_rad: float | None = None
+    # the commanded place pose against the place that moves the object exactly from its initial
+    # to its target pose with the executed pick: the method's place error before any slip (None:
+    # no place computed, or a target instance other than the picked one)
+    place_offset_m: float | None = None
+    place_offset_rad: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -307,16 +312,23 @@ def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, recorder: 
 
 
 def _place_and_score(
-    panda, scene, obj, grasp: _Grasp, lifted: tuple[np.ndarray, np.ndarray], target, task: TaskSpec, category: str, recorder: EpisodeRecorder, result: EpisodeResult
+    panda, scene, obj, grasp: _Grasp, lifted: tuple[np.ndarray, np.ndarray], target, task: TaskSpec, category: str, recorder: EpisodeRecorder, result: EpisodeResult,
+    exact_motion: np.ndarray | None = None,
 ) -> None:
     """Carry the object to the pre-place pose (planned with the object in the hand), lower it in
-    a straight line to the place pose, and score its ground-truth frame against the target's."""
+    a straight line to the place pose, and score its ground-truth frame against the target's.
+    ``exact_motion``: the object's true initial-to-target motion (4x4), against which
+    ``result.place_offset_*`` is measured (None: not measured)."""
     from useek.sim.panda import IKError
     from useek.sim.planner import PlanningError
 
     q_lift, in_hand = lifted
     s = panda.settings
     place = GraspTransfer.place(grasp.target_frame, grasp.frame, grasp.pick)
+    if exact_motion is not None:
+        exact = exact_motion @ grasp.pick
+        result.place_offset_m = float(np.linalg.norm(place[:3, 3] - exact[:3, 3]))
+        result.place_offset_rad = rotation_angle(place[:3, :3].T @ exact[:3, :3])
     pre_place = make_transform(place[:3, :3], place[:3, 3] + [0, 0, s.place_clearance])
     free_held = panda.collision_checker([scene.table], held=obj.body)
     try:
@@ -477,7 +489,8 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     result.demo, result.candidate = grasp.demo, grasp.candidate
     lifted = _grasp_and_lift(panda, scene, obj, grasp, task, recorder, result)
     if lifted is not None:
-        _place_and_score(panda, scene, obj, grasp, lifted, (target_truth, target_surface), task, cfg.category, recorder, result)
+        exact_motion = poses.target @ np.linalg.inv(poses.initial) if cfg.target_model == cfg.instance_model else None
+        _place_and_score(panda, scene, obj, grasp, lifted, (target_truth, target_surface), task, cfg.category, recorder, result, exact_motion)
     return result
 
 

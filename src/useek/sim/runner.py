@@ -155,7 +155,7 @@ def plan_episodes(
 def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Success rates, errors of the placed episodes, failure counts, timings, how many pose
     draws the feasibility filter rejected, the median slip of the object in the hand and the median
-    offset of the transferred grasp from the ground-truth one."""
+    offsets of the transferred grasp and of the commanded place from the exact ones."""
     n = len(records)
     if n == 0:
         raise ValueError("no episodes to summarize")
@@ -183,7 +183,7 @@ def _filter_slip_and_offset(records: Sequence[dict[str, Any]]) -> dict[str, Any]
         "skipped_instances": sum(r.get("skipped_instances") or 0 for r in records),
         "mean_planning_s": float(np.mean([r.get("planning_s") or 0.0 for r in records])),
     }
-    for key in ("slip_lift_m", "slip_lift_rad", "slip_carry_m", "slip_carry_rad", "pick_offset_m", "pick_offset_rad"):
+    for key in ("slip_lift_m", "slip_lift_rad", "slip_carry_m", "slip_carry_rad", "pick_offset_m", "pick_offset_rad", "place_offset_m", "place_offset_rad"):
         values = [r[key] for r in records if r.get(key) is not None]
         out[f"median_{key}"] = float(np.median(values)) if values else None
     return out
