@@ -7,7 +7,9 @@ what became of the pick: read from the ``episodes.jsonl`` files of ``useek sim b
 For every category and method folder of each report: the episodes whose pick was grasped, failed
 on IK for every candidate, or ended otherwise (grasp lost, planning, no frame), with the median
 offset (mm / rad, the smaller over the gripper's half turn) and how many were turned by more than
-pi/2 (a grasp from the wrong side: the transferred frame flipped, not an execution loss).
+pi/2 (a grasp from the wrong side: the transferred frame flipped, not an execution loss); and, for
+the episodes that got a place pose, the median offset of the commanded place from the exact one
+(recorded by reports from code e7ba5ee on).
 """
 
 from __future__ import annotations
@@ -47,8 +49,12 @@ def offset_rows(report: Path) -> list[dict]:
                 continue
             metres = np.array([r["pick_offset_m"] for r in chosen])
             radians = np.array([r["pick_offset_rad"] for r in chosen])
+            places = [r for r in chosen if r.get("place_offset_rad") is not None]
             rows.append({"report": report.name, "category": category, "method": method, "outcome": kind, "episodes": len(chosen),
-                         "median_mm": float(1000 * np.median(metres)), "median_rad": float(np.median(radians)), "flipped": int((radians > FLIPPED).sum())})
+                         "median_mm": float(1000 * np.median(metres)), "median_rad": float(np.median(radians)), "flipped": int((radians > FLIPPED).sum()),
+                         "places": len(places),
+                         "place_mm": float(1000 * np.median([r["place_offset_m"] for r in places])) if places else None,
+                         "place_rad": float(np.median([r["place_offset_rad"] for r in places])) if places else None})
     if not rows:
         raise ValueError(f"{report}: no <category>/<method>/episodes.jsonl inside")
     return rows
@@ -63,12 +69,13 @@ def main() -> None:
         "# Pick offsets: transferred grasp against the ground-truth grasp, by outcome", "",
         f"Command: `{portable_command(['python', *sys.argv])}`", "",
         "Flipped: offset above pi/2 rad (a grasp from the wrong side).", "",
-        "| report | category | method | outcome | episodes | median offset (mm / rad) | flipped |",
-        "|---|---|---|---|---|---|---|",
+        "| report | category | method | outcome | episodes | median pick offset (mm / rad) | flipped | place poses | median place offset (mm / rad) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for report in args.reports:
         for r in offset_rows(report):
-            lines.append(f"| {r['report']} | {r['category']} | {r['method']} | {r['outcome']} | {r['episodes']} | {r['median_mm']:.1f} / {r['median_rad']:.3f} | {r['flipped']} |")
+            place = "-" if r["place_mm"] is None else f"{r['place_mm']:.1f} / {r['place_rad']:.3f}"
+            lines.append(f"| {r['report']} | {r['category']} | {r['method']} | {r['outcome']} | {r['episodes']} | {r['median_mm']:.1f} / {r['median_rad']:.3f} | {r['flipped']} | {r['places']} | {place} |")
     text = "\n".join(lines) + "\n"
     if args.out is None:
         print(text, end="")

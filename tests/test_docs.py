@@ -106,7 +106,7 @@ def test_the_pick_offset_report_splits_episodes_by_outcome(tmp_path):
     folder = tmp_path / "report" / "knife" / "ndf"
     folder.mkdir(parents=True)
     records = [
-        {"episode": 0, "grasp_success": True, "failure": "placed off target", "pick_offset_m": 0.01, "pick_offset_rad": 0.1},
+        {"episode": 0, "grasp_success": True, "failure": "placed off target", "pick_offset_m": 0.01, "pick_offset_rad": 0.1, "place_offset_m": 0.02, "place_offset_rad": 1.5},
         {"episode": 1, "grasp_success": False, "failure": "ik (handle nominal: ik)", "pick_offset_m": 0.02, "pick_offset_rad": 3.0},
         {"episode": 2, "grasp_success": False, "failure": "ik (handle nominal: ik)", "pick_offset_m": 0.04, "pick_offset_rad": 0.2},
         {"episode": 3, "grasp_success": False, "failure": "grasp", "pick_offset_m": 0.05, "pick_offset_rad": 2.0},
@@ -117,6 +117,7 @@ def test_the_pick_offset_report_splits_episodes_by_outcome(tmp_path):
     assert set(rows) == {"grasped", "ik", "other"}
     assert rows["ik"]["episodes"] == 2 and rows["ik"]["flipped"] == 1 and rows["ik"]["median_mm"] == pytest.approx(30.0)
     assert rows["other"]["flipped"] == 1 and rows["grasped"]["flipped"] == 0
+    assert (rows["grasped"]["places"], rows["grasped"]["place_rad"], rows["ik"]["places"], rows["ik"]["place_rad"]) == (1, 1.5, 0, None)
     records[0]["pick_offset_rad"] = None
     (folder / "episodes.jsonl").write_text("\n".join(json.dumps(r) for r in records))
     with pytest.raises(ValueError, match="no pick offset"):
