@@ -2,7 +2,7 @@
 what became of the pick: read from the ``episodes.jsonl`` files of ``useek sim benchmark`` reports.
 
     python benchmarks/pick_offsets.py docs/results/ndf/simulator_100_knife_seed0 [REPORT ...] \\
-        --out docs/results/ndf/pick_offsets_knife.md
+        --out docs/results/ndf/pick_offsets_knife_seeds.md
 
 For every category and method folder of each report: the episodes whose pick was grasped, failed
 on IK for every candidate, or ended otherwise (grasp lost, planning, no frame), with the median
@@ -40,9 +40,8 @@ def offset_rows(report: Path) -> list[dict]:
     for episodes in sorted(report.glob("*/*/episodes.jsonl")):
         category, method = episodes.parent.parent.name, episodes.parent.name
         records = [json.loads(line) for line in episodes.read_text().splitlines() if line.strip()]
-        missing = [r["episode"] for r in records if r.get("pick_offset_rad") is None and not (r.get("failure") or "").startswith(("infeasible", "no frame"))]
-        if missing:
-            raise ValueError(f"{episodes}: episodes {missing[:5]} have no pick offset (a report older than the pick offset?)")
+        if not any(r.get("pick_offset_rad") is not None for r in records):
+            raise ValueError(f"{episodes}: no episode has a pick offset (a report older than code a3feea2?)")
         for kind in ("grasped", "ik", "other"):
             chosen = [r for r in records if outcome(r) == kind and r.get("pick_offset_rad") is not None]
             if not chosen:
@@ -66,7 +65,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="markdown file (default: print)")
     args = parser.parse_args()
     lines = [
-        "# Pick offsets: transferred grasp against the ground-truth grasp, by outcome", "",
+        "# Pick and place offsets: transferred grasp against the ground-truth grasp, by outcome", "",
         f"Command: `{portable_command(['python', *sys.argv])}`", "",
         "Flipped: offset above pi/2 rad (a grasp from the wrong side).", "",
         "| report | category | method | outcome | episodes | median pick offset (mm / rad) | flipped | place poses | median place offset (mm / rad) |",

@@ -99,7 +99,7 @@ def test_the_scanned_mug_report_is_written_from_its_episodes():
 
 def test_the_pick_offset_report_splits_episodes_by_outcome(tmp_path):
     """benchmarks/pick_offsets.py reads a report's episodes and counts flipped grasps per outcome;
-    a report without pick offsets is refused."""
+    a report written before pick offsets is refused."""
     spec = importlib.util.spec_from_file_location("pick_offsets", ROOT / "benchmarks" / "pick_offsets.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -118,9 +118,10 @@ def test_the_pick_offset_report_splits_episodes_by_outcome(tmp_path):
     assert rows["ik"]["episodes"] == 2 and rows["ik"]["flipped"] == 1 and rows["ik"]["median_mm"] == pytest.approx(30.0)
     assert rows["other"]["flipped"] == 1 and rows["grasped"]["flipped"] == 0
     assert (rows["grasped"]["places"], rows["grasped"]["place_rad"], rows["ik"]["places"], rows["ik"]["place_rad"]) == (1, 1.5, 0, None)
-    records[0]["pick_offset_rad"] = None
+    for r in records:
+        r.pop("pick_offset_rad")
     (folder / "episodes.jsonl").write_text("\n".join(json.dumps(r) for r in records))
-    with pytest.raises(ValueError, match="no pick offset"):
+    with pytest.raises(ValueError, match="no episode has a pick offset"):
         module.offset_rows(tmp_path / "report")
 
 
