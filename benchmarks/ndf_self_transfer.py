@@ -50,7 +50,7 @@ from useek.data.synthetic.dataset import procedural_mesh, procedural_meta
 from useek.geometry import random_transform
 from useek.geometry.transforms import invert_transform, make_transform
 from useek.provenance import script_provenance
-from useek.sim.perception import pose_error
+from useek.geometry.transforms import pose_error
 from useek.training.views import render_partial_view
 
 

@@ -58,6 +58,11 @@ def rotation_angle(rotation: np.ndarray) -> float:
     return float(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
+def pose_error(pose: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
+    """``(position distance, rotation angle)`` between two 4x4 poses."""
+    return float(np.linalg.norm(pose[:3, 3] - reference[:3, 3])), float(rotation_angle(reference[:3, :3].T @ pose[:3, :3]))
+
+
 def make_transform(rotation: np.ndarray | None = None, translation: np.ndarray | None = None) -> np.ndarray:
     """Build a 4x4 transform from a rotation (default identity) and translation (default 0)."""
     T = np.eye(4)

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from useek.checks import check_fields
-from useek.geometry.transforms import make_transform, rotation_angle
+from useek.geometry.transforms import make_transform, pose_error, rotation_angle
 from useek.manipulation.frames import frame_rule, task_frame
 from useek.manipulation.imitation import GraspTransfer, approach_pose
 from useek.sim.cameras import CameraSettings, observe_cloud
@@ -278,7 +278,7 @@ def _choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.
 
 def _slip(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
     """How far (m, rad) a held object moved in the hand between two ``hand_T_object`` poses."""
-    return float(np.linalg.norm(after[:3, 3] - before[:3, 3])), float(rotation_angle(before[:3, :3].T @ after[:3, :3]))
+    return pose_error(after, before)
 
 
 def _grasp_and_lift(panda, scene, obj, grasp: _Grasp, task: TaskSpec, recorder: EpisodeRecorder, result: EpisodeResult) -> tuple[np.ndarray, np.ndarray] | None:
@@ -326,9 +326,7 @@ def _place_and_score(
     s = panda.settings
     place = GraspTransfer.place(grasp.target_frame, grasp.frame, grasp.pick)
     if exact_motion is not None:
-        exact = exact_motion @ grasp.pick
-        result.place_offset_m = float(np.linalg.norm(place[:3, 3] - exact[:3, 3]))
-        result.place_offset_rad = rotation_angle(place[:3, :3].T @ exact[:3, :3])
+        result.place_offset_m, result.place_offset_rad = pose_error(place, exact_motion @ grasp.pick)
     pre_place = make_transform(place[:3, :3], place[:3, 3] + [0, 0, s.place_clearance])
     free_held = panda.collision_checker([scene.table], held=obj.body)
     try:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from useek.geometry.transforms import make_transform, rotation_angle
+from useek.geometry.transforms import make_transform, pose_error
 from useek.manipulation.imitation import GraspTransfer, approach_pose
 from useek.sim.tasks import GraspSpec, demo_gripper_pose
 
@@ -73,8 +73,7 @@ def grasp_offset(pick: np.ndarray, reference: np.ndarray) -> tuple[float, float]
     pick, reference = np.asarray(pick, dtype=np.float64), np.asarray(reference, dtype=np.float64)
     if pick.shape != (4, 4) or reference.shape != (4, 4):
         raise ValueError(f"grasp_offset: expected two 4x4 poses, got {pick.shape} and {reference.shape}")
-    angle = min(rotation_angle(pick[:3, :3].T @ r[:3, :3]) for r in (reference, reference @ HALF_TURN_Z))
-    return float(np.linalg.norm(pick[:3, 3] - reference[:3, 3])), angle
+    return min((pose_error(pick, r) for r in (reference, reference @ HALF_TURN_Z)), key=lambda error: error[1])
 
 
 def grasp_is_executable(panda, table: int, body: int, pick: np.ndarray, approach_distance: float) -> bool:

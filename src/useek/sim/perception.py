@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from useek.checks import check_fields
+from useek.geometry.transforms import pose_error
 from useek.sim.cameras import CameraSettings
 
 OBSERVATIONS = ("camera", "complete")
@@ -58,13 +59,6 @@ def _observations(scene, obj, settings: PerceptionSettings, rng: np.random.Gener
         "camera": observe_cloud(scene.client, obj.body, settings.camera, rng, settings.n_points),
         "complete": _complete_cloud(obj, scene.client, settings.n_points),
     }
-
-
-def pose_error(pose: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
-    """``(position distance, rotation angle)`` between two 4x4 poses."""
-    from useek.geometry.transforms import rotation_angle
-
-    return float(np.linalg.norm(pose[:3, 3] - reference[:3, 3])), float(rotation_angle(reference[:3, :3].T @ pose[:3, :3]))
 
 
 def keypoint_errors(detected: dict[int, np.ndarray], truth: dict[int, np.ndarray]) -> dict[str, float]:
