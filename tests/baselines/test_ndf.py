@@ -11,7 +11,7 @@ import torch
 from useek.baselines.ndf.model import NDFNet, normalize
 from useek.baselines.ndf.pose import NDFPoseFinder, NDFPoseSettings, _so3_exp
 from useek.geometry import random_transform
-from useek.geometry.transforms import make_transform
+from useek.geometry.transforms import make_transform, pose_error
 
 
 def _net():
@@ -294,3 +294,63 @@ def test_query_clouds_match_exactly_where_the_moved_demo_puts_them():
         at_truth = finder.distance(moved, query, T @ query.reference)
         off = finder.distance(moved, query, T @ query.reference @ make_transform(None, [0.03, 0.0, 0.0]))
         assert at_truth < 1e-3 * off
+
+
+def test_a_search_started_at_the_exact_pose_stays_there():
+    """find(around=...) refines from a given pose: on the demo cloud moved by T, every start
+    begins at T @ reference, which is the optimum, so the search ends there."""
+    net = _net().float()
+    rng = np.random.default_rng(2)
+    cloud = rng.normal(size=(400, 3)) * [0.2, 0.05, 0.1] + [0.5, 0.0, 0.2]
+    finder = NDFPoseFinder(net, NDFPoseSettings(starts=2, queries=64, iterations=20, noise=0.0))
+    grasp = finder.encode_gripper(cloud, make_transform(None, [0.55, 0.0, 0.22]))
+    T = random_transform(5, translation_range=0.3)
+    moved = cloud @ T[:3, :3].T + T[:3, 3]
+    exact = T @ grasp.reference
+    pose, distance, _ = finder.find(moved, grasp, around=exact)
+    metres, radians = pose_error(pose, exact)
+    assert metres < 5e-3 and radians < 0.05 and distance < 0.25 * finder.distance(moved, grasp, exact @ make_transform(None, [0.03, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="4x4 pose"):
+        finder.find(moved, grasp, around=np.eye(3))
+
+
+def _place_descriptors_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "ndf_place_descriptors.py"
+    spec = importlib.util.spec_from_file_location("ndf_place_descriptors", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_place_descriptor_check_finds_the_exact_place_on_a_moved_copy(tmp_path):
+    """benchmarks/ndf_place_descriptors.py on a saved episode whose target cloud is the initial
+    cloud moved by the true motion: the exact place M @ G is as good as the pick G itself
+    (equivariance); with a learning rate of 0 the refinement stays on the exact place, so its
+    offset is measured from there; an episode whose target is another instance is refused."""
+    script = _place_descriptors_script()
+    net = _net().float()
+    rng = np.random.default_rng(3)
+    cloud = (rng.normal(size=(300, 3)) * [0.2, 0.05, 0.1] + [0.5, 0.0, 0.2]).astype(np.float32)
+    initial, target = make_transform(None, [0.5, 0.0, 0.2]), random_transform(6, translation_range=0.3)
+    motion = target @ np.linalg.inv(initial)
+    moved = (cloud @ motion[:3, :3].T + motion[:3, 3]).astype(np.float32)
+    grip = make_transform(None, [0.55, 0.0, 0.22])
+    saved = {"cloud": cloud, "target_cloud": moved, "surface": cloud, "target_surface": moved, "initial": initial, "target": target,
+             "instance": np.asarray("a"), "target_model": np.asarray("a"), "category": np.asarray("knife"),
+             "demo_cloud/handle": cloud, "demo_gripper/handle": grip, "truth_pick/handle": grip}
+    np.savez(tmp_path / "episode_0000.npz", **saved)
+    finder = NDFPoseFinder(net, NDFPoseSettings(starts=2, queries=64, iterations=3, lr=0.0, noise=0.0))
+    rows = script.episode_rows(tmp_path / "episode_0000.npz", finder)
+    assert [r["observation"] for r in rows] == list(script.OBSERVATIONS)
+    for r in rows:
+        assert r["exact_distance"] == pytest.approx(r["pick_distance"], rel=1e-3), r
+        assert r["refined_offset_m"] < 1e-5 and r["refined_offset_rad"] < 1e-3 and r["refined_distance"] == pytest.approx(r["exact_distance"], rel=1e-3)
+    summary = script.summarize(rows)
+    assert [s["refined_stays_near_exact"] for s in summary] == [1, 1, 1]
+    assert "| camera | 1 |" in script.table(summary, "cmd", finder.s)
+    np.savez(tmp_path / "episode_0001.npz", **{**saved, "target_model": np.asarray("b")})
+    with pytest.raises(ValueError, match="another instance"):
+        script.episode_rows(tmp_path / "episode_0001.npz", finder)

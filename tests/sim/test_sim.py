@@ -189,6 +189,7 @@ def test_oracle_episode_picks_and_places(sim_data, tmp_path):
     configs = plan_episodes("airplane", "oracle", sim_data, 3, seed=0)
     configs[0] = dataclasses.replace(configs[0], record=str(tmp_path / "episode_0.gif"))
     configs[1] = dataclasses.replace(configs[1], record=str(tmp_path / "episode_1.png"))
+    configs[2] = dataclasses.replace(configs[2], observations=str(tmp_path / "observations" / "episode_2.npz"))
     summary = run_episodes(configs, tmp_path, workers=1, progress=False)
     records = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
     assert len(records) == 3 and summary["episodes"] == 3
@@ -202,6 +203,25 @@ def test_oracle_episode_picks_and_places(sim_data, tmp_path):
     with Image.open(tmp_path / "episode_0.gif") as gif:  # an animation of the whole episode
         assert gif.n_frames > 20 and gif.size == (320, 240)
     assert (tmp_path / "episode_1.png").stat().st_size > 10_000
+    _check_saved_observations(tmp_path / "observations" / "episode_2.npz", records[2])
+
+
+def _check_saved_observations(path, record) -> None:
+    """The saved observations replay the episode: the clouds are the object's, in its true
+    initial and target poses, and the demo's and ground-truth grasps are there."""
+    from scipy.spatial import cKDTree
+
+    saved = np.load(path)
+    assert str(saved["instance"]) == record["instance"] and str(saved["category"]) == "airplane"
+    cloud, target_cloud = saved["cloud"], saved["target_cloud"]
+    assert cloud.shape == target_cloud.shape == saved["surface"].shape == saved["target_surface"].shape == (2048, 3) and np.isfinite(cloud).all()
+    motion = saved["target"] @ np.linalg.inv(saved["initial"])
+    moved = saved["surface"] @ motion[:3, :3].T + motion[:3, 3]
+    for seen, surface in ((cloud, saved["surface"]), (target_cloud, saved["target_surface"]), (target_cloud, moved)):
+        gaps = cKDTree(surface).query(seen)[0]
+        assert np.median(gaps) < 0.005, np.median(gaps)  # the observed points lie on the object in its true poses
+    names = sorted(k.split("/", 1)[1] for k in saved.files if k.startswith("demo_gripper/"))
+    assert names and all(f"demo_cloud/{n}" in saved.files and f"truth_pick/{n}" in saved.files for n in names)
 
 
 @pytest.mark.parametrize("category", ["guitar", "knife"])

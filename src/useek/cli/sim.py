@@ -62,6 +62,9 @@ def sim_evaluate(
     record_as: str = typer.Option("gif", help="gif (an animation) or png (a strip of the key moments)."),
     all_poses: AllPoses = False,
     perception: Perception = "segmentation",
+    save_observations: int = typer.Option(
+        0, min=0, help="Write what the method saw in the first N episodes (demo, initial and target clouds, true poses) as OUT/observations/episode_XXXX.npz, to replay methods without physics."
+    ),
 ) -> None:
     """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
     poses observed by four depth cameras, grasps transferred by the method, planned (OMPL) and
@@ -100,6 +103,7 @@ def sim_evaluate(
             objects_file=objects, perception=perception,
         )
         configs = [replace(c, record=str(out / f"episode_{c.episode:04d}.{record_as}")) if c.episode < record else c for c in configs]
+        configs = [replace(c, observations=str(out / "observations" / f"episode_{c.episode:04d}.npz")) if c.episode < save_observations else c for c in configs]
         files = {"tasks_file": None if tasks is None else str(tasks.resolve()), "rules_file": None if rules is None else str(rules.resolve())}
         configs = [replace(c, all_poses=all_poses, **files) for c in configs]
     except (ValueError, FileNotFoundError) as exc:

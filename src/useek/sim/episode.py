@@ -66,6 +66,7 @@ class EpisodeConfig:
     camera: CameraSettings = field(default_factory=CameraSettings)
     n_points: int = 2048
     record: str | None = None  # a picture strip of the episode (.png) or an animation (.gif)
+    observations: str | None = None  # an .npz of what the methods saw (see save_observations)
     ndf_settings: tuple[float, ...] | None = None  # NDF (starts, queries, iterations[, box half-extents])
     scanned_root: str | None = None  # instance and target are declared objects under it
     scanned_scale: float = 1.0
@@ -125,10 +126,13 @@ class EpisodeResult:
 
 @dataclass(frozen=True)
 class DemoGrasp:
-    """One scripted demo grasp and the method built from it."""
+    """One scripted demo grasp, the demo cloud and gripper pose it was built from (world frame)
+    and the method built from them."""
 
     name: str
     method: FrameMethod
+    cloud: np.ndarray
+    gripper: np.ndarray
 
 
 _DEMO_CACHE: dict[tuple, list[DemoGrasp]] = {}
@@ -159,9 +163,47 @@ def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[DemoGrasp]:
     out = []
     for grasp in task.grasps:
         gripper = demo_gripper_pose(grasp, truth, task.demo_rotation)
-        out.append(DemoGrasp(grasp.name, build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings)))
+        out.append(DemoGrasp(grasp.name, build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings), cloud, gripper))
     _DEMO_CACHE[key] = out
     return out
+
+
+def save_observations(
+    path: Path,
+    cfg: EpisodeConfig,
+    demos: list[DemoGrasp],
+    clouds: tuple[np.ndarray, np.ndarray],
+    surfaces: tuple[np.ndarray, np.ndarray],
+    poses: tuple[np.ndarray, np.ndarray],
+    intended: dict[str, np.ndarray],
+) -> None:
+    """Write what an episode's methods saw to the ``.npz`` ``path``, to replay a method on it
+    without physics: the observed ``cloud`` and ``target_cloud`` (world, metres), complete
+    ``surface`` and ``target_surface`` clouds of the same objects (``cfg.n_points`` ground-truth
+    samples, which no method sees in an episode), the object's true ``initial`` and ``target``
+    poses (4x4; their motion ``target @ inv(initial)`` is the exact one only when
+    ``target_model`` is the instance), per demo grasp ``demo_cloud/<name>``,
+    ``demo_gripper/<name>`` and the instance's ground-truth grasp ``truth_pick/<name>``, and the
+    names ``instance``, ``target_model``, ``category``."""
+    from useek.geometry.sampling import resample_cloud
+
+    arrays: dict[str, np.ndarray] = {
+        "cloud": np.asarray(clouds[0], dtype=np.float32),
+        "target_cloud": np.asarray(clouds[1], dtype=np.float32),
+        **{name: np.asarray(s[resample_cloud(s, cfg.n_points)], dtype=np.float32) for name, s in zip(("surface", "target_surface"), surfaces)},
+        "initial": np.asarray(poses[0], dtype=np.float64),
+        "target": np.asarray(poses[1], dtype=np.float64),
+        "instance": np.asarray(cfg.instance_model),
+        "target_model": np.asarray(cfg.target_model),
+        "category": np.asarray(cfg.category),
+    }
+    for demo in demos:
+        arrays[f"demo_cloud/{demo.name}"] = np.asarray(demo.cloud, dtype=np.float32)
+        arrays[f"demo_gripper/{demo.name}"] = np.asarray(demo.gripper, dtype=np.float64)
+        if demo.name in intended:
+            arrays[f"truth_pick/{demo.name}"] = np.asarray(intended[demo.name], dtype=np.float64)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **arrays)
 
 
 def _gt_frame(keypoints: dict[int, np.ndarray], surface: np.ndarray, category: str) -> np.ndarray:
@@ -481,6 +523,9 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     scene.client.removeBody(target.body)
 
     intended = dict(ground_truth_picks(task.grasps, obj.world_keypoints(scene.client), poses.initial[:3, :3]))
+    if cfg.observations is not None:
+        surfaces = (obj.world_surface(scene.client), target_surface)
+        save_observations(Path(cfg.observations), cfg, demos, (cloud, target_cloud), surfaces, (poses.initial, poses.target), intended)
     grasp = _choose_grasp(panda, scene, demos, obj, cloud, target_cloud, target_truth, intended, result, np.random.default_rng([cfg.seed, cfg.episode, 2]))
     if grasp is None:
         return result
@@ -492,4 +537,4 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     return result
 
 
-__all__ = ["DemoGrasp", "EpisodeConfig", "EpisodeResult", "grasp_candidates", "run_episode", "score_at_place_pose", "score_placement"]
+__all__ = ["DemoGrasp", "EpisodeConfig", "EpisodeResult", "grasp_candidates", "run_episode", "save_observations", "score_at_place_pose", "score_placement"]

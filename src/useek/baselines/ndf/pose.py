@@ -120,17 +120,27 @@ class NDFPoseFinder:
         moved = self.encode(cloud, pose, query.local)
         return float((moved.target - query.target).abs().mean())
 
-    def find(self, cloud: np.ndarray, query: QueryCloud) -> tuple[np.ndarray, float, float]:
+    def find(self, cloud: np.ndarray, query: QueryCloud, around: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
         """``(pose of the query's reference frame on cloud (world, 4x4), final L1 distance,
         seconds)``: Adam from ``settings.starts`` random rotations near the cloud's centroid, with
-        a decreasing parameter noise; the start with the lowest distance wins."""
+        a decreasing parameter noise; the start with the lowest distance wins. With ``around`` (a
+        4x4 pose), every start begins there instead: a local refinement, which says whether a
+        pose sits in a basin of the descriptor distance (a diagnostic, not the method)."""
         start = time.perf_counter()
         latent, centre, scale = self._latent(cloud)
         S = self.s.starts
         gen = torch.Generator().manual_seed(self.s.seed)
-        R0 = torch.as_tensor(random_rotations(S, np.random.default_rng(self.s.seed)), dtype=torch.float32)
+        if around is None:
+            R0 = torch.as_tensor(random_rotations(S, np.random.default_rng(self.s.seed)), dtype=torch.float32)
+            t0 = 0.1 * torch.randn(S, 3, generator=gen)  # normalised frame
+        else:
+            around = np.asarray(around, dtype=np.float64)
+            if around.shape != (4, 4) or not np.isfinite(around).all():
+                raise ValueError(f"around: expected a finite 4x4 pose, got shape {around.shape}")
+            R0 = torch.as_tensor(around[:3, :3], dtype=torch.float32).expand(S, 3, 3).clone()
+            t0 = ((torch.as_tensor(around[:3, 3], dtype=torch.float32) - centre[0]) / scale[0]).expand(S, 3).clone()
         w = torch.zeros(S, 3, requires_grad=True)
-        t = (0.1 * torch.randn(S, 3, generator=gen)).requires_grad_(True)  # normalised frame
+        t = t0.requires_grad_(True)
         opt = torch.optim.Adam([w, t], lr=self.s.lr)
         local = torch.as_tensor(query.local, dtype=torch.float32) / scale
         target = query.target[None]

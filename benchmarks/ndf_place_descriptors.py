@@ -1,0 +1,158 @@
+"""Is NDF's place lost by its descriptors or by its search? Replays NDF's two pose searches on
+episodes' saved observations (``useek sim evaluate --save-observations N``), without physics.
+
+    python benchmarks/ndf_place_descriptors.py ../runs/obs_knife/observations \\
+        --ndf-run ../runs/ndf_seed0/knife --out docs/results/ndf/place_descriptors_knife_seed0.md
+
+In an ``ndf`` episode the demo gripper's query cloud is searched on the observed cloud (the
+pick, ``G``) and on the target cloud (``G_target``); the place carries the object so that the
+grasp lands on ``G_target``. The exact place is ``M @ G``, with ``M`` the object's true motion
+from its initial to its target pose. For every episode this script measures the mean L1
+descriptor distance of the query at ``G_target`` (what the search found) and at ``M @ G`` (where
+it should have landed), and refines from ``M @ G`` (every start begins there) to see whether the
+exact place sits in a basin of its own. Each search runs on the camera clouds the method saw, on
+complete surface samples of the same objects, and on the camera cloud with a complete target,
+which tells the partial views from the descriptors themselves.
+
+- found distance < exact distance: the descriptors rank the wrong pose first (search is not the
+  cause);
+- exact distance < found distance: a better pose exists and the search missed it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from useek.geometry.transforms import pose_error
+from useek.provenance import portable_command
+
+#: A place within this of the exact one counts as right (metres, radians).
+NEAR_M, NEAR_RAD = 0.05, 0.2
+#: observation kind: (the initial cloud, the target cloud) of the saved episode
+OBSERVATIONS = {"camera": ("cloud", "target_cloud"), "complete": ("surface", "target_surface"), "camera, complete target": ("cloud", "target_surface")}
+
+
+def episode_rows(path: Path, finder, demo_name: str | None = None) -> list[dict]:
+    """One row per observation kind (camera clouds, complete surfaces) of one saved episode."""
+    saved = np.load(path)
+    if str(saved["target_model"]) != str(saved["instance"]):
+        raise ValueError(f"{path}: the target is another instance ({saved['target_model']}): its exact place is unknown")
+    names = sorted(k.split("/", 1)[1] for k in saved.files if k.startswith("demo_gripper/"))
+    name = demo_name or names[0]
+    if name not in names:
+        raise ValueError(f"{path}: no demo grasp {name!r}; it has {names}")
+    query = finder.encode_gripper(saved[f"demo_cloud/{name}"], saved[f"demo_gripper/{name}"])
+    motion = saved["target"] @ np.linalg.inv(saved["initial"])
+    rows, picks = [], {}
+    for kind, (initial_key, target_key) in OBSERVATIONS.items():
+        cloud, target = saved[initial_key], saved[target_key]
+        if initial_key not in picks:
+            picks[initial_key] = finder.find(cloud, query)[:2]
+        pick, pick_distance = picks[initial_key]
+        found, found_distance, _ = finder.find(target, query)
+        exact = motion @ pick
+        refined, refined_distance, _ = finder.find(target, query, around=exact)
+        found_m, found_rad = pose_error(found, exact)
+        refined_m, refined_rad = pose_error(refined, exact)
+        truth_m, truth_rad = pose_error(pick, saved[f"truth_pick/{name}"])
+        rows.append({
+            "episode": path.stem, "observation": kind, "pick_distance": pick_distance, "found_distance": found_distance,
+            "exact_distance": finder.distance(target, query, exact), "refined_distance": refined_distance,
+            "found_offset_m": found_m, "found_offset_rad": found_rad, "refined_offset_m": refined_m, "refined_offset_rad": refined_rad,
+            "pick_offset_m": truth_m, "pick_offset_rad": truth_rad,
+        })
+    return rows
+
+
+_FINDER = None
+
+
+def _start_worker(run: Path, settings) -> None:
+    global _FINDER
+    import torch
+
+    from useek.baselines.ndf.pose import NDFPoseFinder
+    from useek.baselines.ndf.training import load_ndf
+
+    torch.set_num_threads(1)
+    _FINDER = NDFPoseFinder(load_ndf(run)[0], settings)
+
+
+def _episode_rows(path: Path) -> list[dict]:
+    return episode_rows(path, _FINDER)
+
+
+def summarize(rows: list[dict]) -> list[dict]:
+    """Per observation kind: medians and counts over the episodes."""
+    out = []
+    for kind in OBSERVATIONS:
+        rs = [r for r in rows if r["observation"] == kind]
+        if not rs:
+            continue
+        col = {k: np.array([r[k] for r in rs]) for k in rs[0] if k not in ("episode", "observation")}
+        near = lambda m, rad: int(((col[m] <= NEAR_M) & (col[rad] <= NEAR_RAD)).sum())  # noqa: E731
+        out.append({
+            "observation": kind, "episodes": len(rs),
+            **{f"median_{k}": float(np.median(v)) for k, v in col.items()},
+            "found_near_exact": near("found_offset_m", "found_offset_rad"),
+            "refined_stays_near_exact": near("refined_offset_m", "refined_offset_rad"),
+            "exact_below_found": int((col["exact_distance"] < col["found_distance"]).sum()),
+            "refined_below_found": int((col["refined_distance"] < col["found_distance"]).sum()),
+        })
+    return out
+
+
+def table(summary: list[dict], command: str, settings) -> str:
+    lines = [
+        "# NDF's place: descriptor distance at the found and at the exact target grasp", "",
+        f"Command: `{command}`", "",
+        f"Search: {settings.starts} starts x {settings.queries} query points x {settings.iterations} iterations.",
+        f"Near: within {NEAR_M * 1000:.0f} mm and {NEAR_RAD} rad of the exact place `M @ G`.", "",
+        "| observation | episodes | pick distance | found distance | exact distance | refined distance | found near exact | exact below found | refined stays near exact | refined below found | median found offset (mm / rad) | median pick offset to truth (mm / rad) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in summary:
+        lines.append(
+            f"| {s['observation']} | {s['episodes']} | {s['median_pick_distance']:.4f} | {s['median_found_distance']:.4f} | {s['median_exact_distance']:.4f} | "
+            f"{s['median_refined_distance']:.4f} | {s['found_near_exact']} | {s['exact_below_found']} | {s['refined_stays_near_exact']} | {s['refined_below_found']} | "
+            f"{1000 * s['median_found_offset_m']:.1f} / {s['median_found_offset_rad']:.3f} | {1000 * s['median_pick_offset_m']:.1f} / {s['median_pick_offset_rad']:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("observations", type=Path, help="folder of episode_XXXX.npz written by --save-observations")
+    parser.add_argument("--ndf-run", type=Path, required=True, help="the NDF run (useek ndf train --out)")
+    parser.add_argument("--ndf", default=None, help="STARTS,QUERIES,ITERATIONS[,BOX_X,BOX_Y,BOX_Z] (default: the simulator's)")
+    parser.add_argument("--episodes", type=int, default=None, help="only the first N files")
+    parser.add_argument("--workers", type=int, default=1, help="processes (one torch thread each)")
+    parser.add_argument("--out", type=Path, help="markdown file; its rows go to the same name with .jsonl (default: print)")
+    args = parser.parse_args()
+    from concurrent.futures import ProcessPoolExecutor
+
+    from useek.baselines.ndf.pose import NDFPoseSettings
+
+    files = sorted(args.observations.glob("episode_*.npz"))[: args.episodes]
+    if not files:
+        raise SystemExit(f"{args.observations}: no episode_*.npz (write them with useek sim evaluate --save-observations N)")
+    values = None if args.ndf is None else tuple(float(v) for v in args.ndf.split(","))
+    settings = NDFPoseSettings.from_values(values)
+    with ProcessPoolExecutor(args.workers, initializer=_start_worker, initargs=(args.ndf_run, settings)) as pool:
+        rows = [row for rs in pool.map(_episode_rows, files) for row in rs]
+    text = table(summarize(rows), portable_command(["python", *sys.argv]), settings)
+    if args.out is None:
+        print(text, end="")
+        return
+    args.out.write_text(text)
+    args.out.with_suffix(".jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
