@@ -37,8 +37,11 @@ NEAR_M, NEAR_RAD = 0.05, 0.2
 OBSERVATIONS = {"camera": ("cloud", "target_cloud"), "complete": ("surface", "target_surface"), "camera, complete target": ("cloud", "target_surface")}
 
 
-def episode_rows(path: Path, finder, demo_name: str | None = None) -> list[dict]:
-    """One row per observation kind (camera clouds, complete surfaces) of one saved episode."""
+def episode_rows(path: Path, finder, demo_name: str | None = None, kinds: tuple[str, ...] = tuple(OBSERVATIONS)) -> list[dict]:
+    """One row per observation kind of ``kinds`` (keys of :data:`OBSERVATIONS`) of one saved episode."""
+    unknown = [k for k in kinds if k not in OBSERVATIONS]
+    if unknown:
+        raise ValueError(f"unknown observation kinds {unknown}; choose among {list(OBSERVATIONS)}")
     saved = np.load(path)
     if str(saved["target_model"]) != str(saved["instance"]):
         raise ValueError(f"{path}: the target is another instance ({saved['target_model']}): its exact place is unknown")
@@ -49,7 +52,8 @@ def episode_rows(path: Path, finder, demo_name: str | None = None) -> list[dict]
     query = finder.encode_gripper(saved[f"demo_cloud/{name}"], saved[f"demo_gripper/{name}"])
     motion = saved["target"] @ np.linalg.inv(saved["initial"])
     rows, picks = [], {}
-    for kind, (initial_key, target_key) in OBSERVATIONS.items():
+    for kind in kinds:
+        initial_key, target_key = OBSERVATIONS[kind]
         cloud, target = saved[initial_key], saved[target_key]
         if initial_key not in picks:
             picks[initial_key] = finder.find(cloud, query)[:2]
@@ -70,21 +74,22 @@ def episode_rows(path: Path, finder, demo_name: str | None = None) -> list[dict]
 
 
 _FINDER = None
+_KINDS: tuple[str, ...] = tuple(OBSERVATIONS)
 
 
-def _start_worker(run: Path, settings) -> None:
-    global _FINDER
+def _start_worker(run: Path, settings, kinds: tuple[str, ...]) -> None:
+    global _FINDER, _KINDS
     import torch
 
     from useek.baselines.ndf.pose import NDFPoseFinder
     from useek.baselines.ndf.training import load_ndf
 
     torch.set_num_threads(1)
-    _FINDER = NDFPoseFinder(load_ndf(run)[0], settings)
+    _FINDER, _KINDS = NDFPoseFinder(load_ndf(run)[0], settings), kinds
 
 
 def _episode_rows(path: Path) -> list[dict]:
-    return episode_rows(path, _FINDER)
+    return episode_rows(path, _FINDER, kinds=_KINDS)
 
 
 def summarize(rows: list[dict]) -> list[dict]:
@@ -131,6 +136,7 @@ def main() -> None:
     parser.add_argument("--ndf-run", type=Path, required=True, help="the NDF run (useek ndf train --out)")
     parser.add_argument("--ndf", default=None, help="STARTS,QUERIES,ITERATIONS[,BOX_X,BOX_Y,BOX_Z] (default: the simulator's)")
     parser.add_argument("--episodes", type=int, default=None, help="only the first N files")
+    parser.add_argument("--kinds", default=",".join(OBSERVATIONS), help=f"comma-separated observation kinds among {list(OBSERVATIONS)}")
     parser.add_argument("--workers", type=int, default=1, help="processes (one torch thread each)")
     parser.add_argument("--out", type=Path, help="markdown file; its rows go to the same name with .jsonl (default: print)")
     args = parser.parse_args()
@@ -143,7 +149,8 @@ def main() -> None:
         raise SystemExit(f"{args.observations}: no episode_*.npz (write them with useek sim evaluate --save-observations N)")
     values = None if args.ndf is None else tuple(float(v) for v in args.ndf.split(","))
     settings = NDFPoseSettings.from_values(values)
-    with ProcessPoolExecutor(args.workers, initializer=_start_worker, initargs=(args.ndf_run, settings)) as pool:
+    kinds = tuple(k.strip() for k in args.kinds.split(","))
+    with ProcessPoolExecutor(args.workers, initializer=_start_worker, initargs=(args.ndf_run, settings, kinds)) as pool:
         rows = [row for rs in pool.map(_episode_rows, files) for row in rs]
     text = table(summarize(rows), portable_command(["python", *sys.argv]), settings)
     if args.out is None:

@@ -354,3 +354,6 @@ def test_the_place_descriptor_check_finds_the_exact_place_on_a_moved_copy(tmp_pa
     np.savez(tmp_path / "episode_0001.npz", **{**saved, "target_model": np.asarray("b")})
     with pytest.raises(ValueError, match="another instance"):
         script.episode_rows(tmp_path / "episode_0001.npz", finder)
+    assert [r["observation"] for r in script.episode_rows(tmp_path / "episode_0000.npz", finder, kinds=("camera",))] == ["camera"]
+    with pytest.raises(ValueError, match="unknown observation kinds"):
+        script.episode_rows(tmp_path / "episode_0000.npz", finder, kinds=("lidar",))
