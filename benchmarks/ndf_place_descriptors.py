@@ -17,6 +17,13 @@ which tells the partial views from the descriptors themselves.
 - found distance < exact distance: the descriptors rank the wrong pose first (search is not the
   cause);
 - exact distance < found distance: a better pose exists and the search missed it.
+
+With ``--normalization``, no NDF runs: the script reports how much the encoder's input
+normalisation (each cloud centred on its centroid and scaled by its farthest point) differs
+between the initial and the target camera cloud of one object, the other suspect for
+view-dependent descriptors:
+
+    python benchmarks/ndf_place_descriptors.py ../runs/obs_knife/observations --normalization --episodes 50
 """
 
 from __future__ import annotations
@@ -112,6 +119,36 @@ def summarize(rows: list[dict]) -> list[dict]:
     return out
 
 
+def normalization_row(path: Path) -> dict:
+    """How the encoder's normalisation of the target camera cloud differs from the initial
+    one's: the ratio of their radii (farthest point from the centroid), the target's centroid
+    against the initial centroid moved by the true motion (as a fraction of the initial radius),
+    and the initial radius against the complete surface's."""
+    saved = np.load(path)
+    motion = saved["target"] @ np.linalg.inv(saved["initial"])
+    (c0, r0), (c1, r1), (_, rs) = (_centre_radius(saved[k]) for k in ("cloud", "target_cloud", "surface"))
+    shift = np.linalg.norm(motion[:3, :3] @ c0 + motion[:3, 3] - c1) / r0
+    return {"episode": path.stem, "radius_ratio": r1 / r0, "centroid_shift": float(shift), "camera_to_complete_radius": r0 / rs}
+
+
+def _centre_radius(points: np.ndarray) -> tuple[np.ndarray, float]:
+    P = np.asarray(points, dtype=np.float64)
+    centre = P.mean(axis=0)
+    return centre, float(np.linalg.norm(P - centre, axis=1).max())
+
+
+def normalization_table(rows: list[dict], command: str) -> str:
+    lines = [
+        "# Input normalisation of the initial and the target camera cloud", "",
+        f"Command: `{command}`", "",
+        "| episodes | quantity | median | 10 % | 90 % |", "|---|---|---|---|---|",
+    ]
+    for key, name in (("radius_ratio", "target / initial radius"), ("centroid_shift", "centroid shift / initial radius"), ("camera_to_complete_radius", "initial / complete radius")):
+        v = np.array([r[key] for r in rows])
+        lines.append(f"| {len(rows)} | {name} | {np.median(v):.3f} | {np.percentile(v, 10):.3f} | {np.percentile(v, 90):.3f} |")
+    return "\n".join(lines) + "\n"
+
+
 def table(summary: list[dict], command: str, settings) -> str:
     lines = [
         "# NDF's place: descriptor distance at the found and at the exact target grasp", "",
@@ -133,7 +170,8 @@ def table(summary: list[dict], command: str, settings) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("observations", type=Path, help="folder of episode_XXXX.npz written by --save-observations")
-    parser.add_argument("--ndf-run", type=Path, required=True, help="the NDF run (useek ndf train --out)")
+    parser.add_argument("--ndf-run", type=Path, help="the NDF run (useek ndf train --out); required unless --normalization")
+    parser.add_argument("--normalization", action="store_true", help="only compare the input normalisation of the initial and target clouds (no NDF)")
     parser.add_argument("--ndf", default=None, help="STARTS,QUERIES,ITERATIONS[,BOX_X,BOX_Y,BOX_Z] (default: the simulator's)")
     parser.add_argument("--episodes", type=int, default=None, help="only the first N files")
     parser.add_argument("--kinds", default=",".join(OBSERVATIONS), help=f"comma-separated observation kinds among {list(OBSERVATIONS)}")
@@ -147,18 +185,29 @@ def main() -> None:
     files = sorted(args.observations.glob("episode_*.npz"))[: args.episodes]
     if not files:
         raise SystemExit(f"{args.observations}: no episode_*.npz (write them with useek sim evaluate --save-observations N)")
+    if args.normalization:
+        text = normalization_table([normalization_row(f) for f in files], portable_command(["python", *sys.argv]))
+        _write(text, args.out, None)
+        return
+    if args.ndf_run is None:
+        raise SystemExit("--ndf-run is required (or --normalization)")
     values = None if args.ndf is None else tuple(float(v) for v in args.ndf.split(","))
     settings = NDFPoseSettings.from_values(values)
     kinds = tuple(k.strip() for k in args.kinds.split(","))
     with ProcessPoolExecutor(args.workers, initializer=_start_worker, initargs=(args.ndf_run, settings, kinds)) as pool:
         rows = [row for rs in pool.map(_episode_rows, files) for row in rs]
-    text = table(summarize(rows), portable_command(["python", *sys.argv]), settings)
-    if args.out is None:
+    _write(table(summarize(rows), portable_command(["python", *sys.argv]), settings), args.out, rows)
+
+
+def _write(text: str, out: Path | None, rows: list[dict] | None) -> None:
+    """Print ``text``, or write it to ``out`` with ``rows`` (if any) beside it as ``.jsonl``."""
+    if out is None:
         print(text, end="")
         return
-    args.out.write_text(text)
-    args.out.with_suffix(".jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    print(f"wrote {args.out}")
+    out.write_text(text)
+    if rows is not None:
+        out.with_suffix(".jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -351,6 +351,9 @@ def test_the_place_descriptor_check_finds_the_exact_place_on_a_moved_copy(tmp_pa
     summary = script.summarize(rows)
     assert [s["refined_stays_near_exact"] for s in summary] == [1, 1, 1]
     assert "| camera | 1 |" in script.table(summary, "cmd", finder.s)
+    same = script.normalization_row(tmp_path / "episode_0000.npz")  # the target is the moved cloud: the same normalisation
+    assert same["radius_ratio"] == pytest.approx(1.0, abs=1e-5) and same["centroid_shift"] < 1e-5 and same["camera_to_complete_radius"] == pytest.approx(1.0)
+    assert "| 1 | target / initial radius | 1.000 |" in script.normalization_table([same], "cmd")
     np.savez(tmp_path / "episode_0001.npz", **{**saved, "target_model": np.asarray("b")})
     with pytest.raises(ValueError, match="another instance"):
         script.episode_rows(tmp_path / "episode_0001.npz", finder)
