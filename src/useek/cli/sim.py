@@ -63,7 +63,7 @@ def sim_evaluate(
     all_poses: AllPoses = False,
     perception: Perception = "segmentation",
     save_observations: int = typer.Option(
-        0, min=0, help="Write what the method saw in the first N episodes (demo, initial and target clouds, true poses) as OUT/observations/episode_XXXX.npz, to replay methods without physics."
+        0, min=0, help="Write what the method saw in the first N episodes (the demo, initial and target camera clouds, complete surfaces of both, true poses, ground-truth grasps) as OUT/observations/episode_XXXX.npz, to replay methods without physics."
     ),
 ) -> None:
     """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
