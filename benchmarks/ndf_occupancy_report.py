@@ -67,8 +67,8 @@ def main() -> None:
                 print(f"skip {run}: no trained model", file=sys.stderr)
                 continue
             model, config = load_ndf(run, category)
-            if task is None:
-                task = NDFTask(args.data, NDFSettings(category, n_points=int(config["n_points"]), partial_views=args.views), cache_dir=args.labels / category)
+            if task is None or task.settings.model.radius != model.config.radius:  # the run's input scale normalises the clouds
+                task = NDFTask(args.data, NDFSettings(category, n_points=int(config["n_points"]), partial_views=args.views, model=model.config), cache_dir=args.labels / category)
             epochs, seconds, schedule = training_log(run)
             metrics = evaluate_occupancy(model, task, "val")
             if args.views:

@@ -360,3 +360,32 @@ def test_the_place_descriptor_check_finds_the_exact_place_on_a_moved_copy(tmp_pa
     assert [r["observation"] for r in script.episode_rows(tmp_path / "episode_0000.npz", finder, kinds=("camera",))] == ["camera"]
     with pytest.raises(ValueError, match="unknown observation kinds"):
         script.episode_rows(tmp_path / "episode_0000.npz", finder, kinds=("lidar",))
+
+
+def test_a_fixed_input_scale_trains_on_what_the_simulator_feeds(ndf_data, tmp_path):
+    """With NDFConfig.radius the training clouds (cloud-frame units) are normalised exactly as
+    the pose finder normalises the same shape in metres: centred, divided by the fixed radius;
+    the radius is recorded, refused when not positive, and absent from older configs."""
+    from useek.baselines.ndf.model import NDFConfig
+    from useek.baselines.ndf.training import NDFSettings, NDFTask, input_normalization, metres_per_unit
+    from useek.data.keypointnet import load_category
+    from useek.data.synthetic.dataset import procedural_meta
+    from useek.geometry.sampling import resample_cloud
+
+    radius = 0.15
+    task = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, model=NDFConfig(radius=radius)), cache_dir=tmp_path)
+    shape = load_category(ndf_data, "knife", split="train", semantic_ids=None).shapes[0]
+    meta = procedural_meta(ndf_data, "03624134", shape.model_id)["normalization"]
+    metric = shape.points[resample_cloud(shape.points, 512)] * float(meta["scale"]) + np.asarray(meta["center"])  # the mesh frame, metres
+    as_finder_sees, _, scale = normalize(torch.as_tensor(metric, dtype=torch.float64)[None], radius)
+    np.testing.assert_allclose(task.data["train"][0][0, 0].double().numpy(), as_finder_sees[0].numpy(), atol=1e-5)
+    assert float(scale) == radius and task.run_config()["normalization"] == "centred, divided by 0.15 m"
+    assert metres_per_unit(ndf_data, "03624134", shape.model_id) == float(meta["scale"])
+    unit, _ = input_normalization(shape.points, None, None)
+    assert np.linalg.norm(unit, axis=1).max() == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="metres per unit"):
+        input_normalization(shape.points, radius, None)
+    assert NDFConfig.from_dict(NDFConfig(radius=radius).to_dict()).radius == radius
+    assert NDFConfig.from_dict({k: v for k, v in NDFConfig().to_dict().items() if k != "radius"}).radius is None
+    with pytest.raises(ValueError, match="positive length"):
+        NDFConfig(radius=0.0)

@@ -126,13 +126,17 @@ def ndf_train(
     max_steps: MaxSteps = None,
     progress: Progress = True,
     partial_views: int = typer.Option(0, min=0, help="Four-camera ring views per shape (cached in the run as views_V.npz), drawn in turn with the complete cloud."),
+    radius: Optional[float] = typer.Option(
+        None, min=0.001, help="Fixed input scale in metres: every cloud is centred and divided by it, as the original NDF (default: each cloud scaled to the unit sphere)."
+    ),
 ) -> None:
     """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
     occupancy labels are computed from the meshes once and cached in the run folder."""
+    from useek.baselines.ndf.model import NDFConfig
     from useek.baselines.ndf.training import NDFSettings, NDFTask
 
     def make_task() -> tuple[NDFTask, str]:
-        return NDFTask(data, NDFSettings(category, partial_views=partial_views), cache_dir=out), f"ndf {category}"
+        return NDFTask(data, NDFSettings(category, partial_views=partial_views, model=NDFConfig(radius=radius)), cache_dir=out), f"ndf {category}"
 
     fit_options = dict(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps=max_steps)
     _train(make_task, out, resume, threads, **fit_options)
@@ -195,7 +199,7 @@ def ndf_evaluate(
         _fail(f"--split must be val or train, got {split!r}")
     try:
         model, config = load_ndf(run)
-        task = NDFTask(data, NDFSettings(config["category"], n_points=int(config["n_points"]), partial_views=views), cache_dir=labels if labels is not None else run)
+        task = NDFTask(data, NDFSettings(config["category"], n_points=int(config["n_points"]), partial_views=views, model=model.config), cache_dir=labels if labels is not None else run)
         metrics = evaluate_occupancy(model, task, split, inputs="views" if views else "complete")
     except (ValueError, FileNotFoundError, CheckpointError) as exc:
         _fail(str(exc))

@@ -99,9 +99,14 @@ class NDFConfig:
     neighbours: int = 16
     pooling: str = "mean+max"
     whitened: bool = True
+    # the input scale: None scales each cloud so its farthest point is at 1; a length (metres)
+    # divides every centred cloud by it, as the original NDF (clouds must then be in metres)
+    radius: float | None = None
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if self.radius is not None and not self.radius > 0:
+            raise ValueError(f"radius must be a positive length (metres) or None, got {self.radius}")
         if self.neighbours < 2:
             raise ValueError(f"the NDF encoder needs at least 2 neighbours per point, got {self.neighbours}")
         if self.pooling not in POOLINGS:
@@ -119,7 +124,12 @@ class NDFConfig:
                 "this NDF run predates the neighbourhood encoder (its encoder gave every shape the same latent); retrain it with `useek ndf train`"
             )
         # runs made before the max pooling and the whitened dots lack those entries: they had neither
-        return cls(int(d["hidden"]), int(d["latent"]), tuple(int(v) for v in d["decoder"]), int(d["neighbours"]), str(d.get("pooling", "mean")), bool(d.get("whitened", False)))
+        # and runs made before the fixed input scale normalised every cloud to the unit sphere
+        radius = d.get("radius")
+        return cls(
+            int(d["hidden"]), int(d["latent"]), tuple(int(v) for v in d["decoder"]), int(d["neighbours"]), str(d.get("pooling", "mean")), bool(d.get("whitened", False)),
+            None if radius is None else float(radius),
+        )
 
 
 def edge_features(points: Tensor, neighbours: int) -> Tensor:
@@ -137,10 +147,15 @@ def edge_features(points: Tensor, neighbours: int) -> Tensor:
     return feats.permute(0, 1, 4, 2, 3)
 
 
-def normalize(points: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-    """``(normalised points, centre (B, 1, 3), scale (B, 1, 1))`` of clouds (B, N, 3)."""
+def normalize(points: Tensor, radius: float | None = None) -> tuple[Tensor, Tensor, Tensor]:
+    """``(normalised points, centre (B, 1, 3), scale (B, 1, 1))`` of clouds (B, N, 3): centred on
+    their centroids and divided by their farthest point's distance, or by ``radius`` when given
+    (:attr:`NDFConfig.radius`)."""
     centre = points.mean(dim=1, keepdim=True)
-    scale = (points - centre).norm(dim=-1, keepdim=True).amax(dim=1, keepdim=True).clamp_min(EPS)
+    if radius is None:
+        scale = (points - centre).norm(dim=-1, keepdim=True).amax(dim=1, keepdim=True).clamp_min(EPS)
+    else:
+        scale = torch.full((points.shape[0], 1, 1), float(radius), dtype=points.dtype)
     return (points - centre) / scale, centre, scale
 
 

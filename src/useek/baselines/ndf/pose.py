@@ -88,7 +88,7 @@ class NDFPoseFinder:
 
     def _latent(self, cloud: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         P = torch.as_tensor(np.asarray(cloud, dtype=np.float32))[None]
-        Pn, centre, scale = normalize(P)
+        Pn, centre, scale = normalize(P, self.model.config.radius)
         with torch.no_grad():
             return self.model.encode(Pn), centre[0], scale[0]
 

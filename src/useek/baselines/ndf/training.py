@@ -29,7 +29,7 @@ from useek.checks import check_fields
 from useek.baselines.ndf.model import NDFConfig, NDFNet
 from useek.data.categories import get_category
 from useek.data.keypointnet import load_category
-from useek.geometry.normalization import normalize_unit_sphere
+from useek.geometry.normalization import Normalization, normalize_unit_sphere
 from useek.training.checkpoints import array_fingerprint
 
 OCCUPANCY_FILE = "occupancy.npz"
@@ -91,6 +91,25 @@ def procedural_occupancy_input(data_root: Path, class_id: str, model_id: str) ->
     return procedural_mesh(data_root, class_id, model_id), [(np.asarray(p.vertices) - centre) / scale for p in parts]
 
 
+def metres_per_unit(data_root: Path, class_id: str, model_id: str) -> float:
+    """Metres per unit of a procedural shape's cloud frame (its mesh metadata's normalisation)."""
+    from useek.data.synthetic.dataset import procedural_meta
+
+    return float(procedural_meta(data_root, class_id, model_id)["normalization"]["scale"])
+
+
+def input_normalization(points: np.ndarray, radius: float | None, metres: float | None) -> tuple[np.ndarray, Normalization]:
+    """A training cloud (cloud-frame units) normalised as the network will see it at run time
+    (:func:`useek.baselines.ndf.model.normalize`): to the unit sphere when ``radius`` is None,
+    else centred and divided by ``radius`` metres, ``metres`` being the metres per cloud unit."""
+    if radius is None:
+        return normalize_unit_sphere(points)
+    if metres is None or not metres > 0:
+        raise ValueError(f"a fixed input radius needs the cloud's metres per unit, got {metres}")
+    norm = Normalization(center=np.asarray(points, dtype=np.float64).mean(axis=0), scale=radius / metres)
+    return norm.apply(points), norm
+
+
 @dataclass
 class NDFSettings:
     """What defines an NDF run besides the optimiser."""
@@ -146,7 +165,8 @@ class NDFTask:
         for j, sh in enumerate(shapes):
             P = sh.points[resample_cloud(sh.points, settings.n_points)]
             variants = [P] + (list(views[j]) if views is not None else [])
-            per_shape = [normalize_unit_sphere(V) for V in variants]
+            metres = None if settings.model.radius is None else metres_per_unit(self.data_root, class_id, sh.model_id)
+            per_shape = [input_normalization(V, settings.model.radius, metres) for V in variants]
             clouds.append(np.stack([Pn for Pn, _ in per_shape]))
             normed_queries.append(np.stack([norm.apply(queries[j]) for _, norm in per_shape]))
         clouds_t = torch.tensor(np.stack(clouds), dtype=torch.float32)  # (shapes, 1 + V, n_points, 3)
@@ -184,7 +204,7 @@ class NDFTask:
             "samples_per_shape": s.samples_per_shape,
             "sampling": SAMPLING,
             "partial_views": s.partial_views,
-            "normalization": "unit_sphere",
+            "normalization": "unit_sphere" if s.model.radius is None else f"centred, divided by {s.model.radius} m",
             "model": s.model.to_dict(),
             "data": {"root": str(self.data_root), "fingerprint": self.fingerprint, "n_train": self.n_train, "n_val": self.n_val},
         }
