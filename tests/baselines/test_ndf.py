@@ -386,6 +386,6 @@ def test_a_fixed_input_scale_trains_on_what_the_simulator_feeds(ndf_data, tmp_pa
     with pytest.raises(ValueError, match="metres per unit"):
         input_normalization(shape.points, radius, None)
     assert NDFConfig.from_dict(NDFConfig(radius=radius).to_dict()).radius == radius
-    assert NDFConfig.from_dict({k: v for k, v in NDFConfig().to_dict().items() if k != "radius"}).radius is None
+    assert "radius" not in NDFConfig().to_dict() and NDFConfig.from_dict(NDFConfig().to_dict()).radius is None  # older runs' records, which resume
     with pytest.raises(ValueError, match="positive length"):
         NDFConfig(radius=0.0)

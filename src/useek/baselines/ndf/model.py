@@ -115,6 +115,8 @@ class NDFConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["decoder"] = list(self.decoder)
+        if self.radius is None:  # recorded as runs made before the option were: they still resume
+            del d["radius"]
         return d
 
     @classmethod
