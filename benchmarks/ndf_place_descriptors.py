@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from useek.geometry.normalization import normalize_unit_sphere
 from useek.geometry.transforms import pose_error
 from useek.provenance import portable_command
 
@@ -126,15 +127,9 @@ def normalization_row(path: Path) -> dict:
     and the initial radius against the complete surface's."""
     saved = np.load(path)
     motion = saved["target"] @ np.linalg.inv(saved["initial"])
-    (c0, r0), (c1, r1), (_, rs) = (_centre_radius(saved[k]) for k in ("cloud", "target_cloud", "surface"))
-    shift = np.linalg.norm(motion[:3, :3] @ c0 + motion[:3, 3] - c1) / r0
-    return {"episode": path.stem, "radius_ratio": r1 / r0, "centroid_shift": float(shift), "camera_to_complete_radius": r0 / rs}
-
-
-def _centre_radius(points: np.ndarray) -> tuple[np.ndarray, float]:
-    P = np.asarray(points, dtype=np.float64)
-    centre = P.mean(axis=0)
-    return centre, float(np.linalg.norm(P - centre, axis=1).max())
+    initial, target, surface = (normalize_unit_sphere(saved[k])[1] for k in ("cloud", "target_cloud", "surface"))
+    shift = np.linalg.norm(motion[:3, :3] @ initial.center + motion[:3, 3] - target.center) / initial.scale
+    return {"episode": path.stem, "radius_ratio": target.scale / initial.scale, "centroid_shift": float(shift), "camera_to_complete_radius": initial.scale / surface.scale}
 
 
 def normalization_table(rows: list[dict], command: str) -> str:
@@ -181,6 +176,7 @@ def main() -> None:
     from concurrent.futures import ProcessPoolExecutor
 
     from useek.baselines.ndf.pose import NDFPoseSettings
+    from useek.cli.common import _ndf_settings
 
     files = sorted(args.observations.glob("episode_*.npz"))[: args.episodes]
     if not files:
@@ -191,8 +187,7 @@ def main() -> None:
         return
     if args.ndf_run is None:
         raise SystemExit("--ndf-run is required (or --normalization)")
-    values = None if args.ndf is None else tuple(float(v) for v in args.ndf.split(","))
-    settings = NDFPoseSettings.from_values(values)
+    settings = NDFPoseSettings.from_values(_ndf_settings(args.ndf))
     kinds = tuple(k.strip() for k in args.kinds.split(","))
     with ProcessPoolExecutor(args.workers, initializer=_start_worker, initargs=(args.ndf_run, settings, kinds)) as pool:
         rows = [row for rs in pool.map(_episode_rows, files) for row in rs]
