@@ -137,6 +137,7 @@ def _the_evaluate_command_scores_complete_clouds_or_views(run, data, tmp_path) -
     assert complete["inputs"] == "complete" and views["inputs"] == "2 ring views"
     assert views["clouds"] == 2 * complete["clouds"] == 2 * complete["shapes"]
     assert views["inside_rate"] == pytest.approx(complete["inside_rate"]) and views["bce"] != pytest.approx(complete["bce"])
+    assert views["descriptor_gap"] > 0 and "descriptor_gap" not in complete
 
 
 def test_partial_view_training_draws_ring_views_with_the_complete_cloud(ndf_data, tmp_path):
@@ -194,6 +195,14 @@ def _occupancy_is_scored_on_each_view(task) -> None:
         per_view = [float(torch.nn.functional.binary_cross_entropy_with_logits(net.occupancy_logits(net.encode(clouds[:, v]), queries[:, v]), occ)) for v in (1, 2)]
     assert on_views["bce"] == pytest.approx(sum(per_view) / 2, rel=1e-4)
     assert on_views["bce"] != pytest.approx(complete["bce"], rel=1e-4)
+    # how far each view's descriptors are from the complete cloud's, at the same queries
+    from useek.baselines.ndf.model import descriptor_gap
+
+    with torch.no_grad():
+        whole = net.descriptors(net.encode(clouds[:, 0]), queries[:, 0])
+        gaps = [descriptor_gap(net.descriptors(net.encode(clouds[:, v]), queries[:, v]), whole) for v in (1, 2)]
+    assert on_views["descriptor_gap"] == pytest.approx(float(torch.cat(gaps).mean()), rel=1e-4) and on_views["descriptor_gap"] > 0
+    assert "descriptor_gap" not in complete
     with pytest.raises(ValueError, match="inputs"):
         evaluate_occupancy(net, task, "train", inputs="partial")
 
@@ -226,6 +235,64 @@ def _the_trained_run_drives_the_simulator_method(run, cloud: np.ndarray) -> None
         with pytest.raises(ValueError, match="--model"):
             build_frame_method(name, frame_rule("knife"), cloud, grip, {})
     assert not needs_ndf_run("useek")
+
+
+def test_the_descriptor_gap_is_relative_and_zero_on_equal_descriptors():
+    from useek.baselines.ndf.model import descriptor_gap
+
+    ref = torch.rand(2, 5, 4) + 0.5
+    other = ref + 0.1 * torch.randn(2, 5, 4)
+    assert torch.equal(descriptor_gap(ref, ref), torch.zeros(2))
+    torch.testing.assert_close(descriptor_gap(3 * other, 3 * ref), descriptor_gap(other, ref))  # shrinking both cannot lower it
+    torch.testing.assert_close(descriptor_gap(other, ref)[0], (other[0] - ref[0]).abs().mean() / ref[0].abs().mean())
+    with pytest.raises(ValueError, match="same shape"):
+        descriptor_gap(ref[:, :4], ref)
+
+
+def test_the_view_consistency_term_pulls_views_toward_the_complete_cloud(ndf_data, tmp_path):
+    """``NDFSettings(consistency=w)``: each batch also carries the complete cloud and the same
+    queries normalised by it, without changing the random stream; the loss is the BCE plus ``w``
+    times the descriptor gap (0 when the drawn cloud is the complete one); a few steps on one
+    batch with the term leave the views closer to the complete cloud than the same steps without."""
+    from useek.baselines.ndf.model import NDFConfig, NDFNet
+    from useek.baselines.ndf.training import NDFSettings, NDFTask, occupancy_loss
+
+    small = NDFConfig(hidden=16, latent=8, decoder=(32, 32))
+    plain = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, partial_views=2, model=small), cache_dir=tmp_path)
+    task = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, partial_views=2, model=small, consistency=1.0), cache_dir=tmp_path)
+    assert task.run_config()["consistency"] == 1.0 and "consistency" not in plain.run_config()  # runs made before the option resume
+    indices = torch.arange(6)
+    batch = task.batch("train", indices, torch.Generator().manual_seed(0))
+    before = plain.batch("train", indices, torch.Generator().manual_seed(0))
+    assert all(torch.equal(batch[k], before[k]) for k in before) and set(batch) - set(before) == {"complete_points", "complete_queries"}
+    clouds, queries, occ = task.data["train"]
+    assert torch.equal(batch["complete_points"], clouds[indices, 0])
+    assert all(any(torch.equal(q, row) for row in queries[i, 0]) for i in range(6) for q in batch["complete_queries"][i][:3])
+    torch.manual_seed(0)
+    net = NDFNet(small)
+    loss, parts = task.loss(net, batch)
+    assert float(loss.detach()) == pytest.approx(parts["bce"] + parts["descriptor_gap"], rel=1e-5) and parts["descriptor_gap"] > 0
+    _, same = occupancy_loss(net, {**batch, "points": batch["complete_points"], "queries": batch["complete_queries"]}, 1.0)
+    assert same["descriptor_gap"] == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(ValueError, match="complete_points"):
+        occupancy_loss(net, before, 1.0)
+    views = {"points": clouds[indices, 1], "queries": queries[indices, 1], "occupancy": occ[indices], "complete_points": clouds[indices, 0], "complete_queries": queries[indices, 0]}
+
+    def gap_after(weight: float) -> float:
+        torch.manual_seed(0)
+        model = NDFNet(small)
+        optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+        for _ in range(30):
+            loss, _ = occupancy_loss(model, views, weight)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        return occupancy_loss(model, views, 1.0)[1]["descriptor_gap"]
+
+    assert gap_after(5.0) < 0.8 * gap_after(0.0)  # measured: 0.26 against 0.39
+    for bad, match in (({"consistency": -1.0}, "consistency"), ({"consistency": 1.0, "partial_views": 0}, "ring views")):
+        with pytest.raises(ValueError, match=match):
+            NDFSettings("knife", **{"partial_views": 2, **bad})
 
 
 def test_convex_part_occupancy_equals_the_union_mesh_inside_test(ndf_data):

@@ -129,6 +129,11 @@ def ndf_train(
     radius: Optional[float] = typer.Option(
         None, min=0.001, help="Fixed input scale in metres: every cloud is centred and divided by it, as the original NDF (default: each cloud scaled to the unit sphere)."
     ),
+    consistency: float = typer.Option(
+        0.0,
+        min=0.0,
+        help="Weight of a view-consistency term (not in the original NDF): the drawn ring view's descriptors are pulled toward the complete cloud's at the same queries (relative L1). Needs --partial-views.",
+    ),
 ) -> None:
     """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
     occupancy labels are computed from the meshes once and cached in the run folder."""
@@ -136,7 +141,8 @@ def ndf_train(
     from useek.baselines.ndf.training import NDFSettings, NDFTask
 
     def make_task() -> tuple[NDFTask, str]:
-        return NDFTask(data, NDFSettings(category, partial_views=partial_views, model=NDFConfig(radius=radius)), cache_dir=out), f"ndf {category}"
+        settings = NDFSettings(category, partial_views=partial_views, model=NDFConfig(radius=radius), consistency=consistency)
+        return NDFTask(data, settings, cache_dir=out), f"ndf {category}"
 
     fit_options = dict(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps=max_steps)
     _train(make_task, out, resume, threads, **fit_options)

@@ -225,6 +225,21 @@ class NDFNet(nn.Module):
         """Occupancy logits (B, M) of queries (B, M, 3)."""
         return self.occupancy(self._hidden(latent, queries)[-1]).squeeze(-1)
 
+    def decode(self, latent: Tensor, queries: Tensor) -> tuple[Tensor, Tensor]:
+        """``(occupancy logits (B, M), descriptors (B, M, D))`` of queries (B, M, 3) from one pass
+        of the decoder (what :meth:`occupancy_logits` and :meth:`descriptors` give apart)."""
+        hidden = self._hidden(latent, queries)
+        return self.occupancy(hidden[-1]).squeeze(-1), torch.cat(hidden, dim=-1)
+
+
+def descriptor_gap(descriptors: Tensor, reference: Tensor) -> Tensor:
+    """``(B,)`` relative L1 distance of descriptors (B, M, D) from ``reference`` ones of the same
+    queries: ``mean |d - r| / mean |r|`` per cloud (0: equal; unchanged by a common rescaling of
+    both, so it cannot be lowered by shrinking the descriptors)."""
+    if descriptors.shape != reference.shape:
+        raise ValueError(f"descriptors {tuple(descriptors.shape)} and reference {tuple(reference.shape)} must have the same shape")
+    return (descriptors - reference).abs().mean(dim=(1, 2)) / reference.abs().mean(dim=(1, 2)).clamp_min(EPS)
+
 
 def latent_singular_values(latent: Tensor) -> Tensor:
     """``(B, 3)`` singular values, largest first, of each latent (B, C, 3) divided by its largest:
@@ -233,4 +248,4 @@ def latent_singular_values(latent: Tensor) -> Tensor:
     return s / s[:, :1].clamp_min(EPS)
 
 
-__all__ = ["NDFConfig", "NDFNet", "VNLeakyReLU", "VNLinear", "VNMaxPool", "edge_features", "latent_singular_values", "normalize"]
+__all__ = ["NDFConfig", "NDFNet", "VNLeakyReLU", "VNLinear", "VNMaxPool", "descriptor_gap", "edge_features", "latent_singular_values", "normalize"]

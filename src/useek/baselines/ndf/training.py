@@ -13,6 +13,11 @@ simulator's cameras see; rendered once and cached as ``views_<V>.npz``), and eac
 drawn one of its ``1 + V`` clouds is drawn uniformly, as for the student. The occupancy labels
 stay those of the whole shape; the queries are normalised with the drawn cloud's own centroid
 and scale, as they are at test time.
+
+With ``consistency`` > 0 (not in the original NDF) the loss also pulls the drawn view's
+descriptors toward the complete cloud's at the same queries (:func:`occupancy_loss`): the pose
+search matches descriptors of two camera views of an object, and an occupancy loss alone does
+not ask the field to agree across views.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import numpy as np
 import torch
 
 from useek.checks import check_fields
-from useek.baselines.ndf.model import NDFConfig, NDFNet
+from useek.baselines.ndf.model import NDFConfig, NDFNet, descriptor_gap
 from useek.data.categories import get_category
 from useek.data.keypointnet import load_category
 from useek.geometry.normalization import Normalization, normalize_unit_sphere
@@ -120,11 +125,17 @@ class NDFSettings:
     samples_per_shape: int = 4096
     partial_views: int = 0
     model: NDFConfig = field(default_factory=NDFConfig)
+    # weight of the view-consistency term of occupancy_loss (0: the original NDF's loss alone)
+    consistency: float = 0.0
 
     def __post_init__(self) -> None:
         check_fields(self)
         if self.partial_views < 0:
             raise ValueError(f"partial_views must be >= 0, got {self.partial_views}")
+        if not self.consistency >= 0:
+            raise ValueError(f"consistency must be a weight >= 0, got {self.consistency}")
+        if self.consistency > 0 and self.partial_views == 0:
+            raise ValueError("a view-consistency weight needs ring views to compare: partial_views > 0 (useek ndf train --partial-views)")
         if not get_category(self.category).procedural:
             raise ValueError(f"NDF needs meshes for occupancy labels; {self.category!r} has no procedural generator")
 
@@ -189,10 +200,13 @@ class NDFTask:
         else:  # no draw: complete-cloud runs keep their random stream
             variant = torch.zeros(len(indices), dtype=torch.long)
         rows = indices[:, None]
-        return {"points": clouds[indices, variant], "queries": queries[rows, variant[:, None], pick], "occupancy": occ[rows, pick]}
+        batch = {"points": clouds[indices, variant], "queries": queries[rows, variant[:, None], pick], "occupancy": occ[rows, pick]}
+        if self.settings.consistency > 0:  # the same queries seen from the complete cloud (no extra draws)
+            batch |= {"complete_points": clouds[indices, 0], "complete_queries": queries[rows, 0, pick]}
+        return batch
 
     def loss(self, model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-        return occupancy_loss(model, batch)
+        return occupancy_loss(model, batch, self.settings.consistency)
 
     def run_config(self) -> dict[str, Any]:
         s = self.settings
@@ -205,20 +219,38 @@ class NDFTask:
             "sampling": SAMPLING,
             "partial_views": s.partial_views,
             "normalization": "unit_sphere" if s.model.radius is None else f"centred, divided by {s.model.radius} m",
+            # recorded only when used, as runs made before the option were: they still resume
+            **({"consistency": s.consistency} if s.consistency > 0 else {}),
             "model": s.model.to_dict(),
             "data": {"root": str(self.data_root), "fingerprint": self.fingerprint, "n_train": self.n_train, "n_val": self.n_val},
         }
 
 
-def occupancy_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+def occupancy_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], consistency: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
     """``(BCE, {"accuracy", "iou"})`` of the occupancy logits of ``batch["queries"]`` (B, M, 3)
-    on the latents of ``batch["points"]`` (B, N, 3) against ``batch["occupancy"]`` (B, M, 0/1)."""
+    on the latents of ``batch["points"]`` (B, N, 3) against ``batch["occupancy"]`` (B, M, 0/1).
+
+    With ``consistency`` > 0 the loss adds ``consistency`` times the mean
+    :func:`~useek.baselines.ndf.model.descriptor_gap` of the drawn cloud's descriptors from those
+    of ``batch["complete_points"]`` at the same queries (``batch["complete_queries"]``, normalised
+    by the complete cloud), the complete cloud's held fixed (no gradient): every view is pulled
+    toward what the whole shape gives, so two views of a shape agree. The gap is logged as
+    ``"descriptor_gap"`` (0 where the drawn cloud is the complete one)."""
     latent = model.encode(batch["points"])
-    logits = model.occupancy_logits(latent, batch["queries"])
+    logits, descriptors = model.decode(latent, batch["queries"])
     loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, batch["occupancy"])
     inside = batch["occupancy"] > 0.5
     accuracy = ((logits > 0) == inside).float().mean()
-    return loss, {"accuracy": float(accuracy), "iou": float(occupancy_iou(logits > 0, inside).mean())}
+    metrics = {"accuracy": float(accuracy), "iou": float(occupancy_iou(logits > 0, inside).mean())}
+    if consistency > 0:
+        if "complete_points" not in batch:
+            raise ValueError("a view-consistency weight needs the batch's complete_points and complete_queries")
+        with torch.no_grad():
+            reference = model.descriptors(model.encode(batch["complete_points"]), batch["complete_queries"])
+        gap = descriptor_gap(descriptors, reference).mean()
+        metrics |= {"bce": float(loss.detach()), "descriptor_gap": float(gap.detach())}
+        loss = loss + consistency * gap
+    return loss, metrics
 
 
 def occupancy_iou(predicted: torch.Tensor, inside: torch.Tensor) -> torch.Tensor:
@@ -238,7 +270,10 @@ def evaluate_occupancy(model: NDFNet, task: NDFTask, split: str = "val", batch_s
 
     ``inputs`` is what the encoder reads: ``"complete"`` clouds, or ``"views"``, each of the task's
     ring views (``partial_views`` > 0) in turn, with the queries normalised by that view, as at
-    test time (the labels stay the whole shape's; every view counts as one sample)."""
+    test time (the labels stay the whole shape's; every view counts as one sample). With views it
+    also gives ``descriptor_gap``: the mean :func:`~useek.baselines.ndf.model.descriptor_gap` of
+    each view's descriptors from the complete cloud's at the same queries (how far the field
+    depends on the view; the pose search needs it small)."""
     from useek.baselines.ndf.model import latent_singular_values
 
     clouds, queries, occ = task.data[split]
@@ -252,14 +287,17 @@ def evaluate_occupancy(model: NDFNet, task: NDFTask, split: str = "val", batch_s
             raise ValueError("inputs='views' needs a task built with partial_views > 0")
     else:
         raise ValueError(f"inputs must be 'complete' or 'views', got {inputs!r}")
-    ious, correct, bce, svs = [], 0.0, 0.0, []
+    ious, correct, bce, svs, gaps = [], 0.0, 0.0, [], []
     model = model.eval()
     with torch.no_grad():
         for column in columns:
             for start in range(0, len(clouds), batch_size):
                 P, Q, O = clouds[start : start + batch_size, column], queries[start : start + batch_size, column], occ[start : start + batch_size]
                 latent = model.encode(P)
-                logits = model.occupancy_logits(latent, Q)
+                logits, descriptors = model.decode(latent, Q)
+                if column > 0:
+                    reference = model.descriptors(model.encode(clouds[start : start + batch_size, 0]), queries[start : start + batch_size, 0])
+                    gaps.append(descriptor_gap(descriptors, reference))
                 ious.append(occupancy_iou(logits > 0, O > 0.5))
                 correct += float(((logits > 0) == (O > 0.5)).double().sum())
                 bce += float(torch.nn.functional.binary_cross_entropy_with_logits(logits, O, reduction="sum"))
@@ -278,6 +316,7 @@ def evaluate_occupancy(model: NDFNet, task: NDFTask, split: str = "val", batch_s
         "latent_s3": float(sv[2]),
         "shapes": len(clouds),
         "clouds": len(clouds) * len(columns),
+        **({"descriptor_gap": float(torch.cat(gaps).mean())} if gaps else {}),
     }
 
 
