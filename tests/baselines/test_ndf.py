@@ -295,6 +295,35 @@ def test_the_view_consistency_term_pulls_views_toward_the_complete_cloud(ndf_dat
             NDFSettings("knife", **{"partial_views": 2, **bad})
 
 
+def test_a_run_starts_from_another_runs_weights(ndf_data, tmp_path):
+    """``NDFTask(init=RUN)`` (`useek ndf train --init`): the network starts as the run's, the
+    config records where from, and a run of another network is refused."""
+    from useek.baselines.ndf.model import NDFConfig
+    from useek.baselines.ndf.training import NDFSettings, NDFTask, load_ndf
+    from useek.training.checkpoints import CheckpointError
+    from useek.training.loop import FitConfig, fit
+
+    small = NDFConfig(hidden=16, latent=8, decoder=(32, 32))
+    settings = NDFSettings("knife", samples_per_shape=256, model=small)
+    fit(NDFTask(ndf_data, settings, cache_dir=tmp_path), tmp_path / "first", FitConfig(epochs=1, batch_size=4, seed=0, progress=False, max_steps_per_epoch=2))
+    trained, _ = load_ndf(tmp_path / "first", "knife")
+    task = NDFTask(ndf_data, settings, cache_dir=tmp_path, init=tmp_path / "first")
+    started = task.build_model()
+    assert all(torch.equal(a, b) for a, b in zip(started.state_dict().values(), trained.state_dict().values()))
+    assert task.run_config()["init"].endswith("first") and "init" not in NDFTask(ndf_data, settings, cache_dir=tmp_path).run_config()
+    with pytest.raises(CheckpointError, match="differs"):
+        NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, model=NDFConfig(hidden=16, latent=8, decoder=(16, 16))), cache_dir=tmp_path, init=tmp_path / "first")
+    with pytest.raises(CheckpointError):
+        NDFTask(ndf_data, settings, cache_dir=tmp_path, init=tmp_path / "nothing")
+    from typer.testing import CliRunner
+
+    from useek.cli import app
+
+    args = ["ndf", "train", "--data", str(ndf_data), "--category", "knife", "--out", str(tmp_path / "second"), "--threads", "1", "--no-progress"]
+    result = CliRunner().invoke(app, [*args, "--init", str(tmp_path / "first")])  # the default network is not the small one
+    assert result.exit_code != 0 and "differs" in result.output
+
+
 def test_convex_part_occupancy_equals_the_union_mesh_inside_test(ndf_data):
     from useek.baselines.ndf.training import convex_parts_contain, occupancy_samples, procedural_occupancy_input
     from useek.data.keypointnet import load_category

@@ -134,6 +134,7 @@ def ndf_train(
         min=0.0,
         help="Weight of a view-consistency term (not in the original NDF): the drawn ring view's descriptors are pulled toward the complete cloud's at the same queries (relative L1). Needs --partial-views.",
     ),
+    init: Optional[Path] = typer.Option(None, help="Start from this NDF run's weights (same category and network; a fresh optimiser): fine-tuning."),
 ) -> None:
     """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
     occupancy labels are computed from the meshes once and cached in the run folder."""
@@ -142,7 +143,7 @@ def ndf_train(
 
     def make_task() -> tuple[NDFTask, str]:
         settings = NDFSettings(category, partial_views=partial_views, model=NDFConfig(radius=radius), consistency=consistency)
-        return NDFTask(data, settings, cache_dir=out), f"ndf {category}"
+        return NDFTask(data, settings, cache_dir=out, init=init), f"ndf {category}"
 
     fit_options = dict(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps=max_steps)
     _train(make_task, out, resume, threads, **fit_options)

@@ -35,6 +35,7 @@ from useek.baselines.ndf.model import NDFConfig, NDFNet, descriptor_gap
 from useek.data.categories import get_category
 from useek.data.keypointnet import load_category
 from useek.geometry.normalization import Normalization, normalize_unit_sphere
+from useek.provenance import portable_path
 from useek.training.checkpoints import array_fingerprint
 
 OCCUPANCY_FILE = "occupancy.npz"
@@ -145,11 +146,26 @@ class NDFTask:
 
     kind = "ndf"
 
-    def __init__(self, data_root: Path, settings: NDFSettings, cache_dir: Path | None = None) -> None:
+    def __init__(self, data_root: Path, settings: NDFSettings, cache_dir: Path | None = None, init: Path | None = None) -> None:
+        """``init``: an NDF run of the same category and network whose weights the new network
+        starts from (fine-tuning; the optimiser starts afresh).
+
+        Raises:
+            ValueError: no training shapes; ``init`` is not a run of this category and network
+                (:class:`~useek.training.checkpoints.CheckpointError`).
+        """
         from useek.geometry.sampling import resample_cloud
 
         self.data_root = Path(data_root)
         self.settings = settings
+        self.init, self._init_state = None, None
+        if init is not None:
+            source, _ = load_ndf(Path(init), settings.category)
+            if source.config != settings.model:
+                from useek.training.checkpoints import CheckpointError
+
+                raise CheckpointError(f"{init}: its network {source.config.to_dict()} differs from this run's {settings.model.to_dict()}")
+            self.init, self._init_state = Path(init), source.state_dict()
         class_id = get_category(settings.category).class_id
         splits = {s: list(load_category(self.data_root, settings.category, split=s, semantic_ids=None).shapes) for s in ("train", "val")}
         self.n_train, self.n_val = len(splits["train"]), len(splits["val"])
@@ -190,7 +206,10 @@ class NDFTask:
         }
 
     def build_model(self) -> NDFNet:
-        return NDFNet(self.settings.model)
+        model = NDFNet(self.settings.model)
+        if self._init_state is not None:
+            model.load_state_dict(self._init_state)
+        return model
 
     def batch(self, split: str, indices: torch.Tensor, generator: torch.Generator) -> dict[str, Any]:
         clouds, queries, occ = self.data[split]
@@ -221,6 +240,7 @@ class NDFTask:
             "normalization": "unit_sphere" if s.model.radius is None else f"centred, divided by {s.model.radius} m",
             # recorded only when used, as runs made before the option were: they still resume
             **({"consistency": s.consistency} if s.consistency > 0 else {}),
+            **({"init": portable_path(self.init)} if self.init is not None else {}),
             "model": s.model.to_dict(),
             "data": {"root": str(self.data_root), "fingerprint": self.fingerprint, "n_train": self.n_train, "n_val": self.n_val},
         }
