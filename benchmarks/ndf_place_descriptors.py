@@ -90,10 +90,9 @@ def _start_worker(run: Path, settings, kinds: tuple[str, ...]) -> None:
     import torch
 
     from useek.baselines.ndf.pose import NDFPoseFinder
-    from useek.baselines.ndf.training import load_ndf
 
     torch.set_num_threads(1)
-    _FINDER, _KINDS = NDFPoseFinder(load_ndf(run)[0], settings), kinds
+    _FINDER, _KINDS = NDFPoseFinder.from_run(run, settings), kinds
 
 
 def _episode_rows(path: Path) -> list[dict]:

@@ -220,6 +220,7 @@ def _the_trained_run_drives_the_simulator_method(run, cloud: np.ndarray) -> None
     for name in ("ndf", "ndf-object"):
         method = build_frame_method(name, frame_rule("knife"), cloud, grip, {}, model=str(run), ndf_settings=(2, 32, 5))
         assert isinstance(method, NDFFrameMethod) and method.name == name and needs_ndf_run(name)
+        assert method.finder.n_points == 512  # clouds are encoded at the run's training size
         frame, frame_s = method.frame(moved, {})
         pick, pick_s = method.pick(moved, frame)
         for pose in (frame, pick):
@@ -408,6 +409,31 @@ def test_a_search_started_at_the_exact_pose_stays_there():
     assert metres < 5e-3 and radians < 0.05 and distance < 0.25 * finder.distance(moved, grasp, exact @ make_transform(None, [0.03, 0.0, 0.0]))
     with pytest.raises(ValueError, match="4x4 pose"):
         finder.find(moved, grasp, around=np.eye(3))
+
+
+def test_the_finder_encodes_clouds_at_the_training_size():
+    """With ``n_points`` every cloud is brought to that many points by FPS before it is encoded
+    (the encoder's neighbourhoods depend on the density): the same descriptors as encoding the
+    resampled cloud directly; a cloud already of that size is encoded as it is. FPS is
+    pose-independent, so equivariance holds: the moved cloud's descriptors at the moved pose
+    are the demo's."""
+    from useek.geometry.sampling import resample_cloud
+
+    net = _net().float()
+    rng = np.random.default_rng(4)
+    cloud = rng.normal(size=(900, 3)) * [0.2, 0.05, 0.1]
+    grip = make_transform(None, [0.05, 0.0, 0.02])
+    settings = NDFPoseSettings(queries=32)
+    sized = NDFPoseFinder(net, settings, n_points=128)
+    plain = NDFPoseFinder(net, settings)
+    want = plain.encode_gripper(cloud[resample_cloud(cloud, 128)], grip).target
+    torch.testing.assert_close(sized.encode_gripper(cloud, grip).target, want)
+    assert not torch.allclose(plain.encode_gripper(cloud, grip).target, want, atol=1e-4)  # the density matters
+    T = random_transform(3, translation_range=0.3)
+    moved = cloud @ T[:3, :3].T + T[:3, 3]
+    assert sized.distance(moved, sized.encode_gripper(cloud, grip), T @ grip) < 1e-4
+    with pytest.raises(ValueError, match="neighbours"):
+        NDFPoseFinder(net, settings, n_points=net.config.neighbours)
 
 
 def _place_descriptors_script():

@@ -233,13 +233,10 @@ def needs_ndf_run(method: str) -> bool:
 
 def _build_ndf(demo: MethodDemo, name: str) -> FrameMethod:
     from useek.baselines.ndf.pose import NDFPoseFinder, NDFPoseSettings
-    from useek.baselines.ndf.training import load_ndf
 
     if demo.model is None:
         raise ValueError(f"method {name!r} needs --model NDF_RUN (train one with `useek ndf train`)")
-    net, _ = load_ndf(demo.model, demo.rule.category)
-    settings = NDFPoseSettings.from_values(demo.ndf_settings)
-    finder = NDFPoseFinder(net, settings)
+    finder = NDFPoseFinder.from_run(demo.model, NDFPoseSettings.from_values(demo.ndf_settings), demo.rule.category)
     cloud = np.asarray(demo.cloud, dtype=np.float64)
     grasp = finder.encode_gripper(cloud, np.asarray(demo.gripper, dtype=np.float64))
     demo_object = finder.encode_object(cloud) if NDF_METHODS[name] == "object" else None

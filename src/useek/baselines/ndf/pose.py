@@ -81,13 +81,38 @@ class NDFPoseFinder:
     NDF) and points of the demo object itself around its centroid (the object's pose, from which
     the place is computed: the target is a pose of the object, not of a rack)."""
 
-    def __init__(self, model: NDFNet, settings: NDFPoseSettings | None = None) -> None:
+    def __init__(self, model: NDFNet, settings: NDFPoseSettings | None = None, n_points: int | None = None) -> None:
+        """``n_points``: every cloud is brought to this many points (farthest point sampling,
+        deterministic; see :func:`~useek.geometry.sampling.resample_cloud`) before it is encoded,
+        as the network was trained (an NDF run's ``n_points``): the encoder's neighbourhood
+        features depend on the point density. None encodes clouds as given.
+
+        Raises:
+            ValueError: ``n_points`` is not above the encoder's neighbourhood size.
+        """
         self.model = model.eval()
         self.s = settings or NDFPoseSettings()
+        if n_points is not None and n_points <= model.config.neighbours:
+            raise ValueError(f"n_points must exceed the encoder's {model.config.neighbours} neighbours, got {n_points}")
+        self.n_points = n_points
         self._box = np.random.default_rng(self.s.seed).uniform(-1.0, 1.0, size=(self.s.queries, 3)) * np.asarray(self.s.box)
 
+    @classmethod
+    def from_run(cls, run, settings: NDFPoseSettings | None = None, category: str | None = None) -> NDFPoseFinder:
+        """The finder of an NDF run (``useek ndf train --out``): its network, and clouds brought
+        to the run's training size (``n_points``)."""
+        from useek.baselines.ndf.training import load_ndf
+
+        net, config = load_ndf(run, category)
+        return cls(net, settings, n_points=int(config["n_points"]))
+
     def _latent(self, cloud: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        P = torch.as_tensor(np.asarray(cloud, dtype=np.float32))[None]
+        cloud = np.asarray(cloud, dtype=np.float32)
+        if self.n_points is not None:
+            from useek.geometry.sampling import resample_cloud
+
+            cloud = cloud[resample_cloud(cloud, self.n_points)]
+        P = torch.as_tensor(cloud)[None]
         Pn, centre, scale = normalize(P, self.model.config.radius)
         with torch.no_grad():
             return self.model.encode(Pn), centre[0], scale[0]
