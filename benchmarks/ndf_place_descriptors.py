@@ -24,6 +24,12 @@ between the initial and the target camera cloud of one object, the other suspect
 view-dependent descriptors:
 
     python benchmarks/ndf_place_descriptors.py ../runs/obs_knife/observations --normalization --episodes 50
+
+With ``--at-truth``, no search runs either: the demo query is compared at the instance's scripted
+grasp on the initial camera cloud and at the same grasp moved by ``M`` on the target camera
+cloud, and each camera cloud's descriptors there are compared with the complete surface's
+(:func:`useek.baselines.ndf.model.descriptor_gap`): how far the field depends on the view on the
+episodes' own clouds.
 """
 
 from __future__ import annotations
@@ -99,6 +105,10 @@ def _episode_rows(path: Path) -> list[dict]:
     return episode_rows(path, _FINDER, kinds=_KINDS)
 
 
+def _truth_rows(path: Path) -> list[dict]:
+    return [truth_row(path, _FINDER)]
+
+
 def summarize(rows: list[dict]) -> list[dict]:
     """Per observation kind: medians and counts over the episodes."""
     out = []
@@ -117,6 +127,50 @@ def summarize(rows: list[dict]) -> list[dict]:
             "refined_below_found": int((col["refined_distance"] < col["found_distance"]).sum()),
         })
     return out
+
+
+def truth_row(path: Path, finder, demo_name: str | None = None) -> dict:
+    """At the scripted grasp ``T`` of one saved episode: the demo query's mean L1 distance on the
+    initial camera cloud at ``T`` and on the target camera cloud at ``M @ T``, and the relative
+    descriptor gaps there of each camera cloud from the complete surface and of the target camera
+    cloud from the initial one (the same grasp on the same object, seen twice)."""
+    from useek.baselines.ndf.model import descriptor_gap
+
+    saved = np.load(path)
+    if str(saved["target_model"]) != str(saved["instance"]):
+        raise ValueError(f"{path}: the target is another instance ({saved['target_model']}): the grasp's place on it is unknown")
+    names = sorted(k.split("/", 1)[1] for k in saved.files if k.startswith("truth_pick/"))
+    name = demo_name or names[0]
+    query = finder.encode_gripper(saved[f"demo_cloud/{name}"], saved[f"demo_gripper/{name}"])
+    truth = saved[f"truth_pick/{name}"]
+    placed = saved["target"] @ np.linalg.inv(saved["initial"]) @ truth
+    seen = {k: finder.encode_gripper(saved[k], pose).target[None] for k, pose in (("cloud", truth), ("surface", truth), ("target_cloud", placed), ("target_surface", placed))}
+    gap = lambda a, b: float(descriptor_gap(seen[a], seen[b])[0])  # noqa: E731
+    return {
+        "episode": path.stem,
+        "initial_distance": finder.distance(saved["cloud"], query, truth), "target_distance": finder.distance(saved["target_cloud"], query, placed),
+        "complete_distance": finder.distance(saved["surface"], query, truth),
+        "initial_view_gap": gap("cloud", "surface"), "target_view_gap": gap("target_cloud", "target_surface"), "initial_target_gap": gap("target_cloud", "cloud"),
+    }
+
+
+def truth_table(rows: list[dict], command: str) -> str:
+    lines = [
+        "# NDF's descriptors at the scripted grasp: initial and target camera clouds, complete surfaces", "",
+        f"Command: `{command}`", "",
+        "Distances: the demo query's mean L1 at the scripted grasp (initial cloud) and at it moved by the true motion (target cloud).",
+        "Gaps: relative L1 (`mean |a - b| / mean |b|`) between two clouds' descriptors of the same query points.", "",
+        "| episodes | initial camera distance | target camera distance | complete distance | target above initial | camera / complete gap, initial | camera / complete gap, target | target / initial camera gap |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    col = {k: np.array([r[k] for r in rows]) for k in rows[0] if k != "episode"}
+    med = {k: float(np.median(v)) for k, v in col.items()}
+    above = int((col["target_distance"] > col["initial_distance"]).sum())
+    lines.append(
+        f"| {len(rows)} | {med['initial_distance']:.4f} | {med['target_distance']:.4f} | {med['complete_distance']:.4f} | {above} | "
+        f"{med['initial_view_gap']:.3f} | {med['target_view_gap']:.3f} | {med['initial_target_gap']:.3f} |"
+    )
+    return "\n".join(lines) + "\n"
 
 
 def normalization_row(path: Path) -> dict:
@@ -166,6 +220,7 @@ def main() -> None:
     parser.add_argument("observations", type=Path, help="folder of episode_XXXX.npz written by --save-observations")
     parser.add_argument("--ndf-run", type=Path, help="the NDF run (useek ndf train --out); required unless --normalization")
     parser.add_argument("--normalization", action="store_true", help="only compare the input normalisation of the initial and target clouds (no NDF)")
+    parser.add_argument("--at-truth", action="store_true", help="no search: descriptor distances and view gaps at the scripted grasp")
     parser.add_argument("--ndf", default=None, help="STARTS,QUERIES,ITERATIONS[,BOX_X,BOX_Y,BOX_Z] (default: the simulator's)")
     parser.add_argument("--episodes", type=int, default=None, help="only the first N files")
     parser.add_argument("--kinds", default=",".join(OBSERVATIONS), help=f"comma-separated observation kinds among {list(OBSERVATIONS)}")
@@ -189,8 +244,9 @@ def main() -> None:
     settings = NDFPoseSettings.from_values(_ndf_settings(args.ndf))
     kinds = tuple(k.strip() for k in args.kinds.split(","))
     with ProcessPoolExecutor(args.workers, initializer=_start_worker, initargs=(args.ndf_run, settings, kinds)) as pool:
-        rows = [row for rs in pool.map(_episode_rows, files) for row in rs]
-    _write(table(summarize(rows), portable_command(["python", *sys.argv]), settings), args.out, rows)
+        rows = [row for rs in pool.map(_truth_rows if args.at_truth else _episode_rows, files) for row in rs]
+    command = portable_command(["python", *sys.argv])
+    _write(truth_table(rows, command) if args.at_truth else table(summarize(rows), command, settings), args.out, rows)
 
 
 def _write(text: str, out: Path | None, rows: list[dict] | None) -> None:

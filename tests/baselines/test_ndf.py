@@ -476,9 +476,15 @@ def test_the_place_descriptor_check_finds_the_exact_place_on_a_moved_copy(tmp_pa
     same = script.normalization_row(tmp_path / "episode_0000.npz")  # the target is the moved cloud: the same normalisation
     assert same["radius_ratio"] == pytest.approx(1.0, abs=1e-5) and same["centroid_shift"] < 1e-5 and same["camera_to_complete_radius"] == pytest.approx(1.0)
     assert "| 1 | target / initial radius | 1.000 |" in script.normalization_table([same], "cmd")
+    # at the scripted grasp (here the demo's own grasp on the demo cloud, and its moved copy) nothing differs
+    truth = script.truth_row(tmp_path / "episode_0000.npz", finder)
+    assert truth["initial_distance"] < 1e-6 and truth["target_distance"] < 1e-3 and truth["complete_distance"] < 1e-6
+    assert max(truth["initial_view_gap"], truth["target_view_gap"], truth["initial_target_gap"]) < 1e-3
+    assert "| 1 | 0.0000 |" in script.truth_table([truth], "cmd")
     np.savez(tmp_path / "episode_0001.npz", **{**saved, "target_model": np.asarray("b")})
-    with pytest.raises(ValueError, match="another instance"):
-        script.episode_rows(tmp_path / "episode_0001.npz", finder)
+    for check in (script.episode_rows, script.truth_row):
+        with pytest.raises(ValueError, match="another instance"):
+            check(tmp_path / "episode_0001.npz", finder)
     assert [r["observation"] for r in script.episode_rows(tmp_path / "episode_0000.npz", finder, kinds=("camera",))] == ["camera"]
     with pytest.raises(ValueError, match="unknown observation kinds"):
         script.episode_rows(tmp_path / "episode_0000.npz", finder, kinds=("lidar",))
