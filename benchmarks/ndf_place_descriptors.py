@@ -91,14 +91,14 @@ _FINDER = None
 _KINDS: tuple[str, ...] = tuple(OBSERVATIONS)
 
 
-def _start_worker(run: Path, settings, kinds: tuple[str, ...]) -> None:
+def _start_worker(run: Path, settings, kinds: tuple[str, ...], resample: bool) -> None:
     global _FINDER, _KINDS
     import torch
 
     from useek.baselines.ndf.pose import NDFPoseFinder
 
     torch.set_num_threads(1)
-    _FINDER, _KINDS = NDFPoseFinder.from_run(run, settings), kinds
+    _FINDER, _KINDS = NDFPoseFinder.from_run(run, settings, resample=resample), kinds
 
 
 def _episode_rows(path: Path) -> list[dict]:
@@ -222,6 +222,7 @@ def main() -> None:
     parser.add_argument("--normalization", action="store_true", help="only compare the input normalisation of the initial and target clouds (no NDF)")
     parser.add_argument("--at-truth", action="store_true", help="no search: descriptor distances and view gaps at the scripted grasp")
     parser.add_argument("--ndf", default=None, help="STARTS,QUERIES,ITERATIONS[,BOX_X,BOX_Y,BOX_Z] (default: the simulator's)")
+    parser.add_argument("--resample", action="store_true", help="encode every cloud at the run's training size (FPS), not as observed (the simulator's default)")
     parser.add_argument("--episodes", type=int, default=None, help="only the first N files")
     parser.add_argument("--kinds", default=",".join(OBSERVATIONS), help=f"comma-separated observation kinds among {list(OBSERVATIONS)}")
     parser.add_argument("--workers", type=int, default=1, help="processes (one torch thread each)")
@@ -243,7 +244,7 @@ def main() -> None:
         raise SystemExit("--ndf-run is required (or --normalization)")
     settings = NDFPoseSettings.from_values(_ndf_settings(args.ndf))
     kinds = tuple(k.strip() for k in args.kinds.split(","))
-    with ProcessPoolExecutor(args.workers, initializer=_start_worker, initargs=(args.ndf_run, settings, kinds)) as pool:
+    with ProcessPoolExecutor(args.workers, initializer=_start_worker, initargs=(args.ndf_run, settings, kinds, args.resample)) as pool:
         rows = [row for rs in pool.map(_truth_rows if args.at_truth else _episode_rows, files) for row in rs]
     command = portable_command(["python", *sys.argv])
     _write(truth_table(rows, command) if args.at_truth else table(summarize(rows), command, settings), args.out, rows)

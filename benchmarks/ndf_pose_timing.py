@@ -41,7 +41,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    net, config = load_ndf(args.run, args.category)
+    net, _ = load_ndf(args.run, args.category)
     detector = Detector.load(args.category, category=args.category)
     shapes = list(load_category(args.data, args.category, split="test", semantic_ids=None).shapes)[: args.shapes]
     warm = metric_cloud(args.data, shapes[0])  # first calls pay one-off costs: not timed
@@ -58,7 +58,7 @@ def main() -> None:
         useek_s.append(time.perf_counter() - start)
         for setting in args.ndf:
             starts, queries, iterations = (int(v) for v in setting.split(","))
-            finder = NDFPoseFinder(net, NDFPoseSettings(starts=starts, queries=queries, iterations=iterations), n_points=int(config["n_points"]))
+            finder = NDFPoseFinder(net, NDFPoseSettings(starts=starts, queries=queries, iterations=iterations))
             query = finder.encode_object(canonical)
             found, _, seconds = finder.find(cloud, query)
             ndf[setting]["seconds"].append(seconds)

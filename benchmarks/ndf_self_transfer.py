@@ -101,10 +101,10 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     starts, queries, iterations = (int(v) for v in args.ndf.split(","))
-    net, config = load_ndf(args.run, args.category)
+    net, _ = load_ndf(args.run, args.category)
     if net.config.radius is not None:
         raise SystemExit(f"{args.run}: a run with a fixed input scale (--radius) needs clouds in metres; this script reads the datasets' clouds, which are not")
-    finder = NDFPoseFinder(net, NDFPoseSettings(starts=starts, queries=queries, iterations=iterations), n_points=int(config["n_points"]))
+    finder = NDFPoseFinder(net, NDFPoseSettings(starts=starts, queries=queries, iterations=iterations))
     tests = list(load_category(args.data, args.category, split="test", semantic_ids=None).shapes)[: args.shapes]
     other = metric_cloud(args.data, list(load_category(args.data, args.category, split="train", semantic_ids=None).shapes)[0])
     rows = []

@@ -214,13 +214,16 @@ def _the_trained_run_drives_the_simulator_method(run, cloud: np.ndarray) -> None
     each asks for one."""
     from useek.manipulation.frames import frame_rule
     from useek.sim.methods import NDFFrameMethod, build_frame_method, needs_ndf_run
+    from useek.baselines.ndf.pose import NDFPoseFinder
+
+    assert NDFPoseFinder.from_run(run, resample=True).n_points == 512  # opt-in: the run's training size
 
     grip = make_transform(None, cloud[0])
     moved = cloud + [0.1, 0.0, 0.0]
     for name in ("ndf", "ndf-object"):
         method = build_frame_method(name, frame_rule("knife"), cloud, grip, {}, model=str(run), ndf_settings=(2, 32, 5))
         assert isinstance(method, NDFFrameMethod) and method.name == name and needs_ndf_run(name)
-        assert method.finder.n_points == 512  # clouds are encoded at the run's training size
+        assert method.finder.n_points is None  # clouds are encoded as observed
         frame, frame_s = method.frame(moved, {})
         pick, pick_s = method.pick(moved, frame)
         for pose in (frame, pick):

@@ -98,13 +98,15 @@ class NDFPoseFinder:
         self._box = np.random.default_rng(self.s.seed).uniform(-1.0, 1.0, size=(self.s.queries, 3)) * np.asarray(self.s.box)
 
     @classmethod
-    def from_run(cls, run, settings: NDFPoseSettings | None = None, category: str | None = None) -> NDFPoseFinder:
-        """The finder of an NDF run (``useek ndf train --out``): its network, and clouds brought
-        to the run's training size (``n_points``)."""
+    def from_run(cls, run, settings: NDFPoseSettings | None = None, category: str | None = None, resample: bool = False) -> NDFPoseFinder:
+        """The finder of an NDF run (``useek ndf train --out``): its network, clouds encoded as
+        observed, or with ``resample`` brought to the run's training size (``n_points``) first.
+        As observed is the default: on the knife's seed-0 run it grasped 0.61 in the simulator,
+        at the training size 0.36 (docs/results/ndf)."""
         from useek.baselines.ndf.training import load_ndf
 
         net, config = load_ndf(run, category)
-        return cls(net, settings, n_points=int(config["n_points"]))
+        return cls(net, settings, n_points=int(config["n_points"]) if resample else None)
 
     def _latent(self, cloud: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         cloud = np.asarray(cloud, dtype=np.float32)
