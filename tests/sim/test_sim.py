@@ -277,6 +277,25 @@ def test_runner_records_crashes_and_timeouts(sim_data, tmp_path, monkeypatch):
     assert summary["failures"] == {"error": 1, "none": 1, "timeout": 1}
 
 
+def test_sim_evaluate_records_its_command_and_code_version(sim_data, tmp_path, monkeypatch):
+    """``useek sim evaluate``'s summary.json is a report of its own: it opens with the command
+    and the code version (what tests/test_docs.py asks of a committed report)."""
+    from typer.testing import CliRunner
+
+    from useek.cli import app
+    from useek.sim import runner
+    from useek.sim.episode import EpisodeResult
+
+    monkeypatch.setattr(runner, "run_episode", lambda cfg: EpisodeResult(cfg.episode, cfg.instance_model, grasp_success=True, overall_success=False, pos_err_m=0.1, rot_err_rad=0.1))
+    monkeypatch.setattr("sys.argv", ["useek", "sim", "evaluate", "--method", "oracle", "--episodes", "2"])
+    out = tmp_path / "run"
+    result = CliRunner().invoke(app, ["sim", "evaluate", "--method", "oracle", "--episodes", "2", "--data", str(sim_data), "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary)[:3] == ["command", "code_version", "packages"]
+    assert summary["command"] == "useek sim evaluate --method oracle --episodes 2" and summary["grasp_success"] == 1.0
+
+
 def test_unknown_task_and_method(sim_data):
     from useek.manipulation.frames import frame_rule
     from useek.sim.methods import build_frame_method

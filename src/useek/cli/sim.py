@@ -28,6 +28,7 @@ from useek.cli.common import (
     console,
     sim_app,
 )
+from useek.provenance import provenance
 
 
 @sim_app.command("evaluate")
@@ -108,8 +109,8 @@ def sim_evaluate(
         configs = [replace(c, all_poses=all_poses, **files) for c in configs]
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
-    summary = run_episodes(configs, out, workers=workers, time_limit=time_limit)
-    console.print_json(json.dumps(summary))
+    summary = run_episodes(configs, out, workers=workers, time_limit=time_limit, provenance={"command": _command_line(), **provenance()})
+    console.print_json(json.dumps({k: v for k, v in summary.items() if k != "packages"}))
 
 
 @sim_app.command("perception")

@@ -190,10 +190,12 @@ def _filter_slip_and_offset(records: Sequence[dict[str, Any]]) -> dict[str, Any]
 
 
 def run_episodes(
-    configs: Sequence[EpisodeConfig], out: Path, workers: int = 2, time_limit: float = 60.0, progress: bool = True
+    configs: Sequence[EpisodeConfig], out: Path, workers: int = 2, time_limit: float = 60.0, progress: bool = True,
+    provenance: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run ``configs`` on ``workers`` processes (1: in this process), write
-    ``out/episodes.jsonl`` and ``out/summary.json``; returns the summary."""
+    ``out/episodes.jsonl`` and ``out/summary.json``; returns the summary. ``provenance`` (the
+    command and code version, for a run that is a report of its own) opens the summary."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     records: list[dict[str, Any]] = []
@@ -228,7 +230,7 @@ def run_episodes(
         if progress:
             print()
     records.sort(key=lambda r: r["episode"])
-    summary = {**summarize(records), "run_wall_s": time.perf_counter() - start, "workers": workers}
+    summary = {**(provenance or {}), **summarize(records), "run_wall_s": time.perf_counter() - start, "workers": workers}
     if configs:
         c = configs[0]
         summary.update({"category": c.category, "method": c.method, "seed": c.seed, "demo_model": c.demo_model})
