@@ -212,9 +212,9 @@ def _the_trained_run_drives_the_simulator_method(run, cloud: np.ndarray) -> None
     rigid poses. ``ndf``'s frame is the gripper query's match, so its pick is that match with no
     second search; ``ndf-object`` searches the object query, then the gripper. Without a run
     each asks for one."""
+    from useek.baselines.ndf.pose import NDFPoseFinder
     from useek.manipulation.frames import frame_rule
     from useek.sim.methods import NDFFrameMethod, build_frame_method, needs_ndf_run
-    from useek.baselines.ndf.pose import NDFPoseFinder
 
     assert NDFPoseFinder.from_run(run, resample=True).n_points == 512  # opt-in: the run's training size
 

@@ -100,9 +100,8 @@ class NDFPoseFinder:
     @classmethod
     def from_run(cls, run, settings: NDFPoseSettings | None = None, category: str | None = None, resample: bool = False) -> NDFPoseFinder:
         """The finder of an NDF run (``useek ndf train --out``): its network, clouds encoded as
-        observed, or with ``resample`` brought to the run's training size (``n_points``) first.
-        As observed is the default: on the knife's seed-0 run it grasped 0.61 in the simulator,
-        at the training size 0.36 (docs/results/ndf)."""
+        observed, or with ``resample`` brought to the run's training size (``n_points``) first
+        (opt-in: in the simulator it grasped fewer knives, docs/results/ndf/README.md)."""
         from useek.baselines.ndf.training import load_ndf
 
         net, config = load_ndf(run, category)
