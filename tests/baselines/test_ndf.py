@@ -238,7 +238,37 @@ def _the_trained_run_drives_the_simulator_method(run, cloud: np.ndarray) -> None
             assert pick_s > 0 and method.frame_query is method.demo_object
         with pytest.raises(ValueError, match="--model"):
             build_frame_method(name, frame_rule("knife"), cloud, grip, {})
+        assert method.target_frame(moved, {})[0] == pytest.approx(method.frame(moved, {})[0])  # no place demo: the same search
     assert not needs_ndf_run("useek")
+    _the_place_demo_gives_the_target_frame(run, cloud, grip)
+
+
+def _the_place_demo_gives_the_target_frame(run, cloud: np.ndarray, grip: np.ndarray) -> None:
+    """``ndf-place-demo``: the pick as ``ndf``'s; the target frame is the search of the gripper
+    query encoded on the place demonstration (the demo cloud and gripper moved together), times
+    the inverse demo gripper, so the place puts the executed pick on that match."""
+    from useek.geometry.transforms import invert_transform
+    from useek.manipulation.frames import frame_rule
+    from useek.manipulation.imitation import GraspTransfer
+    from useek.sim.methods import build_frame_method, needs_place_demo
+
+    rng = np.random.default_rng(4)
+    to_place, to_target = random_transform(rng, 0.2), random_transform(rng, 0.2)
+    placed = cloud @ to_place[:3, :3].T + to_place[:3, 3]
+    target = cloud @ to_target[:3, :3].T + to_target[:3, 3]
+    with pytest.raises(ValueError, match="place demonstration"):
+        build_frame_method("ndf-place-demo", frame_rule("knife"), cloud, grip, {}, model=str(run), ndf_settings=(2, 32, 5))
+    method = build_frame_method("ndf-place-demo", frame_rule("knife"), cloud, grip, {}, model=str(run), ndf_settings=(2, 32, 5), place=(placed, to_place @ grip))
+    assert needs_place_demo("ndf-place-demo") and not needs_place_demo("ndf")
+    assert method.finder.distance(placed, method.place, to_place @ grip) == pytest.approx(0.0, abs=1e-6)  # encoded on the placed view
+    assert method.frame_query is method.grasp  # the pick is ndf's
+    frame, _ = method.frame(cloud, {})
+    target_frame, seconds = method.target_frame(target, {})
+    found, _, _ = method.finder.find(target, method.place)
+    np.testing.assert_allclose(target_frame, found @ invert_transform(grip), atol=1e-9)
+    assert seconds > 0
+    pick, _ = method.pick(cloud, frame)
+    np.testing.assert_allclose(GraspTransfer.place(target_frame, frame, pick), found, atol=1e-6)
 
 
 def test_the_descriptor_gap_is_relative_and_zero_on_equal_descriptors():

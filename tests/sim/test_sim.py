@@ -538,3 +538,46 @@ def test_axis_errors_name_the_axis_a_rotation_moves():
     about_y = make_transform(Rotation.from_rotvec([0.0, 0.3, 0.0]).as_matrix(), [1.0, 2.0, 3.0])
     errs = axis_errors(about_y, np.eye(4))
     assert errs == pytest.approx({"x": 0.3, "y": 0.0, "z": 0.3}, abs=1e-7)
+
+
+def test_a_place_demo_shows_the_demo_object_at_the_place_pose(tmp_path_factory, monkeypatch):
+    """A method that learns the place from a demonstration (``needs_place_demo``) also gets the
+    demo object observed at the task's demo place pose: the gripper moved with it by the demo's
+    motion there, a cloud that this motion brings back onto the demo's own view, and both in the
+    saved observations. Other methods' demos are built as before (the oracle's episode here)."""
+    from scipy.spatial import cKDTree
+
+    from useek.data.synthetic.dataset import generate_dataset
+    from useek.geometry.transforms import invert_transform
+    from useek.sim import methods
+    from useek.sim.runner import plan_episodes, run_episodes
+    from useek.sim.tasks import task_spec
+
+    root = tmp_path_factory.mktemp("sim_knife_place_demo")
+    generate_dataset("knife", 10, root, seed=3, workers=1, progress=False)
+    seen = []
+
+    def probe(demo):
+        seen.append(demo)
+        return methods._BUILDERS["oracle"](demo)
+
+    monkeypatch.setitem(methods._BUILDERS, "place-probe", probe)
+    monkeypatch.setattr(methods, "PLACE_DEMO_METHODS", ("place-probe",))
+    out = tmp_path_factory.mktemp("out")
+    configs = [dataclasses.replace(c, observations=str(out / "observations" / "episode_0.npz")) for c in plan_episodes("knife", "place-probe", root, 1, seed=0)]
+    summary = run_episodes(configs, out, workers=1, progress=False)
+    assert summary["episodes"] == 1 and len(seen) == 1
+    demo, task = seen[0], task_spec("knife")
+    motion = demo.place_gripper @ invert_transform(demo.gripper)  # demo pose -> place pose
+    place = task.demo_place_pose()
+    np.testing.assert_allclose(motion[:3, :3], place[:3, :3] @ task.demo_rotation.T, atol=1e-9)
+    back = demo.place_cloud @ motion[:3, :3] + (-motion[:3, :3].T @ motion[:3, 3])
+    assert np.median(cKDTree(demo.cloud).query(back)[0]) < 0.005  # the same knife, seen from other sides
+    assert np.linalg.norm(demo.place_cloud.mean(axis=0) - place[:3, 3]) < 0.15
+    saved = np.load(out / "observations" / "episode_0.npz")
+    np.testing.assert_allclose(saved["demo_place_gripper/handle"], demo.place_gripper)
+    np.testing.assert_allclose(saved["demo_place_cloud/handle"], demo.place_cloud, atol=1e-6)
+    oracle = []
+    monkeypatch.setitem(methods._BUILDERS, "oracle-probe", lambda d: oracle.append(d) or methods._BUILDERS["oracle"](d))
+    run_episodes(plan_episodes("knife", "oracle-probe", root, 1, seed=0), tmp_path_factory.mktemp("out"), workers=1, progress=False)
+    assert oracle[0].place_cloud is None and oracle[0].place_gripper is None

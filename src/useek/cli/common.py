@@ -53,7 +53,7 @@ LabelFolder = Annotated[Path, typer.Option(help="Label folder written by `useek 
 LearningRate = Annotated[float, typer.Option(help="Adam learning rate (on --resume, it replaces the saved run's rate).")]
 MaxSteps = Annotated[Optional[int], typer.Option(min=1, help="Cap on steps per epoch (smoke tests).")]
 NdfRuns = Annotated[
-    Optional[Path], typer.Option(help="For --methods ...,ndf (or ndf-object): a folder with one `useek ndf train` run per category.")
+    Optional[Path], typer.Option(help="For --methods ...,ndf (or ndf-object, ndf-place-demo): a folder with one `useek ndf train` run per category.")
 ]
 Perception = Annotated[
     str,

@@ -36,7 +36,7 @@ def sim_evaluate(
     category: str = typer.Option("airplane", help="Task category (see useek.sim.tasks)."),
     method: str = typer.Option(
         "useek",
-        help="useek (shipped student, task-frame rule), useek-fit (its keypoints fitted rigidly to the demo's), oracle (ground-truth keypoints), icp, ndf (Neural Descriptor Fields: the demo grasp's query cloud matched on both clouds; needs --model NDF_RUN) or ndf-object (NDF with the object's pose from a query of its own points).",
+        help="useek (shipped student, task-frame rule), useek-fit (its keypoints fitted rigidly to the demo's), oracle (ground-truth keypoints), icp, ndf (Neural Descriptor Fields: the demo grasp's query cloud matched on both clouds; needs --model NDF_RUN) ndf-object (NDF with the object's pose from a query of its own points) or ndf-place-demo (NDF whose target cloud is matched against the demo object shown at a place pose).",
     ),
     episodes: int = typer.Option(100, min=1, help="Episodes (test instances, cycled)."),
     out: Path = typer.Option(..., help="Folder for episodes.jsonl and summary.json."),
@@ -45,7 +45,7 @@ def sim_evaluate(
     ),
     seed: SimSeed = 0,
     workers: Workers = 2,
-    model: Optional[str] = typer.Option(None, help="--method useek: student name or run folder (default: the shipped one); --method ndf / ndf-object: the NDF run folder."),
+    model: Optional[str] = typer.Option(None, help="--method useek: student name or run folder (default: the shipped one); an NDF --method (ndf, ndf-object, ndf-place-demo): the NDF run folder."),
     time_limit: TimeLimit = 60.0,
     depth_noise: DepthNoise = 0.0,
     dropout: Dropout = 0.0,

@@ -78,7 +78,8 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "Inference per execution = half an episode's inference (each episode perceives two clouds: the observed",
         "object and the target). Keypoint methods and ICP: detection (or registration) plus the frame, per cloud.",
         "NDF: one pose search of the demo gripper's query cloud per cloud, whose match on the observed cloud is the pick (two per",
-        "episode); ndf-object: a search of the demo object's points per cloud plus one gripper search for the pick (three).",
+        "episode); ndf-object: a search of the demo object's points per cloud plus one gripper search for the pick (three);",
+        "ndf-place-demo: as ndf, the target cloud searched for the gripper's query encoded on the demo object shown at a place pose (two).",
         "",
     ]
     return "\n".join(lines)

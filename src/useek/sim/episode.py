@@ -3,7 +3,9 @@
 Flow (all in a fresh headless scene):
 
 1. the demo object stands upright; the cameras observe it; each scripted demo grasp of the task
-   gives one method instance (cached per process: the demo is the same for every episode);
+   gives one method instance (cached per process: the demo is the same for every episode). For a
+   method that learns the place from a demonstration (``ndf-place-demo``) the demo object is
+   also put at the task's demo place pose and observed there, and the demo gripper carried with it;
 2. initial and target poses are drawn (seeded) until the ground-truth grasp is executable there
    (:mod:`useek.sim.feasibility`; ``all_poses`` keeps the first draw);
 3. the test instance is put in its initial pose on a support and observed; the target instance
@@ -42,7 +44,7 @@ from useek.manipulation.imitation import GraspTransfer, approach_pose
 from useek.sim.cameras import CameraSettings, observe_cloud
 from useek.sim.episode_recorder import EpisodeRecorder
 from useek.sim.feasibility import HALF_TURN_Z, InfeasibleEpisode, grasp_offset, ground_truth_picks, sample_feasible_poses
-from useek.sim.methods import FrameMethod, build_frame_method
+from useek.sim.methods import FrameMethod, build_frame_method, needs_place_demo, target_frame_of
 from useek.sim.settings import ExecutionSettings
 from useek.sim.tasks import TaskSpec, demo_gripper_pose, rotation_errors, task_spec
 
@@ -133,6 +135,7 @@ class DemoGrasp:
     method: FrameMethod
     cloud: np.ndarray
     gripper: np.ndarray
+    place: tuple[np.ndarray, np.ndarray] | None = None  # (cloud, gripper) of the place demonstration
 
 
 _DEMO_CACHE: dict[tuple, list[DemoGrasp]] = {}
@@ -154,18 +157,32 @@ def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[DemoGrasp]:
     key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.demo_declared, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings, cfg.seed, cfg.perception)
     if key in _DEMO_CACHE:
         return _DEMO_CACHE[key]
-    demo = _add_instance(scene, cfg, cfg.demo_model, task.demo_rotation, lambda lift: np.asarray(DEMO_POSITION) + [0, 0, lift], cfg.demo_declared)
-    position = np.asarray(scene.client.getBasePositionAndOrientation(demo.body)[0])
-    cloud = _observe(scene, demo.body, cfg, np.random.default_rng([cfg.seed, 10**6]), position)
-    truth = demo.world_keypoints(scene.client)
-    scene.client.removeBody(demo.body)
+    cloud, truth = _observe_demo(scene, cfg, task.demo_rotation, lambda lift: np.asarray(DEMO_POSITION) + [0, 0, lift], 0)
+    placed = None
+    if needs_place_demo(cfg.method):
+        place_pose = task.demo_place_pose()
+        placed = _observe_demo(scene, cfg, place_pose[:3, :3], lambda lift: place_pose[:3, 3], 1)
     rule = frame_rule(cfg.category)
     out = []
     for grasp in task.grasps:
         gripper = demo_gripper_pose(grasp, truth, task.demo_rotation)
-        out.append(DemoGrasp(grasp.name, build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings), cloud, gripper))
+        place = None if placed is None else (placed[0], demo_gripper_pose(grasp, placed[1], task.demo_place_pose()[:3, :3]))
+        method = build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings, place)
+        out.append(DemoGrasp(grasp.name, method, cloud, gripper, place))
     _DEMO_CACHE[key] = out
     return out
+
+
+def _observe_demo(scene, cfg: EpisodeConfig, rotation: np.ndarray, position_for_lift, view: int) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """Put the demo object with ``rotation`` at ``position_for_lift(lift)``, observe it (the
+    sensing stream of demo view ``view``), remove it: its camera cloud and ground-truth keypoints."""
+    demo = _add_instance(scene, cfg, cfg.demo_model, rotation, position_for_lift, cfg.demo_declared)
+    position = np.asarray(scene.client.getBasePositionAndOrientation(demo.body)[0])
+    cloud = _observe(scene, demo.body, cfg, np.random.default_rng([cfg.seed, 10**6 + view]), position)
+    truth = demo.world_keypoints(scene.client)
+    scene.release(demo)
+    scene.client.removeBody(demo.body)
+    return cloud, truth
 
 
 def save_observations(
@@ -183,8 +200,9 @@ def save_observations(
     samples, which no method sees in an episode), the object's true ``initial`` and ``target``
     poses (4x4; their motion ``target @ inv(initial)`` is the exact one only when
     ``target_model`` is the instance), per demo grasp ``demo_cloud/<name>``,
-    ``demo_gripper/<name>`` and the instance's ground-truth grasp ``truth_pick/<name>``, and the
-    names ``instance``, ``target_model``, ``category``."""
+    ``demo_gripper/<name>`` and the instance's ground-truth grasp ``truth_pick/<name>`` (with a
+    place demonstration also ``demo_place_cloud/<name>`` and ``demo_place_gripper/<name>``), and
+    the names ``instance``, ``target_model``, ``category``."""
     from useek.geometry.sampling import resample_cloud
 
     arrays: dict[str, np.ndarray] = {
@@ -200,6 +218,9 @@ def save_observations(
     for demo in demos:
         arrays[f"demo_cloud/{demo.name}"] = np.asarray(demo.cloud, dtype=np.float32)
         arrays[f"demo_gripper/{demo.name}"] = np.asarray(demo.gripper, dtype=np.float64)
+        if demo.place is not None:
+            arrays[f"demo_place_cloud/{demo.name}"] = np.asarray(demo.place[0], dtype=np.float32)
+            arrays[f"demo_place_gripper/{demo.name}"] = np.asarray(demo.place[1], dtype=np.float64)
         if demo.name in intended:
             arrays[f"truth_pick/{demo.name}"] = np.asarray(intended[demo.name], dtype=np.float64)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -286,7 +307,7 @@ def _choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.
     for demo in demos:
         try:
             frame, seconds = demo.method.frame(cloud, obj.world_keypoints(scene.client))
-            target_frame, seconds2 = demo.method.frame(target_cloud, target_truth)
+            target_frame, seconds2 = target_frame_of(demo.method, target_cloud, target_truth)
             grasp_pose, seconds3 = demo.method.pick(cloud, frame)
         except ValueError as exc:
             reasons.append(f"{demo.name}: no frame ({exc})")

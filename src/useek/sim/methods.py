@@ -1,6 +1,6 @@
 """Grasp-transfer methods run in the simulator, registered by name: keypoint frames (``useek``,
 ``oracle``), the keypoint fit (``useek-fit``), registration (``icp``) and Neural Descriptor
-Fields (``ndf``, ``ndf-object``).
+Fields (``ndf``, ``ndf-object``, ``ndf-place-demo``).
 
 Every method turns a newly observed cloud into an object "frame". For keypoint methods the frame
 is the task frame; for ICP, useek-fit and NDF it is the motion of the demo object onto the
@@ -8,7 +8,10 @@ observed one (demo frame = identity). The pick and the place go through the one 
 :class:`useek.manipulation.imitation.GraspTransfer`: pick ``frame @ inv(demo_frame) @
 demo_gripper``, place ``target_frame @ inv(frame) @ executed_pick``. NDF finds its frames by
 matching the descriptors of query points around the demo gripper (``ndf-object``: of the demo
-object's own points, with a separate gripper search for the pick).
+object's own points, with a separate gripper search for the pick; ``ndf-place-demo``: the target
+cloud's against a second demo view, the demo object shown at a place pose). A method's
+``target_frame`` is the frame of the target cloud; it is ``frame`` for every method but
+``ndf-place-demo``.
 
 A new method is a builder registered with :func:`register_manipulation_method`; it receives the
 demo as a :class:`MethodDemo`.
@@ -45,6 +48,11 @@ class FrameMethod(Protocol):
         by the oracle only."""
         ...
 
+    def target_frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
+        """``frame`` of the target cloud: the object frame the place brings the object to
+        (optional: :func:`target_frame_of` uses ``frame`` for a method without it)."""
+        ...
+
     def pick(self, cloud: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, float]:
         """``(gripper pose on cloud, seconds of inference beyond the frame's)``."""
         ...
@@ -54,7 +62,10 @@ class FrameMethod(Protocol):
 class MethodDemo:
     """The one demonstration a method is built from (world frame): the camera cloud of the demo
     object, the demo gripper pose and the demo object's ground-truth keypoints (the oracle reads
-    them; ``useek`` names its channels with them once, as a person looking at the demo would)."""
+    them; ``useek`` names its channels with them once, as a person looking at the demo would).
+    ``place_cloud`` and ``place_gripper``: the camera cloud of the demo object put at the task's
+    demo place pose, and the demo gripper carried there with it (read by ``ndf-place-demo``
+    only; see :func:`needs_place_demo`)."""
 
     rule: FrameRule
     cloud: np.ndarray
@@ -62,12 +73,18 @@ class MethodDemo:
     truth: dict[int, np.ndarray]
     model: str | None = None
     ndf_settings: tuple[float, ...] | None = None
+    place_cloud: np.ndarray | None = None
+    place_gripper: np.ndarray | None = None
 
 
 class FramePick:
-    """The pick of frame methods: the demo grasp carried along by the object frame."""
+    """The pick of frame methods: the demo grasp carried along by the object frame, and the
+    target's frame found as the observed cloud's."""
 
     transfer: GraspTransfer
+
+    def target_frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
+        return self.frame(cloud, truth)  # type: ignore[attr-defined]
 
     def pick(self, cloud: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, float]:
         return self.transfer.pick(frame), 0.0
@@ -144,12 +161,20 @@ class NDFFrameMethod:
       place by query points at the part that matters.
     - ``ndf-object`` (``demo_object`` set): the frame comes from a second query made of the demo
       object's own points about its centroid, and the pick from its own gripper search: three
-      searches per episode instead of two."""
+      searches per episode instead of two.
+    - ``ndf-place-demo`` (``place`` set): as ``ndf`` on the observed cloud, but the target cloud
+      is matched against a place demonstration: the box around the demo gripper carried with
+      the demo object to a place pose, its descriptors encoded on the cameras' view of the demo
+      object there. As in the original NDF, whose demonstrations are picks and places, the
+      place is learned from the demo object placed, so a target cloud is matched against a view
+      of the same kind (the found place grasp ``P`` gives the target frame ``P @ inv(demo
+      gripper)``: the place puts the executed pick at ``P``). Two searches per episode."""
 
     finder: NDFPoseFinder
     grasp: QueryCloud
     demo_object: QueryCloud | None = None
     name: str = "ndf"
+    place: QueryCloud | None = None
 
     @property
     def frame_query(self) -> QueryCloud:
@@ -161,12 +186,27 @@ class NDFFrameMethod:
         pose, _, seconds = self.finder.find(cloud, query)
         return pose @ invert_transform(query.reference), seconds
 
+    def target_frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
+        """The target cloud's frame; with a place demo, the place grasp's match times the inverse
+        demo grasp (the frame the demo object would have if its grasp sat there)."""
+        if self.place is None:
+            return self.frame(cloud, truth)
+        pose, _, seconds = self.finder.find(cloud, self.place)
+        return pose @ invert_transform(self.grasp.reference), seconds
+
     def pick(self, cloud: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, float]:
         """The grasp on ``cloud``; ``frame`` must be this method's frame of the same cloud."""
         if self.demo_object is None:  # the frame's search was the gripper's: no second search
             return frame @ self.grasp.reference, 0.0
         pose, _, seconds = self.finder.find(cloud, self.grasp)
         return pose, seconds
+
+
+def target_frame_of(method: FrameMethod, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
+    """``method.target_frame(cloud, truth)``, or ``method.frame`` for a registered method that
+    has no ``target_frame`` (it finds the target's frame as it finds the observed cloud's)."""
+    find = getattr(method, "target_frame", None)
+    return find(cloud, truth) if find is not None else method.frame(cloud, truth)
 
 
 MethodBuilder = Callable[[MethodDemo], FrameMethod]
@@ -223,12 +263,20 @@ def _build_icp(demo: MethodDemo) -> FrameMethod:
 
 
 #: The NDF methods (each needs a trained NDF run as its model) and the query that gives their frame.
-NDF_METHODS: dict[str, str] = {"ndf": "grasp", "ndf-object": "object"}
+NDF_METHODS: dict[str, str] = {"ndf": "grasp", "ndf-object": "object", "ndf-place-demo": "grasp"}
+#: The methods that learn the place from the demo object shown at a place pose.
+PLACE_DEMO_METHODS: tuple[str, ...] = ("ndf-place-demo",)
 
 
 def needs_ndf_run(method: str) -> bool:
     """Whether ``method`` is an NDF method (its model is an NDF run, not a student)."""
     return method in NDF_METHODS
+
+
+def needs_place_demo(method: str) -> bool:
+    """Whether ``method`` reads a place demonstration (``MethodDemo.place_cloud`` and
+    ``place_gripper``): the episode then also shows it the demo object at the place pose."""
+    return method in PLACE_DEMO_METHODS
 
 
 def _build_ndf(demo: MethodDemo, name: str) -> FrameMethod:
@@ -240,7 +288,12 @@ def _build_ndf(demo: MethodDemo, name: str) -> FrameMethod:
     cloud = np.asarray(demo.cloud, dtype=np.float64)
     grasp = finder.encode_gripper(cloud, np.asarray(demo.gripper, dtype=np.float64))
     demo_object = finder.encode_object(cloud) if NDF_METHODS[name] == "object" else None
-    return NDFFrameMethod(finder, grasp, demo_object, name)
+    place = None
+    if needs_place_demo(name):
+        if demo.place_cloud is None or demo.place_gripper is None:
+            raise ValueError(f"method {name!r} needs a place demonstration (MethodDemo.place_cloud and place_gripper)")
+        place = finder.encode_gripper(np.asarray(demo.place_cloud, dtype=np.float64), np.asarray(demo.place_gripper, dtype=np.float64))
+    return NDFFrameMethod(finder, grasp, demo_object, name, place)
 
 
 for _name in NDF_METHODS:
@@ -259,21 +312,27 @@ def build_frame_method(
     demo_truth: dict[int, np.ndarray],
     model: str | None = None,
     ndf_settings: tuple[float, ...] | None = None,
+    place: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> FrameMethod:
     """The method registered as ``name``, built for one demo (``model``: a student name or run
-    for ``useek``/``useek-fit``, the NDF run for ``ndf``/``ndf-object``; ``ndf_settings``: NDF starts, query
+    for ``useek``/``useek-fit``, the NDF run for the NDF methods; ``ndf_settings``: NDF starts, query
     points, iterations and optionally the query box, read by
-    :meth:`~useek.baselines.ndf.pose.NDFPoseSettings.from_values`; default its defaults).
+    :meth:`~useek.baselines.ndf.pose.NDFPoseSettings.from_values`; default its defaults;
+    ``place``: ``(cloud, gripper)`` of the place demonstration, for :func:`needs_place_demo`
+    methods).
 
     Raises:
-        ValueError: unknown method name (the message lists the registered ones).
+        ValueError: unknown method name (the message lists the registered ones), or a method
+            that needs a model or a place demonstration built without one.
     """
     if name not in _BUILDERS:
         raise ValueError(f"unknown manipulation method {name!r}; known: {', '.join(manipulation_methods())}")
-    return _BUILDERS[name](MethodDemo(rule, demo_cloud, demo_gripper, demo_truth, model, ndf_settings))
+    place_cloud, place_gripper = place if place is not None else (None, None)
+    return _BUILDERS[name](MethodDemo(rule, demo_cloud, demo_gripper, demo_truth, model, ndf_settings, place_cloud, place_gripper))
 
 
 __all__ = [
-    "METHODS", "NDF_METHODS", "FrameMethod", "FramePick", "KeypointFitFrameMethod", "KeypointFrameMethod", "MethodDemo", "NDFFrameMethod",
-    "RegistrationFrameMethod", "build_frame_method", "manipulation_methods", "needs_ndf_run", "register_manipulation_method",
+    "METHODS", "NDF_METHODS", "PLACE_DEMO_METHODS", "FrameMethod", "FramePick", "KeypointFitFrameMethod", "KeypointFrameMethod", "MethodDemo", "NDFFrameMethod",
+    "RegistrationFrameMethod", "build_frame_method", "manipulation_methods", "needs_ndf_run", "needs_place_demo", "register_manipulation_method",
+    "target_frame_of",
 ]

@@ -109,6 +109,12 @@ class TaskSpec:
         R = yaw(rng.uniform(-self.target_yaw, self.target_yaw)) @ self.target_base
         return make_transform(R, rng.uniform(self.target_low, self.target_high))
 
+    def demo_place_pose(self) -> np.ndarray:
+        """Where a demonstrator puts the demo object to show the place (methods that learn the
+        place from a demonstration, ``ndf-place-demo``): ``target_base`` without yaw, at the
+        centre of the target box. A target pose like any other, and the same for every episode."""
+        return make_transform(self.target_base, (np.asarray(self.target_low) + np.asarray(self.target_high)) / 2)
+
 
 TASKS_FILE = Path(__file__).with_name("tasks.yaml")
 #: Rotations a task file may name instead of writing a 3x3 list.
