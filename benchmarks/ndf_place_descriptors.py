@@ -30,6 +30,13 @@ grasp on the initial camera cloud and at the same grasp moved by ``M`` on the ta
 cloud, and each camera cloud's descriptors there are compared with the complete surface's
 (:func:`useek.baselines.ndf.model.descriptor_gap`): how far the field depends on the view on the
 episodes' own clouds.
+
+With ``--place-demo``, ``ndf-place-demo``'s two searches (observations saved by a run of that
+method, which hold the demo object's view at the place pose): the pick ``G`` (the demo query on
+the initial cloud) and the place grasp ``P`` (the place demo's query on the target cloud). Each
+is compared with the instance's scripted grasp ``T`` (``P`` brought back by ``M``), in the
+scripted gripper's axes, and the commanded place ``P`` with the exact ``M @ G``: whether the two
+searches land on the same part of the object.
 """
 
 from __future__ import annotations
@@ -107,6 +114,59 @@ def _episode_rows(path: Path) -> list[dict]:
 
 def _truth_rows(path: Path) -> list[dict]:
     return [truth_row(path, _FINDER)]
+
+
+def _place_demo_rows(path: Path) -> list[dict]:
+    return [place_demo_row(path, _FINDER)]
+
+
+def place_demo_row(path: Path, finder, demo_name: str | None = None) -> dict:
+    """``ndf-place-demo`` replayed on one saved episode: the pick ``G``'s and the place grasp
+    ``P``'s offsets from the scripted grasp ``T`` (translation in ``T``'s axes, x along the
+    gripper's first axis; ``P`` taken back to the initial pose by the true motion ``M``), and the
+    commanded place ``P`` against the exact ``M @ G``."""
+    saved = np.load(path)
+    if str(saved["target_model"]) != str(saved["instance"]):
+        raise ValueError(f"{path}: the target is another instance ({saved['target_model']}): its exact place is unknown")
+    names = sorted(k.split("/", 1)[1] for k in saved.files if k.startswith("demo_place_cloud/"))
+    if not names:
+        raise ValueError(f"{path}: no place demonstration (save observations from a run of --method ndf-place-demo)")
+    name = demo_name or names[0]
+    pick_query = finder.encode_gripper(saved[f"demo_cloud/{name}"], saved[f"demo_gripper/{name}"])
+    place_query = finder.encode_gripper(saved[f"demo_place_cloud/{name}"], saved[f"demo_place_gripper/{name}"])
+    truth, motion = saved[f"truth_pick/{name}"], saved["target"] @ np.linalg.inv(saved["initial"])
+    pick = finder.find(saved["cloud"], pick_query)[0]
+    place = finder.find(saved["target_cloud"], place_query)[0]
+    back = np.linalg.inv(motion) @ place
+    in_truth = lambda pose: truth[:3, :3].T @ (pose[:3, 3] - truth[:3, 3])  # noqa: E731
+    place_m, place_rad = pose_error(place, motion @ pick)
+    return {
+        "episode": path.stem, "pick_shift_m": in_truth(pick).tolist(), "place_shift_m": in_truth(back).tolist(),
+        "pick_rad": pose_error(pick, truth)[1], "place_rad": pose_error(back, truth)[1],
+        "commanded_place_offset_m": place_m, "commanded_place_offset_rad": place_rad,
+    }
+
+
+def place_demo_table(rows: list[dict], command: str, settings) -> str:
+    """Medians over the episodes of :func:`place_demo_row`."""
+    col = {k: np.array([r[k] for r in rows]) for k in rows[0] if k != "episode"}
+    near = lambda m, rad: int(((m <= NEAR_M) & (rad <= NEAR_RAD)).sum())  # noqa: E731
+    shift = lambda key, axis: f"{1000 * np.median(col[key][:, axis]):+.1f}"  # noqa: E731
+    lines = [
+        "# ndf-place-demo replayed: where the pick and the place grasp land on the object", "",
+        f"Command: `{command}`", "",
+        f"Search: {settings.starts} starts x {settings.queries} query points x {settings.iterations} iterations.",
+        "Shifts: from the instance's scripted grasp, in its gripper axes (x, y: closing, z: approach), signed medians in mm.",
+        f"Near: within {NEAR_M * 1000:.0f} mm and {NEAR_RAD} rad.", "",
+        "| episodes | pick shift x / y / z | place grasp shift x / y / z | median pick, place angle to the scripted grasp (rad) | pick near scripted | place grasp near scripted | median commanded place offset (mm / rad) | commanded place near exact |",
+        "|---|---|---|---|---|---|---|---|",
+        f"| {len(rows)} | {' / '.join(shift('pick_shift_m', a) for a in range(3))} | {' / '.join(shift('place_shift_m', a) for a in range(3))} | "
+        f"{np.median(col['pick_rad']):.3f}, {np.median(col['place_rad']):.3f} | "
+        f"{near(np.linalg.norm(col['pick_shift_m'], axis=1), col['pick_rad'])} | {near(np.linalg.norm(col['place_shift_m'], axis=1), col['place_rad'])} | "
+        f"{1000 * np.median(col['commanded_place_offset_m']):.1f} / {np.median(col['commanded_place_offset_rad']):.3f} | "
+        f"{near(col['commanded_place_offset_m'], col['commanded_place_offset_rad'])} |",
+    ]
+    return "\n".join(lines) + "\n"
 
 
 def summarize(rows: list[dict]) -> list[dict]:
@@ -221,6 +281,7 @@ def main() -> None:
     parser.add_argument("--ndf-run", type=Path, help="the NDF run (useek ndf train --out); required unless --normalization")
     parser.add_argument("--normalization", action="store_true", help="only compare the input normalisation of the initial and target clouds (no NDF)")
     parser.add_argument("--at-truth", action="store_true", help="no search: descriptor distances and view gaps at the scripted grasp")
+    parser.add_argument("--place-demo", action="store_true", help="replay ndf-place-demo's pick and place searches (observations of a run of that method)")
     parser.add_argument("--ndf", default=None, help="STARTS,QUERIES,ITERATIONS[,BOX_X,BOX_Y,BOX_Z] (default: the simulator's)")
     parser.add_argument("--resample", action="store_true", help="encode every cloud at the run's training size (FPS), not as observed (the simulator's default)")
     parser.add_argument("--episodes", type=int, default=None, help="only the first N files")
@@ -245,9 +306,16 @@ def main() -> None:
     settings = NDFPoseSettings.from_values(_ndf_settings(args.ndf))
     kinds = tuple(k.strip() for k in args.kinds.split(","))
     with ProcessPoolExecutor(args.workers, initializer=_start_worker, initargs=(args.ndf_run, settings, kinds, args.resample)) as pool:
-        rows = [row for rs in pool.map(_truth_rows if args.at_truth else _episode_rows, files) for row in rs]
+        replay = _truth_rows if args.at_truth else _place_demo_rows if args.place_demo else _episode_rows
+        rows = [row for rs in pool.map(replay, files) for row in rs]
     command = portable_command(["python", *sys.argv])
-    _write(truth_table(rows, command) if args.at_truth else table(summarize(rows), command, settings), args.out, rows)
+    if args.at_truth:
+        text = truth_table(rows, command)
+    elif args.place_demo:
+        text = place_demo_table(rows, command, settings)
+    else:
+        text = table(summarize(rows), command, settings)
+    _write(text, args.out, rows)
 
 
 def _write(text: str, out: Path | None, rows: list[dict] | None) -> None:

@@ -521,6 +521,20 @@ def test_the_place_descriptor_check_finds_the_exact_place_on_a_moved_copy(tmp_pa
     assert [r["observation"] for r in script.episode_rows(tmp_path / "episode_0000.npz", finder, kinds=("camera",))] == ["camera"]
     with pytest.raises(ValueError, match="unknown observation kinds"):
         script.episode_rows(tmp_path / "episode_0000.npz", finder, kinds=("lidar",))
+    with pytest.raises(ValueError, match="no place demonstration"):
+        script.place_demo_row(tmp_path / "episode_0000.npz", finder)
+    # a place demo (the demo cloud and gripper moved together): the row holds the two searches'
+    # offsets, the shifts in the scripted grasp's axes and the place taken back by the motion
+    place_motion = random_transform(9, translation_range=0.3)
+    placed_demo = {"demo_place_cloud/handle": (cloud @ place_motion[:3, :3].T + place_motion[:3, 3]).astype(np.float32), "demo_place_gripper/handle": place_motion @ grip}
+    np.savez(tmp_path / "episode_0002.npz", **saved, **placed_demo)
+    row = script.place_demo_row(tmp_path / "episode_0002.npz", finder)
+    pick = finder.find(cloud, finder.encode_gripper(cloud, grip))[0]
+    place = finder.find(moved, finder.encode_gripper(placed_demo["demo_place_cloud/handle"], placed_demo["demo_place_gripper/handle"]))[0]
+    np.testing.assert_allclose(row["pick_shift_m"], grip[:3, :3].T @ (pick[:3, 3] - grip[:3, 3]), atol=1e-6)
+    np.testing.assert_allclose(row["place_shift_m"], grip[:3, :3].T @ ((np.linalg.inv(motion) @ place)[:3, 3] - grip[:3, 3]), atol=1e-5)
+    assert (row["commanded_place_offset_m"], row["commanded_place_offset_rad"]) == pytest.approx(pose_error(place, motion @ pick), abs=1e-5)
+    assert "| 1 |" in script.place_demo_table([row], "cmd", finder.s)
 
 
 def test_a_fixed_input_scale_trains_on_what_the_simulator_feeds(ndf_data, tmp_path):
