@@ -36,7 +36,7 @@ def sim_evaluate(
     category: str = typer.Option("airplane", help="Task category (see useek.sim.tasks)."),
     method: str = typer.Option(
         "useek",
-        help="useek (shipped student, task-frame rule), useek-fit (its keypoints fitted rigidly to the demo's), oracle (ground-truth keypoints), icp, ndf (Neural Descriptor Fields: the demo grasp's query cloud matched on both clouds; needs --model NDF_RUN) ndf-object (NDF with the object's pose from a query of its own points) or ndf-place-demo (NDF whose target cloud is matched against the demo object shown at a place pose).",
+        help="useek (shipped student, task-frame rule), useek-fit (its keypoints fitted rigidly to the demo's), oracle (ground-truth keypoints), icp, ndf (Neural Descriptor Fields: the demo grasp's query cloud matched on both clouds; needs --model NDF_RUN), ndf-object (NDF with the object's pose from a query of its own points) or ndf-place-demo (NDF whose target cloud is matched against the demo object shown at a place pose).",
     ),
     episodes: int = typer.Option(100, min=1, help="Episodes (test instances, cycled)."),
     out: Path = typer.Option(..., help="Folder for episodes.jsonl and summary.json."),
