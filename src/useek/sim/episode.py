@@ -158,15 +158,14 @@ def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[DemoGrasp]:
     if key in _DEMO_CACHE:
         return _DEMO_CACHE[key]
     cloud, truth = _observe_demo(scene, cfg, task.demo_rotation, lambda lift: np.asarray(DEMO_POSITION) + [0, 0, lift], 0)
-    placed = None
+    placed, place_pose = None, task.demo_place_pose()
     if needs_place_demo(cfg.method):
-        place_pose = task.demo_place_pose()
         placed = _observe_demo(scene, cfg, place_pose[:3, :3], lambda lift: place_pose[:3, 3], 1)
     rule = frame_rule(cfg.category)
     out = []
     for grasp in task.grasps:
         gripper = demo_gripper_pose(grasp, truth, task.demo_rotation)
-        place = None if placed is None else (placed[0], demo_gripper_pose(grasp, placed[1], task.demo_place_pose()[:3, :3]))
+        place = None if placed is None else (placed[0], demo_gripper_pose(grasp, placed[1], place_pose[:3, :3]))
         method = build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings, place)
         out.append(DemoGrasp(grasp.name, method, cloud, gripper, place))
     _DEMO_CACHE[key] = out

@@ -78,13 +78,10 @@ class MethodDemo:
 
 
 class FramePick:
-    """The pick of frame methods: the demo grasp carried along by the object frame, and the
-    target's frame found as the observed cloud's."""
+    """The pick of frame methods: the demo grasp carried along by the object frame (their target
+    frame is ``frame`` of the target cloud, through :func:`target_frame_of`)."""
 
     transfer: GraspTransfer
-
-    def target_frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
-        return self.frame(cloud, truth)  # type: ignore[attr-defined]
 
     def pick(self, cloud: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, float]:
         return self.transfer.pick(frame), 0.0
