@@ -58,14 +58,21 @@ NEAR_M, NEAR_RAD = 0.05, 0.2
 OBSERVATIONS = {"camera": ("cloud", "target_cloud"), "complete": ("surface", "target_surface"), "camera, complete target": ("cloud", "target_surface")}
 
 
+def _same_instance_episode(path: Path):
+    """The saved episode at ``path``, whose target must be the picked instance (else the exact
+    place, the initial grasp moved by the true motion, is unknown)."""
+    saved = np.load(path)
+    if str(saved["target_model"]) != str(saved["instance"]):
+        raise ValueError(f"{path}: the target is another instance ({saved['target_model']}): its exact place is unknown")
+    return saved
+
+
 def episode_rows(path: Path, finder, demo_name: str | None = None, kinds: tuple[str, ...] = tuple(OBSERVATIONS)) -> list[dict]:
     """One row per observation kind of ``kinds`` (keys of :data:`OBSERVATIONS`) of one saved episode."""
     unknown = [k for k in kinds if k not in OBSERVATIONS]
     if unknown:
         raise ValueError(f"unknown observation kinds {unknown}; choose among {list(OBSERVATIONS)}")
-    saved = np.load(path)
-    if str(saved["target_model"]) != str(saved["instance"]):
-        raise ValueError(f"{path}: the target is another instance ({saved['target_model']}): its exact place is unknown")
+    saved = _same_instance_episode(path)
     names = sorted(k.split("/", 1)[1] for k in saved.files if k.startswith("demo_gripper/"))
     name = demo_name or names[0]
     if name not in names:
@@ -125,9 +132,7 @@ def place_demo_row(path: Path, finder, demo_name: str | None = None) -> dict:
     ``P``'s offsets from the scripted grasp ``T`` (translation in ``T``'s axes, x along the
     gripper's first axis; ``P`` taken back to the initial pose by the true motion ``M``), and the
     commanded place ``P`` against the exact ``M @ G``."""
-    saved = np.load(path)
-    if str(saved["target_model"]) != str(saved["instance"]):
-        raise ValueError(f"{path}: the target is another instance ({saved['target_model']}): its exact place is unknown")
+    saved = _same_instance_episode(path)
     names = sorted(k.split("/", 1)[1] for k in saved.files if k.startswith("demo_place_cloud/"))
     if not names:
         raise ValueError(f"{path}: no place demonstration (save observations from a run of --method ndf-place-demo)")
@@ -196,9 +201,7 @@ def truth_row(path: Path, finder, demo_name: str | None = None) -> dict:
     cloud from the initial one (the same grasp on the same object, seen twice)."""
     from useek.baselines.ndf.model import descriptor_gap
 
-    saved = np.load(path)
-    if str(saved["target_model"]) != str(saved["instance"]):
-        raise ValueError(f"{path}: the target is another instance ({saved['target_model']}): the grasp's place on it is unknown")
+    saved = _same_instance_episode(path)
     names = sorted(k.split("/", 1)[1] for k in saved.files if k.startswith("truth_pick/"))
     name = demo_name or names[0]
     query = finder.encode_gripper(saved[f"demo_cloud/{name}"], saved[f"demo_gripper/{name}"])
