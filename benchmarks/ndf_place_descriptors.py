@@ -37,6 +37,14 @@ the initial cloud) and the place grasp ``P`` (the place demo's query on the targ
 is compared with the instance's scripted grasp ``T`` (``P`` brought back by ``M``), in the
 scripted gripper's axes, and the commanded place ``P`` with the exact ``M @ G``: whether the two
 searches land on the same part of the object.
+
+With ``--pick-profile``, no search: the pick query's mean L1 distance along a line through each
+episode's scripted grasp ``T`` (``T`` moved along its own x axis, on the knife the handle's
+axis, by ``--span``), with the demo query encoded on camera views or on complete surfaces and
+searched on either: the simulator's own demo (its view of the demo object), and the first saved
+episode's object at its scripted grasp as the demo for the other episodes. Where the profile's
+minimum lies tells a field that puts the demo grasp elsewhere on the object (the search only
+finds that minimum) from a search that misses it.
 """
 
 from __future__ import annotations
@@ -44,6 +52,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -73,10 +82,7 @@ def episode_rows(path: Path, finder, demo_name: str | None = None, kinds: tuple[
     if unknown:
         raise ValueError(f"unknown observation kinds {unknown}; choose among {list(OBSERVATIONS)}")
     saved = _same_instance_episode(path)
-    names = sorted(k.split("/", 1)[1] for k in saved.files if k.startswith("demo_gripper/"))
-    name = demo_name or names[0]
-    if name not in names:
-        raise ValueError(f"{path}: no demo grasp {name!r}; it has {names}")
+    name = _demo_name(saved, path, demo_name)
     query = finder.encode_gripper(saved[f"demo_cloud/{name}"], saved[f"demo_gripper/{name}"])
     motion = saved["target"] @ np.linalg.inv(saved["initial"])
     rows, picks = [], {}
@@ -105,6 +111,81 @@ _FINDER = None
 _KINDS: tuple[str, ...] = tuple(OBSERVATIONS)
 
 
+#: pick-profile pairing: (the demo's cloud, the searched cloud) of the saved episodes; "demo" is
+#: the simulator's demo view with its gripper, the other kinds are the first episode's clouds
+#: at its scripted grasp.
+PROFILE_PAIRINGS = {
+    "simulator demo to view": ("demo", "cloud"), "view to view": ("cloud", "cloud"), "complete to complete": ("surface", "surface"),
+    "view to complete": ("cloud", "surface"), "complete to view": ("surface", "cloud"),
+}
+
+
+def _demo_name(saved, path: Path, demo_name: str | None, prefix: str = "demo_gripper/") -> str:
+    """The demo grasp ``demo_name`` (default: the first) among the saved keys starting with ``prefix``."""
+    names = sorted(k.split("/", 1)[1] for k in saved.files if k.startswith(prefix))
+    name = demo_name or (names[0] if names else None)
+    if name not in names:
+        raise ValueError(f"{path}: no demo grasp {name!r} (keys {prefix}*); it has {names}")
+    return name
+
+
+def distance_profile(finder, cloud: np.ndarray, query, pose: np.ndarray, shifts: np.ndarray, axis: int = 0) -> np.ndarray:
+    """The query's mean L1 distance on ``cloud`` with its frame at ``pose`` moved by each of
+    ``shifts`` (metres) along the pose's own ``axis``."""
+    poses = np.repeat(np.asarray(pose, dtype=np.float64)[None], len(shifts), axis=0)
+    poses[:, :3, 3] += np.asarray(shifts, dtype=np.float64)[:, None] * poses[:, :3, axis]
+    return finder.distances(cloud, query, poses)
+
+
+def pick_profile_rows(path: Path, finder, reference: Path, shifts: np.ndarray, demo_name: str | None = None) -> list[dict]:
+    """One row per :data:`PROFILE_PAIRINGS` entry for one saved episode: the shift along the
+    scripted grasp's x axis at which the pick query's distance is lowest, the distances there
+    and at the scripted grasp itself, and the whole profile. ``reference`` is the saved episode
+    whose object, at its scripted grasp, is the demo of the pairings other than the simulator's."""
+    saved, ref = np.load(path), np.load(reference)
+    name = _demo_name(saved, path, demo_name)
+    truth = saved[f"truth_pick/{name}"]
+    rows = []
+    for pairing, (demo_kind, kind) in PROFILE_PAIRINGS.items():
+        if demo_kind == "demo":
+            query = finder.encode_gripper(saved[f"demo_cloud/{name}"], saved[f"demo_gripper/{name}"])
+        else:
+            query = finder.encode_gripper(ref[demo_kind], ref[f"truth_pick/{name}"])
+        profile = distance_profile(finder, saved[kind], query, truth, shifts)
+        best = int(np.argmin(profile))
+        rows.append({
+            "episode": path.stem, "pairing": pairing, "best_shift_m": float(shifts[best]), "min_distance": float(profile[best]),
+            "scripted_distance": finder.distance(saved[kind], query, truth), "profile": profile.round(5).tolist(),
+        })
+    return rows
+
+
+def pick_profile_table(rows: list[dict], command: str, settings, tolerance: float = 0.02) -> str:
+    """Per pairing: the medians and spread of the profile minimum's shift, and how many
+    episodes have it within ``tolerance`` of the scripted grasp or beyond it on either side."""
+    mm = f"{tolerance * 1000:.0f}"
+    lines = [
+        "# NDF's pick: the demo query's distance along the handle through the scripted grasp", "",
+        f"Command: `{command}`", "",
+        f"Query: {settings.queries} points in the box {settings.box} m about the gripper. Shift: along the scripted gripper's x axis "
+        "(on the knife the handle's axis, + toward the handle's end), metres; the profile's lowest point.", "",
+        f"| demo to searched cloud | episodes | median shift (mm) | 10 % / 90 % (mm) | within {mm} mm | below -{mm} mm | above +{mm} mm | "
+        "median distance at the scripted grasp / at the minimum |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for pairing in PROFILE_PAIRINGS:
+        rs = [r for r in rows if r["pairing"] == pairing]
+        if not rs:
+            continue
+        shift = np.array([r["best_shift_m"] for r in rs])
+        lines.append(
+            f"| {pairing} | {len(rs)} | {1000 * np.median(shift):+.0f} | {1000 * np.percentile(shift, 10):+.0f} / {1000 * np.percentile(shift, 90):+.0f} | "
+            f"{int((np.abs(shift) <= tolerance + 1e-9).sum())} | {int((shift < -tolerance - 1e-9).sum())} | {int((shift > tolerance + 1e-9).sum())} | "
+            f"{np.median([r['scripted_distance'] for r in rs]):.3f} / {np.median([r['min_distance'] for r in rs]):.3f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def _start_worker(run: Path, settings, kinds: tuple[str, ...], resample: bool) -> None:
     global _FINDER, _KINDS
     import torch
@@ -127,16 +208,19 @@ def _place_demo_rows(path: Path) -> list[dict]:
     return [place_demo_row(path, _FINDER)]
 
 
+def _pick_profile_rows(path: Path, reference: Path, shifts: np.ndarray) -> list[dict]:
+    return pick_profile_rows(path, _FINDER, reference, shifts)
+
+
 def place_demo_row(path: Path, finder, demo_name: str | None = None) -> dict:
     """``ndf-place-demo`` replayed on one saved episode: the pick ``G``'s and the place grasp
     ``P``'s offsets from the scripted grasp ``T`` (translation in ``T``'s axes, x along the
     gripper's first axis; ``P`` taken back to the initial pose by the true motion ``M``), and the
     commanded place ``P`` against the exact ``M @ G``."""
     saved = _same_instance_episode(path)
-    names = sorted(k.split("/", 1)[1] for k in saved.files if k.startswith("demo_place_cloud/"))
-    if not names:
+    if not any(k.startswith("demo_place_cloud/") for k in saved.files):
         raise ValueError(f"{path}: no place demonstration (save observations from a run of --method ndf-place-demo)")
-    name = demo_name or names[0]
+    name = _demo_name(saved, path, demo_name, prefix="demo_place_cloud/")
     pick_query = finder.encode_gripper(saved[f"demo_cloud/{name}"], saved[f"demo_gripper/{name}"])
     place_query = finder.encode_gripper(saved[f"demo_place_cloud/{name}"], saved[f"demo_place_gripper/{name}"])
     truth, motion = saved[f"truth_pick/{name}"], saved["target"] @ np.linalg.inv(saved["initial"])
@@ -202,8 +286,7 @@ def truth_row(path: Path, finder, demo_name: str | None = None) -> dict:
     from useek.baselines.ndf.model import descriptor_gap
 
     saved = _same_instance_episode(path)
-    names = sorted(k.split("/", 1)[1] for k in saved.files if k.startswith("truth_pick/"))
-    name = demo_name or names[0]
+    name = _demo_name(saved, path, demo_name, prefix="truth_pick/")
     query = finder.encode_gripper(saved[f"demo_cloud/{name}"], saved[f"demo_gripper/{name}"])
     truth = saved[f"truth_pick/{name}"]
     placed = saved["target"] @ np.linalg.inv(saved["initial"]) @ truth
@@ -285,6 +368,8 @@ def main() -> None:
     parser.add_argument("--normalization", action="store_true", help="only compare the input normalisation of the initial and target clouds (no NDF)")
     parser.add_argument("--at-truth", action="store_true", help="no search: descriptor distances and view gaps at the scripted grasp")
     parser.add_argument("--place-demo", action="store_true", help="replay ndf-place-demo's pick and place searches (observations of a run of that method)")
+    parser.add_argument("--pick-profile", action="store_true", help="no search: the pick query's distance along the scripted grasp's x axis, views and complete clouds")
+    parser.add_argument("--span", type=float, default=0.2, help="--pick-profile: the profile runs from -SPAN to +SPAN metres (10 mm steps)")
     parser.add_argument("--ndf", default=None, help="STARTS,QUERIES,ITERATIONS[,BOX_X,BOX_Y,BOX_Z] (default: the simulator's)")
     parser.add_argument("--resample", action="store_true", help="encode every cloud at the run's training size (FPS), not as observed (the simulator's default)")
     parser.add_argument("--episodes", type=int, default=None, help="only the first N files")
@@ -308,11 +393,21 @@ def main() -> None:
         raise SystemExit("--ndf-run is required (or --normalization)")
     settings = NDFPoseSettings.from_values(_ndf_settings(args.ndf))
     kinds = tuple(k.strip() for k in args.kinds.split(","))
+    if args.pick_profile and len(files) < 2:
+        raise SystemExit("--pick-profile needs at least two saved episodes (the first is the demo of the others)")
+    if args.span <= 0:
+        raise SystemExit(f"--span must be positive, got {args.span}")
     with ProcessPoolExecutor(args.workers, initializer=_start_worker, initargs=(args.ndf_run, settings, kinds, args.resample)) as pool:
-        replay = _truth_rows if args.at_truth else _place_demo_rows if args.place_demo else _episode_rows
+        if args.pick_profile:
+            shifts = np.linspace(-args.span, args.span, 2 * int(round(args.span / 0.01)) + 1)
+            replay, files = partial(_pick_profile_rows, reference=files[0], shifts=shifts), files[1:]
+        else:
+            replay = _truth_rows if args.at_truth else _place_demo_rows if args.place_demo else _episode_rows
         rows = [row for rs in pool.map(replay, files) for row in rs]
     command = portable_command(["python", *sys.argv])
-    if args.at_truth:
+    if args.pick_profile:
+        text = pick_profile_table(rows, command, settings)
+    elif args.at_truth:
         text = truth_table(rows, command)
     elif args.place_demo:
         text = place_demo_table(rows, command, settings)

@@ -537,6 +537,41 @@ def test_the_place_descriptor_check_finds_the_exact_place_on_a_moved_copy(tmp_pa
     assert "| 1 |" in script.place_demo_table([row], "cmd", finder.s)
 
 
+def test_the_pick_profile_is_lowest_where_the_demo_grasp_sits_on_the_moved_object(tmp_path):
+    """benchmarks/ndf_place_descriptors.py --pick-profile: on the demo object moved rigidly, every
+    pairing's profile is ~0 where the demo grasp moved with it sits; with the episode's scripted
+    grasp put 30 mm further along its x axis, the minimum is found 30 mm back (the sign of the
+    shift); the profile values are the finder's distances; the table counts the shifts."""
+    script = _place_descriptors_script()
+    net = _net().float()
+    rng = np.random.default_rng(4)
+    cloud = (rng.normal(size=(300, 3)) * [0.2, 0.05, 0.1] + [0.5, 0.0, 0.2]).astype(np.float32)
+    grip = make_transform(None, [0.55, 0.0, 0.22])
+    motion = random_transform(7, translation_range=0.3)
+    moved = (cloud @ motion[:3, :3].T + motion[:3, 3]).astype(np.float32)
+    demo = {"demo_cloud/handle": cloud, "demo_gripper/handle": grip, "instance": np.asarray("a"), "target_model": np.asarray("a")}
+    np.savez(tmp_path / "episode_0000.npz", cloud=cloud, surface=cloud, **{"truth_pick/handle": grip}, **demo)
+    along = motion @ grip @ make_transform(None, [0.03, 0.0, 0.0])
+    np.savez(tmp_path / "episode_0001.npz", cloud=moved, surface=moved, **{"truth_pick/handle": along}, **demo)
+    finder = NDFPoseFinder(net, NDFPoseSettings(queries=64))
+    shifts = np.linspace(-0.05, 0.05, 11)
+    rows = script.pick_profile_rows(tmp_path / "episode_0001.npz", finder, tmp_path / "episode_0000.npz", shifts)
+    assert [r["pairing"] for r in rows] == list(script.PROFILE_PAIRINGS)
+    for r in rows:
+        assert r["best_shift_m"] == pytest.approx(-0.03) and r["min_distance"] < 1e-4 < r["scripted_distance"], r
+    query = finder.encode_gripper(cloud, grip)
+    np.testing.assert_allclose(rows[0]["profile"], script.distance_profile(finder, moved, query, along, shifts), atol=1e-5)
+    assert rows[0]["profile"][5] == pytest.approx(finder.distance(moved, query, along), abs=1e-5)
+    poses = np.stack([along, motion @ grip, random_transform(8, translation_range=0.3)])  # batched = one encoding per pose
+    one_by_one = [float((finder.encode(moved, P, query.local).target - query.target).abs().mean()) for P in poses]
+    np.testing.assert_allclose(finder.distances(moved, query, poses), one_by_one, atol=1e-6)
+    with pytest.raises(ValueError, match=r"\(P, 4, 4\)"):
+        finder.distances(moved, query, along)
+    assert "| view to view | 1 | -30 | -30 / -30 | 0 | 1 | 0 |" in script.pick_profile_table(rows, "cmd", finder.s)
+    with pytest.raises(ValueError, match="no demo grasp 'blade'"):
+        script.pick_profile_rows(tmp_path / "episode_0001.npz", finder, tmp_path / "episode_0000.npz", shifts, demo_name="blade")
+
+
 def test_a_fixed_input_scale_trains_on_what_the_simulator_feeds(ndf_data, tmp_path):
     """With NDFConfig.radius the training clouds (cloud-frame units) are normalised exactly as
     the pose finder normalises the same shape in metres: centred, divided by the fixed radius;

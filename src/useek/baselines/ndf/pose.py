@@ -143,8 +143,23 @@ class NDFPoseFinder:
     def distance(self, cloud: np.ndarray, query: QueryCloud, pose: np.ndarray) -> float:
         """Mean L1 descriptor distance of ``query`` with its reference frame at ``pose`` on ``cloud``
         (0 at the demo pose on the demo cloud, and at ``T @ reference`` on the demo cloud moved by T)."""
-        moved = self.encode(cloud, pose, query.local)
-        return float((moved.target - query.target).abs().mean())
+        return float(self.distances(cloud, query, np.asarray(pose)[None])[0])
+
+    def distances(self, cloud: np.ndarray, query: QueryCloud, poses: np.ndarray) -> np.ndarray:
+        """:meth:`distance` at each of ``poses`` (P, 4, 4), with ``cloud`` encoded once.
+
+        Raises:
+            ValueError: ``poses`` is not a finite (P, 4, 4) array.
+        """
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.ndim != 3 or poses.shape[1:] != (4, 4) or not np.isfinite(poses).all():
+            raise ValueError(f"poses: expected finite (P, 4, 4) poses, got shape {poses.shape}")
+        latent, centre, scale = self._latent(cloud)
+        world = np.einsum("qj,pij->pqi", query.local, poses[:, :3, :3]) + poses[:, None, :3, 3]
+        q = (torch.as_tensor(world, dtype=torch.float32) - centre) / scale
+        with torch.no_grad():
+            moved = self.model.descriptors(latent.expand(len(poses), -1, -1), q)
+        return (moved - query.target[None]).abs().mean(dim=(1, 2)).double().numpy()
 
     def find(self, cloud: np.ndarray, query: QueryCloud, around: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
         """``(pose of the query's reference frame on cloud (world, 4x4), final L1 distance,
