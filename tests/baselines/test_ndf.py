@@ -283,6 +283,27 @@ def test_the_descriptor_gap_is_relative_and_zero_on_equal_descriptors():
         descriptor_gap(ref[:, :4], ref)
 
 
+def test_the_centred_gap_is_not_lowered_by_an_offset_every_query_shares():
+    """A descriptor offset common to every query lowers the plain relative gap (its denominator
+    grows) but not the centred one; both ignore a common rescaling and are 0 on equal descriptors."""
+    from useek.baselines.ndf.model import centred_descriptor_gap, descriptor_gap
+    from useek.baselines.ndf.training import NDFSettings
+
+    ref = torch.rand(2, 5, 4) + 0.5
+    other = ref + 0.1 * torch.randn(2, 5, 4)
+    offset = 20 * torch.ones(1, 1, 4)
+    assert torch.equal(centred_descriptor_gap(ref, ref), torch.zeros(2))
+    assert (descriptor_gap(other + offset, ref + offset) < 0.1 * descriptor_gap(other, ref)).all()
+    torch.testing.assert_close(centred_descriptor_gap(other + offset, ref + offset), centred_descriptor_gap(other, ref))
+    torch.testing.assert_close(centred_descriptor_gap(3 * other, 3 * ref), centred_descriptor_gap(other, ref))
+    spread = (ref[0] - ref[0].mean(dim=0)).abs().mean()
+    torch.testing.assert_close(centred_descriptor_gap(other, ref)[0], (other[0] - ref[0]).abs().mean() / spread)
+    with pytest.raises(ValueError, match="same shape"):
+        centred_descriptor_gap(ref[:, :4], ref)
+    with pytest.raises(ValueError, match="consistency_gap"):
+        NDFSettings("knife", partial_views=3, consistency=0.3, consistency_gap="absolute")
+
+
 def test_the_view_consistency_term_pulls_views_toward_the_complete_cloud(ndf_data, tmp_path):
     """``NDFSettings(consistency=w)``: each batch also carries the complete cloud and the same
     queries normalised by it, without changing the random stream; the loss is the BCE plus ``w``
@@ -295,6 +316,8 @@ def test_the_view_consistency_term_pulls_views_toward_the_complete_cloud(ndf_dat
     plain = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, partial_views=2, model=small), cache_dir=tmp_path)
     task = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, partial_views=2, model=small, consistency=1.0), cache_dir=tmp_path)
     assert task.run_config()["consistency"] == 1.0 and "consistency" not in plain.run_config()  # runs made before the option resume
+    centred = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, partial_views=2, model=small, consistency=1.0, consistency_gap="centred"), cache_dir=tmp_path)
+    assert centred.run_config()["consistency_gap"] == "centred" and "consistency_gap" not in task.run_config()
     indices = torch.arange(6)
     batch = task.batch("train", indices, torch.Generator().manual_seed(0))
     before = plain.batch("train", indices, torch.Generator().manual_seed(0))
@@ -306,6 +329,14 @@ def test_the_view_consistency_term_pulls_views_toward_the_complete_cloud(ndf_dat
     net = NDFNet(small)
     loss, parts = task.loss(net, batch)
     assert float(loss.detach()) == pytest.approx(parts["bce"] + parts["descriptor_gap"], rel=1e-5) and parts["descriptor_gap"] > 0
+    from useek.baselines.ndf.model import centred_descriptor_gap
+
+    with torch.no_grad():
+        drawn = net.decode(net.encode(batch["points"]), batch["queries"])[1]
+        whole = net.descriptors(net.encode(batch["complete_points"]), batch["complete_queries"])
+    c_loss, c_parts = centred.loss(net, batch)
+    assert c_parts["descriptor_gap"] == pytest.approx(float(centred_descriptor_gap(drawn, whole).mean()), rel=1e-5)
+    assert float(c_loss.detach()) == pytest.approx(c_parts["bce"] + c_parts["descriptor_gap"], rel=1e-5)
     _, same = occupancy_loss(net, {**batch, "points": batch["complete_points"], "queries": batch["complete_queries"]}, 1.0)
     assert same["descriptor_gap"] == pytest.approx(0.0, abs=1e-6)
     with pytest.raises(ValueError, match="complete_points"):

@@ -134,6 +134,10 @@ def ndf_train(
         min=0.0,
         help="Weight of a view-consistency term (not in the original NDF): the drawn ring view's descriptors are pulled toward the complete cloud's at the same queries (relative L1). Needs --partial-views.",
     ),
+    consistency_gap: str = typer.Option(
+        "relative",
+        help="The consistency term's gap: 'relative' (L1 over the complete cloud's mean |descriptor|) or 'centred' (over its spread about the mean over queries, which a descriptor offset shared by every query cannot lower).",
+    ),
     init: Optional[Path] = typer.Option(None, help="Start from this NDF run's weights (same category and network; a fresh optimiser): fine-tuning."),
 ) -> None:
     """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
@@ -142,7 +146,7 @@ def ndf_train(
     from useek.baselines.ndf.training import NDFSettings, NDFTask
 
     def make_task() -> tuple[NDFTask, str]:
-        settings = NDFSettings(category, partial_views=partial_views, model=NDFConfig(radius=radius), consistency=consistency)
+        settings = NDFSettings(category, partial_views=partial_views, model=NDFConfig(radius=radius), consistency=consistency, consistency_gap=consistency_gap)
         return NDFTask(data, settings, cache_dir=out, init=init), f"ndf {category}"
 
     fit_options = dict(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps=max_steps)

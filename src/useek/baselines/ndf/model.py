@@ -241,6 +241,17 @@ def descriptor_gap(descriptors: Tensor, reference: Tensor) -> Tensor:
     return (descriptors - reference).abs().mean(dim=(1, 2)) / reference.abs().mean(dim=(1, 2)).clamp_min(EPS)
 
 
+def centred_descriptor_gap(descriptors: Tensor, reference: Tensor) -> Tensor:
+    """``(B,)`` :func:`descriptor_gap` with the reference's spread about its mean over the queries
+    as the denominator: ``mean |d - r| / mean |r - mean_queries(r)|``. Unlike the plain relative
+    gap, a training term on it cannot be lowered by growing a component shared by every query
+    (a common offset leaves both parts unchanged), nor by a common rescaling."""
+    if descriptors.shape != reference.shape:
+        raise ValueError(f"descriptors {tuple(descriptors.shape)} and reference {tuple(reference.shape)} must have the same shape")
+    spread = (reference - reference.mean(dim=1, keepdim=True)).abs().mean(dim=(1, 2))
+    return (descriptors - reference).abs().mean(dim=(1, 2)) / spread.clamp_min(EPS)
+
+
 def latent_singular_values(latent: Tensor) -> Tensor:
     """``(B, 3)`` singular values, largest first, of each latent (B, C, 3) divided by its largest:
     the second and third say how far the latent's vectors spread off one axis (0: all on it)."""

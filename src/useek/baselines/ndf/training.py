@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from useek.checks import check_fields
-from useek.baselines.ndf.model import NDFConfig, NDFNet, descriptor_gap
+from useek.baselines.ndf.model import NDFConfig, NDFNet, centred_descriptor_gap, descriptor_gap
 from useek.data.categories import get_category
 from useek.data.keypointnet import load_category
 from useek.geometry.normalization import Normalization, normalize_unit_sphere
@@ -64,6 +64,8 @@ def convex_parts_contain(parts: list[np.ndarray], queries: np.ndarray, tolerance
 
 
 SAMPLING = "near surface 2 % + uniform in the bounding cube"  # part of the label cache key
+#: the view-consistency term's gap, by NDFSettings.consistency_gap
+CONSISTENCY_GAPS = {"relative": descriptor_gap, "centred": centred_descriptor_gap}
 
 
 def occupancy_samples(mesh, count: int, rng: np.random.Generator, near_std: float = 0.02, parts: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -128,6 +130,9 @@ class NDFSettings:
     model: NDFConfig = field(default_factory=NDFConfig)
     # weight of the view-consistency term of occupancy_loss (0: the original NDF's loss alone)
     consistency: float = 0.0
+    # its gap: "relative" (descriptor_gap) or "centred" (centred_descriptor_gap, which a shared
+    # descriptor offset cannot lower)
+    consistency_gap: Literal["relative", "centred"] = "relative"
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -135,6 +140,8 @@ class NDFSettings:
             raise ValueError(f"partial_views must be >= 0, got {self.partial_views}")
         if not self.consistency >= 0:
             raise ValueError(f"consistency must be a weight >= 0, got {self.consistency}")
+        if self.consistency_gap not in CONSISTENCY_GAPS:
+            raise ValueError(f"consistency_gap must be one of {list(CONSISTENCY_GAPS)}, got {self.consistency_gap!r}")
         if self.consistency > 0 and self.partial_views == 0:
             raise ValueError("a view-consistency weight needs ring views to compare: partial_views > 0 (useek ndf train --partial-views)")
         if not get_category(self.category).procedural:
@@ -225,7 +232,7 @@ class NDFTask:
         return batch
 
     def loss(self, model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-        return occupancy_loss(model, batch, self.settings.consistency)
+        return occupancy_loss(model, batch, self.settings.consistency, self.settings.consistency_gap)
 
     def run_config(self) -> dict[str, Any]:
         s = self.settings
@@ -240,18 +247,22 @@ class NDFTask:
             "normalization": "unit_sphere" if s.model.radius is None else f"centred, divided by {s.model.radius} m",
             # recorded only when used, as runs made before the option were: they still resume
             **({"consistency": s.consistency} if s.consistency > 0 else {}),
+            **({"consistency_gap": s.consistency_gap} if s.consistency_gap != "relative" else {}),
             **({"init": portable_path(self.init)} if self.init is not None else {}),
             "model": s.model.to_dict(),
             "data": {"root": str(self.data_root), "fingerprint": self.fingerprint, "n_train": self.n_train, "n_val": self.n_val},
         }
 
 
-def occupancy_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], consistency: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
+def occupancy_loss(
+    model: torch.nn.Module, batch: dict[str, torch.Tensor], consistency: float = 0.0, gap: Literal["relative", "centred"] = "relative"
+) -> tuple[torch.Tensor, dict[str, float]]:
     """``(BCE, {"accuracy", "iou"})`` of the occupancy logits of ``batch["queries"]`` (B, M, 3)
     on the latents of ``batch["points"]`` (B, N, 3) against ``batch["occupancy"]`` (B, M, 0/1).
 
-    With ``consistency`` > 0 the loss adds ``consistency`` times the mean
-    :func:`~useek.baselines.ndf.model.descriptor_gap` of the drawn cloud's descriptors from those
+    With ``consistency`` > 0 the loss adds ``consistency`` times the mean ``gap`` (a key of
+    :data:`CONSISTENCY_GAPS`: :func:`~useek.baselines.ndf.model.descriptor_gap` or
+    :func:`~useek.baselines.ndf.model.centred_descriptor_gap`) of the drawn cloud's descriptors from those
     of ``batch["complete_points"]`` at the same queries (``batch["complete_queries"]``, normalised
     by the complete cloud), the complete cloud's held fixed (no gradient): every view is pulled
     toward what the whole shape gives, so two views of a shape agree. The gap is logged as
@@ -267,9 +278,9 @@ def occupancy_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], consi
             raise ValueError("a view-consistency weight needs the batch's complete_points and complete_queries")
         with torch.no_grad():
             reference = model.descriptors(model.encode(batch["complete_points"]), batch["complete_queries"])
-        gap = descriptor_gap(descriptors, reference).mean()
-        metrics |= {"bce": float(loss.detach()), "descriptor_gap": float(gap.detach())}
-        loss = loss + consistency * gap
+        term = CONSISTENCY_GAPS[gap](descriptors, reference).mean()
+        metrics |= {"bce": float(loss.detach()), "descriptor_gap": float(term.detach())}
+        loss = loss + consistency * term
     return loss, metrics
 
 
