@@ -155,14 +155,16 @@ def pick_profile_rows(path: Path, finder, reference: Path, shifts: np.ndarray, d
         best = int(np.argmin(profile))
         rows.append({
             "episode": path.stem, "pairing": pairing, "best_shift_m": float(shifts[best]), "min_distance": float(profile[best]),
-            "scripted_distance": finder.distance(saved[kind], query, truth), "profile": profile.round(5).tolist(),
+            "scripted_distance": finder.distance(saved[kind], query, truth), "demo_magnitude": float(query.target.abs().mean()),
+            "profile": profile.round(5).tolist(),
         })
     return rows
 
 
 def pick_profile_table(rows: list[dict], command: str, settings, tolerance: float = 0.02) -> str:
     """Per pairing: the medians and spread of the profile minimum's shift, and how many
-    episodes have it within ``tolerance`` of the scripted grasp or beyond it on either side."""
+    episodes have it within ``tolerance`` of the scripted grasp or beyond it on either side;
+    the demo descriptors' mean magnitude (``|descriptor|``) sets the distances' scale."""
     mm = f"{tolerance * 1000:.0f}"
     lines = [
         "# NDF's pick: the demo query's distance along the handle through the scripted grasp", "",
@@ -170,8 +172,8 @@ def pick_profile_table(rows: list[dict], command: str, settings, tolerance: floa
         f"Query: {settings.queries} points in the box {settings.box} m about the gripper. Shift: along the scripted gripper's x axis "
         "(on the knife the handle's axis, + toward the handle's end), metres; the profile's lowest point.", "",
         f"| demo to searched cloud | episodes | median shift (mm) | 10 % / 90 % (mm) | within {mm} mm | below -{mm} mm | above +{mm} mm | "
-        "median distance at the scripted grasp / at the minimum |",
-        "|---|---|---|---|---|---|---|---|",
+        "median distance at the scripted grasp / at the minimum | mean demo descriptor magnitude |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for pairing in PROFILE_PAIRINGS:
         rs = [r for r in rows if r["pairing"] == pairing]
@@ -181,7 +183,8 @@ def pick_profile_table(rows: list[dict], command: str, settings, tolerance: floa
         lines.append(
             f"| {pairing} | {len(rs)} | {1000 * np.median(shift):+.0f} | {1000 * np.percentile(shift, 10):+.0f} / {1000 * np.percentile(shift, 90):+.0f} | "
             f"{int((np.abs(shift) <= tolerance + 1e-9).sum())} | {int((shift < -tolerance - 1e-9).sum())} | {int((shift > tolerance + 1e-9).sum())} | "
-            f"{np.median([r['scripted_distance'] for r in rs]):.3f} / {np.median([r['min_distance'] for r in rs]):.3f} |"
+            f"{np.median([r['scripted_distance'] for r in rs]):.3f} / {np.median([r['min_distance'] for r in rs]):.3f} | "
+            f"{np.mean([r['demo_magnitude'] for r in rs]):.3f} |"
         )
     return "\n".join(lines) + "\n"
 

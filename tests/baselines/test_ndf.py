@@ -599,6 +599,7 @@ def test_the_pick_profile_is_lowest_where_the_demo_grasp_sits_on_the_moved_objec
     with pytest.raises(ValueError, match=r"\(P, 4, 4\)"):
         finder.distances(moved, query, along)
     assert "| view to view | 1 | -30 | -30 / -30 | 0 | 1 | 0 |" in script.pick_profile_table(rows, "cmd", finder.s)
+    assert rows[0]["demo_magnitude"] == pytest.approx(float(query.target.abs().mean()))
     with pytest.raises(ValueError, match="no demo grasp 'blade'"):
         script.pick_profile_rows(tmp_path / "episode_0001.npz", finder, tmp_path / "episode_0000.npz", shifts, demo_name="blade")
 
