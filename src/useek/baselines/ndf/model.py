@@ -232,12 +232,16 @@ class NDFNet(nn.Module):
         return self.occupancy(hidden[-1]).squeeze(-1), torch.cat(hidden, dim=-1)
 
 
+def _check_same_shape(descriptors: Tensor, reference: Tensor) -> None:
+    if descriptors.shape != reference.shape:
+        raise ValueError(f"descriptors {tuple(descriptors.shape)} and reference {tuple(reference.shape)} must have the same shape")
+
+
 def descriptor_gap(descriptors: Tensor, reference: Tensor) -> Tensor:
     """``(B,)`` relative L1 distance of descriptors (B, M, D) from ``reference`` ones of the same
     queries: ``mean |d - r| / mean |r|`` per cloud (0: equal; unchanged by a common rescaling of
     both, so it cannot be lowered by shrinking the descriptors)."""
-    if descriptors.shape != reference.shape:
-        raise ValueError(f"descriptors {tuple(descriptors.shape)} and reference {tuple(reference.shape)} must have the same shape")
+    _check_same_shape(descriptors, reference)
     return (descriptors - reference).abs().mean(dim=(1, 2)) / reference.abs().mean(dim=(1, 2)).clamp_min(EPS)
 
 
@@ -246,8 +250,7 @@ def centred_descriptor_gap(descriptors: Tensor, reference: Tensor) -> Tensor:
     as the denominator: ``mean |d - r| / mean |r - mean_queries(r)|``. Unlike the plain relative
     gap, a training term on it cannot be lowered by growing a component shared by every query
     (a common offset leaves both parts unchanged), nor by a common rescaling."""
-    if descriptors.shape != reference.shape:
-        raise ValueError(f"descriptors {tuple(descriptors.shape)} and reference {tuple(reference.shape)} must have the same shape")
+    _check_same_shape(descriptors, reference)
     spread = (reference - reference.mean(dim=1, keepdim=True)).abs().mean(dim=(1, 2))
     return (descriptors - reference).abs().mean(dim=(1, 2)) / spread.clamp_min(EPS)
 
