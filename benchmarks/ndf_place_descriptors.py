@@ -151,11 +151,12 @@ def pick_profile_rows(path: Path, finder, reference: Path, shifts: np.ndarray, d
             query = finder.encode_gripper(saved[f"demo_cloud/{name}"], saved[f"demo_gripper/{name}"])
         else:
             query = finder.encode_gripper(ref[demo_kind], ref[f"truth_pick/{name}"])
-        profile = distance_profile(finder, saved[kind], query, truth, shifts)
+        at_truth, *profile = distance_profile(finder, saved[kind], query, truth, np.concatenate([[0.0], shifts]))  # one encoding
+        profile = np.asarray(profile)
         best = int(np.argmin(profile))
         rows.append({
             "episode": path.stem, "pairing": pairing, "best_shift_m": float(shifts[best]), "min_distance": float(profile[best]),
-            "scripted_distance": finder.distance(saved[kind], query, truth), "demo_magnitude": float(query.target.abs().mean()),
+            "scripted_distance": float(at_truth), "demo_magnitude": float(query.target.abs().mean()),
             "profile": profile.round(5).tolist(),
         })
     return rows

@@ -120,11 +120,7 @@ class NDFPoseFinder:
 
     def encode(self, cloud: np.ndarray, reference: np.ndarray, local: np.ndarray) -> QueryCloud:
         """Descriptors on ``cloud`` of the points ``local`` placed by the 4x4 pose ``reference``."""
-        latent, centre, scale = self._latent(cloud)
-        world = np.asarray(local) @ reference[:3, :3].T + reference[:3, 3]
-        q = (torch.as_tensor(world, dtype=torch.float32) - centre) / scale
-        with torch.no_grad():
-            target = self.model.descriptors(latent, q[None])[0]
+        target = self._descriptors_at(self._latent(cloud), np.asarray(local, dtype=np.float64), np.asarray(reference, dtype=np.float64)[None])[0]
         return QueryCloud(np.asarray(reference, dtype=np.float64), np.asarray(local, dtype=np.float64), target)
 
     def encode_gripper(self, cloud: np.ndarray, gripper_pose: np.ndarray) -> QueryCloud:
@@ -154,12 +150,17 @@ class NDFPoseFinder:
         poses = np.asarray(poses, dtype=np.float64)
         if poses.ndim != 3 or poses.shape[1:] != (4, 4) or not np.isfinite(poses).all():
             raise ValueError(f"poses: expected finite (P, 4, 4) poses, got shape {poses.shape}")
-        latent, centre, scale = self._latent(cloud)
-        world = np.einsum("qj,pij->pqi", query.local, poses[:, :3, :3]) + poses[:, None, :3, 3]
+        moved = self._descriptors_at(self._latent(cloud), query.local, poses)
+        return (moved - query.target[None]).abs().mean(dim=(1, 2)).double().numpy()
+
+    def _descriptors_at(self, encoded: tuple[torch.Tensor, torch.Tensor, torch.Tensor], local: np.ndarray, poses: np.ndarray) -> torch.Tensor:
+        """Descriptors (P, M, D) of the points ``local`` (M, 3) placed by each of ``poses``
+        (P, 4, 4), on a cloud encoded by :meth:`_latent`."""
+        latent, centre, scale = encoded
+        world = np.einsum("qj,pij->pqi", local, poses[:, :3, :3]) + poses[:, None, :3, 3]
         q = (torch.as_tensor(world, dtype=torch.float32) - centre) / scale
         with torch.no_grad():
-            moved = self.model.descriptors(latent.expand(len(poses), -1, -1), q)
-        return (moved - query.target[None]).abs().mean(dim=(1, 2)).double().numpy()
+            return self.model.descriptors(latent.expand(len(poses), -1, -1), q)
 
     def find(self, cloud: np.ndarray, query: QueryCloud, around: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
         """``(pose of the query's reference frame on cloud (world, 4x4), final L1 distance,
