@@ -126,6 +126,9 @@ def ndf_train(
     max_steps: MaxSteps = None,
     progress: Progress = True,
     partial_views: int = typer.Option(0, min=0, help="Four-camera ring views per shape (cached in the run as views_V.npz), drawn in turn with the complete cloud."),
+    view_kind: str = typer.Option(
+        "ring", help="Those views' rings: 'ring' (about a random axis) or 'table' (about the up axis of one of the shape's stable rest poses, as an object lying on the simulator's table is seen; cached as views_table_V.npz)."
+    ),
     radius: Optional[float] = typer.Option(
         None, min=0.001, help="Fixed input scale in metres: every cloud is centred and divided by it, as the original NDF (default: each cloud scaled to the unit sphere)."
     ),
@@ -146,7 +149,7 @@ def ndf_train(
     from useek.baselines.ndf.training import NDFSettings, NDFTask
 
     def make_task() -> tuple[NDFTask, str]:
-        settings = NDFSettings(category, partial_views=partial_views, model=NDFConfig(radius=radius), consistency=consistency, consistency_gap=consistency_gap)
+        settings = NDFSettings(category, partial_views=partial_views, view_kind=view_kind, model=NDFConfig(radius=radius), consistency=consistency, consistency_gap=consistency_gap)
         return NDFTask(data, settings, cache_dir=out, init=init), f"ndf {category}"
 
     fit_options = dict(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps=max_steps)
@@ -195,6 +198,7 @@ def ndf_evaluate(
     split: str = typer.Option("val", help="Split: val or train."),
     out: Optional[Path] = typer.Option(None, help="JSON file for the metrics (default: print only)."),
     views: int = typer.Option(0, min=0, help="Score the encoder on this many four-camera ring views of each shape (cached beside the labels as views_N.npz, one file per count N) instead of the complete clouds."),
+    view_kind: str = typer.Option("ring", help="Those views' rings: 'ring' (about a random axis) or 'table' (about a stable rest pose's up axis; views_table_N.npz)."),
     threads: Threads = 2,
 ) -> None:
     """Occupancy IoU, accuracy and BCE of an NDF run on every stored query of a split, beside the
@@ -210,11 +214,11 @@ def ndf_evaluate(
         _fail(f"--split must be val or train, got {split!r}")
     try:
         model, config = load_ndf(run)
-        task = NDFTask(data, NDFSettings(config["category"], n_points=int(config["n_points"]), partial_views=views, model=model.config), cache_dir=labels if labels is not None else run)
+        task = NDFTask(data, NDFSettings(config["category"], n_points=int(config["n_points"]), partial_views=views, view_kind=view_kind, model=model.config), cache_dir=labels if labels is not None else run)
         metrics = evaluate_occupancy(model, task, split, inputs="views" if views else "complete")
     except (ValueError, FileNotFoundError, CheckpointError) as exc:
         _fail(str(exc))
-    report = {"command": _command_line(), **provenance(), "run": portable_path(run), "category": config["category"], "split": split, "inputs": f"{views} ring views" if views else "complete", **metrics}
+    report = {"command": _command_line(), **provenance(), "run": portable_path(run), "category": config["category"], "split": split, "inputs": f"{views} {view_kind} views" if views else "complete", **metrics}
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(report, indent=1))

@@ -10,7 +10,10 @@ View kinds, cycled over a shape's views:
 
 - ``ring``: four cameras 90 degrees apart on a ring about a random "up" axis, 10 to 40 degrees
   above its horizon, as the simulator's four table-corner cameras see an object;
-- ``single``: one camera from a random direction.
+- ``single``: one camera from a random direction;
+- ``table``: a ``ring`` whose up axis is that of one of the mesh's stable rest poses on a
+  plane (drawn with its probability, :func:`rest_up_directions`), so the side the object rests
+  on is the side that is missing, as for an object lying on the simulator's table.
 
 The views are stored beside (not inside) the label set and are tied to it by its fingerprints;
 :class:`useek.training.student.StudentTask` mixes them with the complete clouds.
@@ -30,18 +33,18 @@ from useek.training.labels import LabelSet, expand_keypoints, keypoint_masks
 
 VIEWS_ARRAYS = "views.npz"
 VIEWS_META = "views.json"
-VIEW_KINDS = ("ring", "single")
+VIEW_KINDS = ("ring", "single", "table")
 #: Elevation range (radians) of the ring cameras above the object's horizon.
 RING_ELEVATION = (np.deg2rad(10.0), np.deg2rad(40.0))
 #: A rendered view with fewer points than this is replaced by the next attempt.
 MIN_VIEW_POINTS = 64
 
 
-def ring_directions(rng: np.random.Generator, count: int = 4, elevation: tuple[float, float] = RING_ELEVATION) -> np.ndarray:
-    """``count`` unit directions (object -> camera), evenly spaced in azimuth on a ring about a
-    random up axis, at one random elevation in ``elevation`` above the ring's plane."""
-    up = rng.normal(size=3)
-    up /= np.linalg.norm(up)
+def ring_directions(rng: np.random.Generator, count: int = 4, elevation: tuple[float, float] = RING_ELEVATION, up: np.ndarray | None = None) -> np.ndarray:
+    """``count`` unit directions (object -> camera), evenly spaced in azimuth on a ring about
+    ``up`` (default: a random axis), at one random elevation in ``elevation`` above the ring's plane."""
+    up = rng.normal(size=3) if up is None else np.asarray(up, dtype=np.float64)
+    up = up / np.linalg.norm(up)
     a = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
     a /= np.linalg.norm(a)
     b = np.cross(up, a)
@@ -51,24 +54,50 @@ def ring_directions(rng: np.random.Generator, count: int = 4, elevation: tuple[f
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-def view_directions_of(kind: str, rng: np.random.Generator) -> np.ndarray:
-    """The camera directions of one view of ``kind`` (see the module docstring).
+def rest_up_directions(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(ups (P, 3), probabilities (P,))``: the upward direction, in the mesh's frame, of each
+    stable pose of the mesh resting on a horizontal plane, with the probability that a random
+    drop ends in it (``trimesh.Trimesh.compute_stable_poses``), most probable first.
 
     Raises:
-        ValueError: unknown kind.
+        ValueError: the mesh has no stable pose (e.g. it is degenerate).
+    """
+    import trimesh
+
+    transforms, probabilities = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False).compute_stable_poses()
+    if len(transforms) == 0 or not np.sum(probabilities) > 0:
+        raise ValueError("the mesh has no stable rest pose")
+    ups = np.asarray(transforms)[:, 2, :3]  # a pose maps the mesh to the plane's frame (z up): up = R^T e_z
+    return ups / np.linalg.norm(ups, axis=1, keepdims=True), np.asarray(probabilities, dtype=np.float64) / np.sum(probabilities)
+
+
+def view_directions_of(kind: str, rng: np.random.Generator, rest: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """The camera directions of one view of ``kind`` (see the module docstring); a ``table``
+    view needs the mesh's ``rest`` poses (:func:`rest_up_directions`).
+
+    Raises:
+        ValueError: unknown kind, or a ``table`` view without rest poses.
     """
     if kind == "ring":
         return ring_directions(rng)
     if kind == "single":
         v = rng.normal(size=(1, 3))
         return v / np.linalg.norm(v)
+    if kind == "table":
+        if rest is None:
+            raise ValueError("a table view needs the mesh's rest poses (rest_up_directions)")
+        ups, probabilities = rest
+        return ring_directions(rng, up=ups[rng.choice(len(ups), p=probabilities)])
     raise ValueError(f"view kind must be one of {VIEW_KINDS}, got {kind!r}")
 
 
-def render_partial_view(vertices: np.ndarray, faces: np.ndarray, kind: str, n_points: int, rng: np.random.Generator, attempts: int = 4) -> np.ndarray:
+def render_partial_view(
+    vertices: np.ndarray, faces: np.ndarray, kind: str, n_points: int, rng: np.random.Generator, attempts: int = 4, rest: tuple[np.ndarray, np.ndarray] | None = None
+) -> np.ndarray:
     """A partial cloud (n_points, 3) of a mesh seen as a view of ``kind`` (mesh units), brought
     to ``n_points`` by :func:`~useek.geometry.sampling.resample_cloud` (after a uniform random
-    subset of ``4 n_points`` pixels, which makes the FPS several times faster).
+    subset of ``4 n_points`` pixels, which makes the FPS several times faster). A ``table``
+    view uses the mesh's ``rest`` poses, computed here when not given.
 
     Raises:
         ValueError: no attempt saw at least ``MIN_VIEW_POINTS`` points of the mesh.
@@ -76,9 +105,11 @@ def render_partial_view(vertices: np.ndarray, faces: np.ndarray, kind: str, n_po
     from useek.geometry.sampling import resample_cloud
     from useek.sim.cameras import render_mesh_views
 
+    if kind == "table" and rest is None:
+        rest = rest_up_directions(vertices, faces)
     for _ in range(attempts):
         try:
-            cloud = render_mesh_views(vertices, faces, view_directions_of(kind, rng))
+            cloud = render_mesh_views(vertices, faces, view_directions_of(kind, rng, rest))
         except ValueError:
             continue
         if cloud.shape[0] >= MIN_VIEW_POINTS:
@@ -185,8 +216,9 @@ def render_views(data_root: Path, class_id: str, model_ids, views: int, kinds: t
         iterator = track(iterator, description="rendering views", transient=True)
     for s in iterator:
         mesh = procedural_mesh(data_root, class_id, ids[s])
+        rest = rest_up_directions(mesh.vertices, mesh.faces) if "table" in kinds else None
         for v in range(views):
-            points[s, v] = render_partial_view(mesh.vertices, mesh.faces, kinds[v % len(kinds)], n_points, rng)
+            points[s, v] = render_partial_view(mesh.vertices, mesh.faces, kinds[v % len(kinds)], n_points, rng, rest=rest)
     return points
 
 
@@ -228,4 +260,4 @@ def make_views(labels_dir: Path, data_root: Path, views: int = 3, kinds: tuple[s
     return ViewSet(settings, np.asarray(labels.model_ids), points, masks)
 
 
-__all__ = ["VIEW_KINDS", "ViewSet", "ViewSettings", "make_views", "render_partial_view", "render_views", "ring_directions", "view_directions_of", "view_masks"]
+__all__ = ["VIEW_KINDS", "ViewSet", "ViewSettings", "make_views", "render_partial_view", "render_views", "rest_up_directions", "ring_directions", "view_directions_of", "view_masks"]

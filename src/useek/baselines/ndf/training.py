@@ -9,7 +9,9 @@ shape's cloud and queries are normalised together (centroid, largest point norm)
 learns in the frame it is used in. Plugs into :func:`useek.training.loop.fit`.
 
 With ``partial_views`` > 0 every shape also gets that many four-camera ring views (what the
-simulator's cameras see; rendered once and cached as ``views_<V>.npz``), and each time a shape is
+simulator's cameras see; rendered once and cached as ``views_<V>.npz``; with ``view_kind``
+"table" the rings are about the up axis of one of the shape's stable rest poses, as an object
+lying on the simulator's table is seen, cached as ``views_table_<V>.npz``), and each time a shape is
 drawn one of its ``1 + V`` clouds is drawn uniformly, as for the student. The occupancy labels
 stay those of the whole shape; the queries are normalised with the drawn cloud's own centroid
 and scale, as they are at test time.
@@ -41,10 +43,16 @@ from useek.training.checkpoints import array_fingerprint
 OCCUPANCY_FILE = "occupancy.npz"
 
 
-def views_file(count: int) -> str:
-    """The cache file name of ``count`` ring views per shape: one file per count, so scoring a run
-    on another number of views (``useek ndf evaluate --views N``) never replaces its training views."""
-    return f"views_{count}.npz"
+#: Partial-view kinds of an NDF run (:mod:`useek.training.views`): rings about a random axis, or
+#: about a stable rest pose's up axis.
+NDF_VIEW_KINDS = ("ring", "table")
+
+
+def views_file(count: int, kind: str = "ring") -> str:
+    """The cache file name of ``count`` views of ``kind`` per shape: one file per kind and count,
+    so scoring a run on other views (``useek ndf evaluate --views N``) never replaces its
+    training views."""
+    return f"views_{count}.npz" if kind == "ring" else f"views_{kind}_{count}.npz"
 
 
 def convex_parts_contain(parts: list[np.ndarray], queries: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
@@ -127,6 +135,8 @@ class NDFSettings:
     queries: int = 1024
     samples_per_shape: int = 4096
     partial_views: int = 0
+    # the kind of those views: "ring" (about a random axis) or "table" (about a rest pose's up axis)
+    view_kind: Literal["ring", "table"] = "ring"
     model: NDFConfig = field(default_factory=NDFConfig)
     # weight of the view-consistency term of occupancy_loss (0: the original NDF's loss alone)
     consistency: float = 0.0
@@ -140,6 +150,8 @@ class NDFSettings:
             raise ValueError(f"partial_views must be >= 0, got {self.partial_views}")
         if not self.consistency >= 0:
             raise ValueError(f"consistency must be a weight >= 0, got {self.consistency}")
+        if self.view_kind not in NDF_VIEW_KINDS:
+            raise ValueError(f"view_kind must be one of {list(NDF_VIEW_KINDS)}, got {self.view_kind!r}")
         if self.consistency_gap not in CONSISTENCY_GAPS:
             raise ValueError(f"consistency_gap must be one of {list(CONSISTENCY_GAPS)}, got {self.consistency_gap!r}")
         if self.consistency > 0 and self.partial_views == 0:
@@ -194,7 +206,7 @@ class NDFTask:
 
         occupancy = cached_arrays(Path(cache_dir) / OCCUPANCY_FILE if cache_dir is not None else None, self.fingerprint, label)
         queries, inside = occupancy["queries"], occupancy["inside"]
-        views = ring_views(self.data_root, class_id, shapes, settings.partial_views, settings.n_points, cache_dir) if settings.partial_views else None
+        views = cached_views(self.data_root, class_id, shapes, settings.partial_views, settings.n_points, cache_dir, kind=settings.view_kind) if settings.partial_views else None
         clouds, normed_queries = [], []
         for j, sh in enumerate(shapes):
             P = sh.points[resample_cloud(sh.points, settings.n_points)]
@@ -244,6 +256,7 @@ class NDFTask:
             "samples_per_shape": s.samples_per_shape,
             "sampling": SAMPLING,
             "partial_views": s.partial_views,
+            **({"view_kind": s.view_kind} if s.view_kind != "ring" else {}),
             "normalization": "unit_sphere" if s.model.radius is None else f"centred, divided by {s.model.radius} m",
             # recorded only when used, as runs made before the option were: they still resume
             **({"consistency": s.consistency} if s.consistency > 0 else {}),
@@ -300,7 +313,7 @@ def evaluate_occupancy(model: NDFNet, task: NDFTask, split: str = "val", batch_s
     (:func:`~useek.baselines.ndf.model.latent_singular_values`).
 
     ``inputs`` is what the encoder reads: ``"complete"`` clouds, or ``"views"``, each of the task's
-    ring views (``partial_views`` > 0) in turn, with the queries normalised by that view, as at
+    partial views (``partial_views`` > 0) in turn, with the queries normalised by that view, as at
     test time (the labels stay the whole shape's; every view counts as one sample). With views it
     also gives ``descriptor_gap``: the mean :func:`~useek.baselines.ndf.model.descriptor_gap` of
     each view's descriptors from the complete cloud's at the same queries (how far the field
@@ -365,16 +378,25 @@ def cached_arrays(cache: Path | None, fingerprint: str, compute: Callable[[], di
     return arrays
 
 
-def ring_views(data_root: Path, class_id: str, shapes: list, count: int, n_points: int, cache_dir: Path | None = None, seed: int = 0) -> np.ndarray:
-    """``(shapes, count, n_points, 3)``: ``count`` four-camera ring views of each shape's mesh in
-    its cloud's frame (:func:`useek.training.views.render_views`), seeded; cached in
-    ``cache_dir/views_<count>.npz`` (:func:`views_file`) keyed by the shapes, count, size and seed."""
+def cached_views(
+    data_root: Path, class_id: str, shapes: list, count: int, n_points: int, cache_dir: Path | None = None, seed: int = 0, kind: str = "ring"
+) -> np.ndarray:
+    """``(shapes, count, n_points, 3)``: ``count`` four-camera views of ``kind`` (a key of
+    :data:`NDF_VIEW_KINDS`) of each shape's mesh in its cloud's frame
+    (:func:`useek.training.views.render_views`), seeded; cached in ``cache_dir`` under
+    :func:`views_file`, keyed by the shapes, kind, count, size and seed.
+
+    Raises:
+        ValueError: an unknown kind.
+    """
     from useek.training.views import render_views
 
-    fingerprint = array_fingerprint("|".join(sh.model_id for sh in shapes), f"ring {count} {n_points} {seed}")
-    cache = Path(cache_dir) / views_file(count) if cache_dir is not None else None
+    if kind not in NDF_VIEW_KINDS:
+        raise ValueError(f"view kind must be one of {list(NDF_VIEW_KINDS)}, got {kind!r}")
+    fingerprint = array_fingerprint("|".join(sh.model_id for sh in shapes), f"{kind} {count} {n_points} {seed}")
+    cache = Path(cache_dir) / views_file(count, kind) if cache_dir is not None else None
     def render() -> dict[str, np.ndarray]:
-        return {"views": render_views(data_root, class_id, [sh.model_id for sh in shapes], count, ("ring",), n_points, np.random.default_rng(seed))}
+        return {"views": render_views(data_root, class_id, [sh.model_id for sh in shapes], count, (kind,), n_points, np.random.default_rng(seed))}
 
     return cached_arrays(cache, fingerprint, render)["views"]
 
@@ -392,4 +414,4 @@ def load_ndf(run: Path, category: str | None = None) -> tuple[NDFNet, dict]:
     return load_run_model(run, model).eval(), config
 
 
-__all__ = ["NDFSettings", "NDFTask", "SAMPLING", "convex_parts_contain", "evaluate_occupancy", "load_ndf", "cached_arrays", "occupancy_iou", "occupancy_loss", "occupancy_samples", "procedural_occupancy_input", "ring_views", "views_file"]
+__all__ = ["NDF_VIEW_KINDS", "NDFSettings", "NDFTask", "SAMPLING", "cached_arrays", "cached_views", "convex_parts_contain", "evaluate_occupancy", "load_ndf", "occupancy_iou", "occupancy_loss", "occupancy_samples", "procedural_occupancy_input", "views_file"]
