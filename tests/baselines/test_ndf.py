@@ -140,6 +140,22 @@ def _the_evaluate_command_scores_complete_clouds_or_views(run, data, tmp_path) -
     assert views["descriptor_gap"] > 0 and "descriptor_gap" not in complete
 
 
+def test_table_views_are_their_own_cache_and_recorded_in_the_run(ndf_data, tmp_path):
+    from useek.baselines.ndf.training import NDFSettings, NDFTask, cached_views, views_file
+
+    table = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, partial_views=1, view_kind="table"), cache_dir=tmp_path)
+    assert views_file(1, "table") == "views_table_1.npz" and views_file(1) == "views_1.npz"
+    assert (tmp_path / "views_table_1.npz").is_file() and not (tmp_path / "views_1.npz").exists()
+    assert table.run_config()["view_kind"] == "table" and table.data["train"][0].shape[1] == 2
+    ring = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, partial_views=1), cache_dir=tmp_path)
+    assert "view_kind" not in ring.run_config()  # ring runs keep the config they always had
+    assert not torch.equal(ring.data["train"][0][:, 1], table.data["train"][0][:, 1])
+    with pytest.raises(ValueError, match="view_kind must be one of"):
+        NDFSettings("knife", partial_views=1, view_kind="bogus")
+    with pytest.raises(ValueError, match="view kind must be one of"):
+        cached_views(ndf_data, "03624134", [], 1, 64, kind="bogus")
+
+
 def test_partial_view_training_draws_ring_views_with_the_complete_cloud(ndf_data, tmp_path):
     from useek.baselines.ndf.training import NDFSettings, NDFTask, views_file
 

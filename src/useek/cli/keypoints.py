@@ -174,7 +174,7 @@ def label_views(
     data: Path = typer.Option(..., help="The procedural data root (its meshes are rendered)."),
     out: Path = typer.Option(..., help="Output folder (views.npz, views.json)."),
     views: int = typer.Option(3, min=1, help="Partial views per shape."),
-    kinds: str = typer.Option("ring,ring,single", help="View kinds, cycled: ring (four table-corner-like cameras) or single (one camera)."),
+    kinds: str = typer.Option("ring,ring,single", help="View kinds, cycled: ring (four table-corner-like cameras about a random axis), single (one camera) or table (a ring about the up axis of one of the shape's stable rest poses: the side it rests on is missing)."),
     seed: int = typer.Option(0, help="Seed of the view directions."),
 ) -> None:
     """Render partial views of every labelled shape (what depth cameras see of it) and label

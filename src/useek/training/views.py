@@ -63,8 +63,12 @@ def rest_up_directions(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndar
         ValueError: the mesh has no stable pose (e.g. it is degenerate).
     """
     import trimesh
+    from scipy.spatial import QhullError
 
-    transforms, probabilities = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False).compute_stable_poses()
+    try:
+        transforms, probabilities = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False).compute_stable_poses()
+    except QhullError as exc:  # a flat or degenerate mesh has no convex hull
+        raise ValueError(f"the mesh has no stable rest pose: its convex hull is degenerate ({str(exc).splitlines()[0]})") from exc
     if len(transforms) == 0 or not np.sum(probabilities) > 0:
         raise ValueError("the mesh has no stable rest pose")
     ups = np.asarray(transforms)[:, 2, :3]  # a pose maps the mesh to the plane's frame (z up): up = R^T e_z
