@@ -327,12 +327,19 @@ def normalization_row(path: Path) -> dict:
     """How the encoder's normalisation of the target camera cloud differs from the initial
     one's: the ratio of their radii (farthest point from the centroid), the target's centroid
     against the initial centroid moved by the true motion (as a fraction of the initial radius),
-    and the initial radius against the complete surface's."""
+    the initial radius against the complete surface's, and the initial camera cloud's centroid
+    against the complete surface's along the scripted grasp's x axis (metres; on the knife the
+    handle's axis, + toward the handle's end)."""
     saved = np.load(path)
     motion = saved["target"] @ np.linalg.inv(saved["initial"])
     initial, target, surface = (normalize_unit_sphere(saved[k])[1] for k in ("cloud", "target_cloud", "surface"))
     shift = np.linalg.norm(motion[:3, :3] @ initial.center + motion[:3, 3] - target.center) / initial.scale
-    return {"episode": path.stem, "radius_ratio": target.scale / initial.scale, "centroid_shift": float(shift), "camera_to_complete_radius": initial.scale / surface.scale}
+    truth = saved[f"truth_pick/{_demo_name(saved, path, None, prefix='truth_pick/')}"]
+    along = float((initial.center - surface.center) @ truth[:3, 0])
+    return {
+        "episode": path.stem, "radius_ratio": target.scale / initial.scale, "centroid_shift": float(shift), "camera_to_complete_radius": initial.scale / surface.scale,
+        "camera_centroid_along_grasp_x_m": along,
+    }
 
 
 def normalization_table(rows: list[dict], command: str) -> str:
@@ -341,7 +348,11 @@ def normalization_table(rows: list[dict], command: str) -> str:
         f"Command: `{command}`", "",
         "| episodes | quantity | median | 10 % | 90 % |", "|---|---|---|---|---|",
     ]
-    for key, name in (("radius_ratio", "target / initial radius"), ("centroid_shift", "centroid shift / initial radius"), ("camera_to_complete_radius", "initial / complete radius")):
+    quantities = (
+        ("radius_ratio", "target / initial radius"), ("centroid_shift", "centroid shift / initial radius"), ("camera_to_complete_radius", "initial / complete radius"),
+        ("camera_centroid_along_grasp_x_m", "initial camera centroid - complete centroid, along the scripted grasp's x (m)"),
+    )
+    for key, name in quantities:
         v = np.array([r[key] for r in rows])
         lines.append(f"| {len(rows)} | {name} | {np.median(v):.3f} | {np.percentile(v, 10):.3f} | {np.percentile(v, 90):.3f} |")
     return "\n".join(lines) + "\n"

@@ -556,6 +556,13 @@ def test_the_place_descriptor_check_finds_the_exact_place_on_a_moved_copy(tmp_pa
     same = script.normalization_row(tmp_path / "episode_0000.npz")  # the target is the moved cloud: the same normalisation
     assert same["radius_ratio"] == pytest.approx(1.0, abs=1e-5) and same["centroid_shift"] < 1e-5 and same["camera_to_complete_radius"] == pytest.approx(1.0)
     assert "| 1 | target / initial radius | 1.000 |" in script.normalization_table([same], "cmd")
+    assert abs(same["camera_centroid_along_grasp_x_m"]) < 1e-6
+    # a camera cloud missing the points beyond the grasp along its x axis has its centroid on the other side
+    one_sided = dict(saved, cloud=cloud[cloud[:, 0] < 0.55])
+    np.savez(tmp_path / "episode_0001.npz", **one_sided)
+    half = script.normalization_row(tmp_path / "episode_0001.npz")
+    expected = float(cloud[cloud[:, 0] < 0.55, 0].mean() - cloud[:, 0].mean())
+    assert expected < -0.05 and half["camera_centroid_along_grasp_x_m"] == pytest.approx(expected, abs=1e-5)
     # at the scripted grasp (here the demo's own grasp on the demo cloud, and its moved copy) nothing differs
     truth = script.truth_row(tmp_path / "episode_0000.npz", finder)
     assert truth["initial_distance"] < 1e-6 and truth["target_distance"] < 1e-3 and truth["complete_distance"] < 1e-6
