@@ -581,3 +581,22 @@ def test_a_place_demo_shows_the_demo_object_at_the_place_pose(tmp_path_factory, 
     monkeypatch.setitem(methods._BUILDERS, "oracle-probe", lambda d: oracle.append(d) or methods._BUILDERS["oracle"](d))
     run_episodes(plan_episodes("knife", "oracle-probe", root, 1, seed=0), tmp_path_factory.mktemp("out"), workers=1, progress=False)
     assert oracle[0].place_cloud is None and oracle[0].place_gripper is None
+
+
+def test_the_demo_cache_key_tells_task_files_and_object_sets_apart():
+    """A process that runs episodes with another task file, frame-rule file or declared object set
+    must not reuse the demo made for the first; the episode's own instance, target and outputs
+    share one demo."""
+    from useek.sim.episode import EpisodeConfig, demo_cache_key
+    from useek.sim.settings import ExecutionSettings
+
+    base = EpisodeConfig("knife", "useek", "data", "demo", "a", "a", 0)
+    same = [dataclasses.replace(base, instance_model="b", target_model="c", episode=7, record="x.png", observations="o.npz", spare_models=("d",))]
+    for other in same:
+        assert demo_cache_key(other) == demo_cache_key(base)
+    differ = {
+        "tasks_file": "tasks.yaml", "rules_file": "rules.yaml", "scanned_root": "scans", "scanned_scale": 0.5, "objects_file": "objects.yaml",
+        "method": "icp", "seed": 1, "n_points": 1024, "execution": dataclasses.replace(ExecutionSettings(), grasp_perturbations=ExecutionSettings().grasp_perturbations + 1),
+    }
+    for name, value in differ.items():
+        assert demo_cache_key(dataclasses.replace(base, **{name: value})) != demo_cache_key(base), name

@@ -152,9 +152,21 @@ def _observe(scene, body: int, cfg: EpisodeConfig, rng: np.random.Generator, nea
     return observe_cloud(scene.client, body, cfg.camera, rng, cfg.n_points)
 
 
+def demo_cache_key(cfg: EpisodeConfig) -> tuple:
+    """What the demo of an episode depends on (:func:`_demos` caches it per process under this
+    key): everything but the episode's own instance, target, poses and outputs. The task and
+    frame-rule files and the declared objects are in it, so that episodes run in one process with
+    another task file or object set never reuse a demo made for the first."""
+    return (
+        cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.demo_declared, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings, cfg.seed,
+        cfg.perception, cfg.tasks_file, cfg.rules_file, cfg.scanned_root, cfg.scanned_scale, cfg.objects_file, cfg.execution,
+    )
+
+
 def _demos(scene, task: TaskSpec, cfg: EpisodeConfig) -> list[DemoGrasp]:
-    """One :class:`DemoGrasp` per scripted demo grasp of the task (cached per process)."""
-    key = (cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.demo_declared, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings, cfg.seed, cfg.perception)
+    """One :class:`DemoGrasp` per scripted demo grasp of the task (cached per process, see
+    :func:`demo_cache_key`)."""
+    key = demo_cache_key(cfg)
     if key in _DEMO_CACHE:
         return _DEMO_CACHE[key]
     cloud, truth = _observe_demo(scene, cfg, task.demo_rotation, lambda lift: np.asarray(DEMO_POSITION) + [0, 0, lift], 0)
