@@ -320,6 +320,28 @@ def test_the_centred_gap_is_not_lowered_by_an_offset_every_query_shares():
         NDFSettings("knife", partial_views=3, consistency=0.3, consistency_gap="absolute")
 
 
+def test_the_contrastive_gap_asks_where_a_query_is():
+    """Low when each view descriptor is nearest its own query's reference, high when the
+    references are shuffled between far queries; unchanged by a common rescaling; queries
+    nearer than the radius are no negatives; malformed input refused."""
+    from useek.baselines.ndf.model import contrastive_descriptor_gap as gap
+
+    gen = torch.Generator().manual_seed(0)
+    positions = torch.rand(2, 60, 3, generator=gen) * 2 - 1
+    ref = torch.randn(2, 60, 16, generator=gen)
+    near = ref + 0.1 * torch.randn(2, 60, 16, generator=gen)
+    shuffled = near[:, torch.randperm(60, generator=gen)]
+    assert (gap(near, ref, positions) < 0.1).all() and (gap(shuffled, ref, positions) > 2.0).all()
+    torch.testing.assert_close(gap(3 * near, 3 * ref, positions), gap(near, ref, positions))
+    # every other query within the radius: no negatives left, so nothing to tell apart
+    assert torch.allclose(gap(shuffled, ref, positions, radius=10.0), torch.zeros(2))
+    assert gap(near, ref, positions, count=10).shape == (2,)
+    with pytest.raises(ValueError, match="positions"):
+        gap(near, ref, positions[:, :, :2])
+    with pytest.raises(ValueError, match="positive"):
+        gap(near, ref, positions, temperature=0.0)
+
+
 def test_the_view_consistency_term_pulls_views_toward_the_complete_cloud(ndf_data, tmp_path):
     """``NDFSettings(consistency=w)``: each batch also carries the complete cloud and the same
     queries normalised by it, without changing the random stream; the loss is the BCE plus ``w``
@@ -353,6 +375,11 @@ def test_the_view_consistency_term_pulls_views_toward_the_complete_cloud(ndf_dat
     c_loss, c_parts = centred.loss(net, batch)
     assert c_parts["descriptor_gap"] == pytest.approx(float(centred_descriptor_gap(drawn, whole).mean()), rel=1e-5)
     assert float(c_loss.detach()) == pytest.approx(c_parts["bce"] + c_parts["descriptor_gap"], rel=1e-5)
+    from useek.baselines.ndf.model import contrastive_descriptor_gap
+
+    contrastive = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, partial_views=2, model=small, consistency=1.0, consistency_gap="contrastive"), cache_dir=tmp_path)
+    _, k_parts = contrastive.loss(net, batch)
+    assert k_parts["descriptor_gap"] == pytest.approx(float(contrastive_descriptor_gap(drawn, whole, batch["complete_queries"]).mean()), rel=1e-5)
     _, same = occupancy_loss(net, {**batch, "points": batch["complete_points"], "queries": batch["complete_queries"]}, 1.0)
     assert same["descriptor_gap"] == pytest.approx(0.0, abs=1e-6)
     with pytest.raises(ValueError, match="complete_points"):

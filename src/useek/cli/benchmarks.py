@@ -139,7 +139,7 @@ def ndf_train(
     ),
     consistency_gap: str = typer.Option(
         "relative",
-        help="The consistency term's gap: 'relative' (L1 over the complete cloud's mean |descriptor|) or 'centred' (over its spread about the mean over queries, which a descriptor offset shared by every query cannot lower).",
+        help="The consistency term's gap: 'relative' (L1 over the complete cloud's mean |descriptor|), 'centred' (over its spread about the mean over queries, which a descriptor offset shared by every query cannot lower) or 'contrastive' (InfoNCE: each query's complete-cloud descriptor must be the view's nearest among those of queries farther than 0.1 of the cloud's radius).",
     ),
     init: Optional[Path] = typer.Option(None, help="Start from this NDF run's weights (same category and network; a fresh optimiser): fine-tuning."),
 ) -> None:

@@ -255,6 +255,34 @@ def centred_descriptor_gap(descriptors: Tensor, reference: Tensor) -> Tensor:
     return (descriptors - reference).abs().mean(dim=(1, 2)) / spread.clamp_min(EPS)
 
 
+def contrastive_descriptor_gap(
+    descriptors: Tensor, reference: Tensor, positions: Tensor, radius: float = 0.1, temperature: float = 0.1, count: int = 128
+) -> Tensor:
+    """``(B,)`` a contrastive gap (InfoNCE) of descriptors (B, M, D) from ``reference`` ones of the
+    same queries, whose positions (B, M, 3) are ``positions``: for each of the first ``count``
+    queries, its reference descriptor must be the nearest (mean L1) among the reference
+    descriptors of every query farther than ``radius`` from it (nearer ones are left out: they
+    may look alike). Distances are divided by their mean over each cloud's pairs, so a common
+    rescaling of both sets cannot lower it; unlike the pointwise gaps it asks a view to tell
+    *where* on the shape a query is, not only to agree with the complete cloud.
+
+    Raises:
+        ValueError: mismatched shapes, or a non-positive radius, temperature or count.
+    """
+    _check_same_shape(descriptors, reference)
+    if positions.shape != (*descriptors.shape[:2], 3):
+        raise ValueError(f"positions {tuple(positions.shape)} must be (B, M, 3) with the descriptors' B, M {tuple(descriptors.shape[:2])}")
+    if not (radius > 0 and temperature > 0 and count > 0):
+        raise ValueError(f"radius, temperature and count must be positive, got {radius}, {temperature}, {count}")
+    d, r, p = descriptors[:, :count], reference[:, :count], positions[:, :count]
+    distance = torch.cdist(d, r, p=1) / d.shape[-1]
+    distance = distance / distance.mean(dim=(1, 2), keepdim=True).clamp_min(EPS)
+    same = torch.eye(d.shape[1], dtype=torch.bool, device=d.device)
+    candidates = (torch.cdist(p, p) > radius) | same
+    logits = (-distance / temperature).masked_fill(~candidates, float("-inf"))
+    return -torch.diagonal(logits.log_softmax(dim=-1), dim1=1, dim2=2).mean(dim=1)
+
+
 def latent_singular_values(latent: Tensor) -> Tensor:
     """``(B, 3)`` singular values, largest first, of each latent (B, C, 3) divided by its largest:
     the second and third say how far the latent's vectors spread off one axis (0: all on it)."""
@@ -262,4 +290,4 @@ def latent_singular_values(latent: Tensor) -> Tensor:
     return s / s[:, :1].clamp_min(EPS)
 
 
-__all__ = ["NDFConfig", "NDFNet", "VNLeakyReLU", "VNLinear", "VNMaxPool", "descriptor_gap", "edge_features", "latent_singular_values", "normalize"]
+__all__ = ["NDFConfig", "NDFNet", "VNLeakyReLU", "VNLinear", "VNMaxPool", "centred_descriptor_gap", "contrastive_descriptor_gap", "descriptor_gap", "edge_features", "latent_singular_values", "normalize"]

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from useek.checks import check_fields
-from useek.baselines.ndf.model import NDFConfig, NDFNet, centred_descriptor_gap, descriptor_gap
+from useek.baselines.ndf.model import NDFConfig, NDFNet, centred_descriptor_gap, contrastive_descriptor_gap, descriptor_gap
 from useek.data.categories import get_category
 from useek.data.keypointnet import load_category
 from useek.geometry.normalization import Normalization, normalize_unit_sphere
@@ -73,7 +73,9 @@ def convex_parts_contain(parts: list[np.ndarray], queries: np.ndarray, tolerance
 
 SAMPLING = "near surface 2 % + uniform in the bounding cube"  # part of the label cache key
 #: the view-consistency term's gap, by NDFSettings.consistency_gap
-CONSISTENCY_GAPS = {"relative": descriptor_gap, "centred": centred_descriptor_gap}
+CONSISTENCY_GAPS = {"relative": descriptor_gap, "centred": centred_descriptor_gap, "contrastive": contrastive_descriptor_gap}
+#: gaps that also take the queries' positions (in the complete cloud's normalised frame)
+POSITIONAL_GAPS = ("contrastive",)
 
 
 def occupancy_samples(mesh, count: int, rng: np.random.Generator, near_std: float = 0.02, parts: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -140,9 +142,10 @@ class NDFSettings:
     model: NDFConfig = field(default_factory=NDFConfig)
     # weight of the view-consistency term of occupancy_loss (0: the original NDF's loss alone)
     consistency: float = 0.0
-    # its gap: "relative" (descriptor_gap) or "centred" (centred_descriptor_gap, which a shared
-    # descriptor offset cannot lower)
-    consistency_gap: Literal["relative", "centred"] = "relative"
+    # its gap: "relative" (descriptor_gap), "centred" (centred_descriptor_gap, which a shared
+    # descriptor offset cannot lower) or "contrastive" (contrastive_descriptor_gap: each query's
+    # complete-cloud descriptor must be the view's nearest among those of far queries)
+    consistency_gap: Literal["relative", "centred", "contrastive"] = "relative"
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -268,14 +271,16 @@ class NDFTask:
 
 
 def occupancy_loss(
-    model: torch.nn.Module, batch: dict[str, torch.Tensor], consistency: float = 0.0, gap: Literal["relative", "centred"] = "relative"
+    model: torch.nn.Module, batch: dict[str, torch.Tensor], consistency: float = 0.0, gap: Literal["relative", "centred", "contrastive"] = "relative"
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """``(BCE, {"accuracy", "iou"})`` of the occupancy logits of ``batch["queries"]`` (B, M, 3)
     on the latents of ``batch["points"]`` (B, N, 3) against ``batch["occupancy"]`` (B, M, 0/1).
 
     With ``consistency`` > 0 the loss adds ``consistency`` times the mean ``gap`` (a key of
-    :data:`CONSISTENCY_GAPS`: :func:`~useek.baselines.ndf.model.descriptor_gap` or
-    :func:`~useek.baselines.ndf.model.centred_descriptor_gap`) of the drawn cloud's descriptors from those
+    :data:`CONSISTENCY_GAPS`: :func:`~useek.baselines.ndf.model.descriptor_gap`,
+    :func:`~useek.baselines.ndf.model.centred_descriptor_gap` or
+    :func:`~useek.baselines.ndf.model.contrastive_descriptor_gap`, the last with the queries'
+    positions in the complete cloud's frame) of the drawn cloud's descriptors from those
     of ``batch["complete_points"]`` at the same queries (``batch["complete_queries"]``, normalised
     by the complete cloud), the complete cloud's held fixed (no gradient): every view is pulled
     toward what the whole shape gives, so two views of a shape agree. The gap is logged as
@@ -291,7 +296,8 @@ def occupancy_loss(
             raise ValueError("a view-consistency weight needs the batch's complete_points and complete_queries")
         with torch.no_grad():
             reference = model.descriptors(model.encode(batch["complete_points"]), batch["complete_queries"])
-        term = CONSISTENCY_GAPS[gap](descriptors, reference).mean()
+        gap_of = CONSISTENCY_GAPS[gap]
+        term = (gap_of(descriptors, reference, batch["complete_queries"]) if gap in POSITIONAL_GAPS else gap_of(descriptors, reference)).mean()
         metrics |= {"bce": float(loss.detach()), "descriptor_gap": float(term.detach())}
         loss = loss + consistency * term
     return loss, metrics
