@@ -29,9 +29,11 @@ def test_table_cameras_ring_the_rest_pose_up_axis():
     for _ in range(10):
         d = view_directions_of("table", rng, rest)
         assert d.shape == (4, 3) and np.allclose(np.linalg.norm(d, axis=1), 1.0)
-        up = next(u for u in rest[0] if np.allclose(np.arcsin(np.clip(d @ u, -1, 1)), np.arcsin(np.clip(d[0] @ u, -1, 1)), atol=1e-9) and d[0] @ u > 0)
-        elevation = np.arcsin(d @ up)
-        assert np.all((elevation >= RING_ELEVATION[0] - 1e-9) & (elevation <= RING_ELEVATION[1] + 1e-9))
+        # some rest pose's up axis sees all four cameras at one elevation, within the ring's range
+        elevations = np.arcsin(np.clip(d @ rest[0].T, -1.0, 1.0)).T  # (rest poses, cameras)
+        ringed = np.ptp(elevations, axis=1) < 1e-9
+        within = np.all((elevations >= RING_ELEVATION[0] - 1e-9) & (elevations <= RING_ELEVATION[1] + 1e-9), axis=1)
+        assert np.any(ringed & within)
     with pytest.raises(ValueError, match="rest poses"):
         view_directions_of("table", rng)
     with pytest.raises(ValueError, match="view kind"):
