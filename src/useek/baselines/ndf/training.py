@@ -73,9 +73,13 @@ def convex_parts_contain(parts: list[np.ndarray], queries: np.ndarray, tolerance
 
 SAMPLING = "near surface 2 % + uniform in the bounding cube"  # part of the label cache key
 #: the view-consistency term's gap, by NDFSettings.consistency_gap
-CONSISTENCY_GAPS = {"relative": descriptor_gap, "centred": centred_descriptor_gap, "contrastive": contrastive_descriptor_gap}
-#: gaps that also take the queries' positions (in the complete cloud's normalised frame)
-POSITIONAL_GAPS = ("contrastive",)
+#: the consistency term's gaps, each ``gap(descriptors, reference, positions) -> (B,)`` with the
+#: queries' positions in the complete cloud's normalised frame (the pointwise gaps ignore them)
+CONSISTENCY_GAPS: dict[str, Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]] = {
+    "relative": lambda descriptors, reference, positions: descriptor_gap(descriptors, reference),
+    "centred": lambda descriptors, reference, positions: centred_descriptor_gap(descriptors, reference),
+    "contrastive": contrastive_descriptor_gap,
+}
 
 
 def occupancy_samples(mesh, count: int, rng: np.random.Generator, near_std: float = 0.02, parts: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -284,7 +288,7 @@ def occupancy_loss(
     of ``batch["complete_points"]`` at the same queries (``batch["complete_queries"]``, normalised
     by the complete cloud), the complete cloud's held fixed (no gradient): every view is pulled
     toward what the whole shape gives, so two views of a shape agree. The gap is logged as
-    ``"descriptor_gap"`` (0 where the drawn cloud is the complete one)."""
+    ``"descriptor_gap"`` (for the pointwise gaps 0 where the drawn cloud is the complete one)."""
     latent = model.encode(batch["points"])
     logits, descriptors = model.decode(latent, batch["queries"])
     loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, batch["occupancy"])
@@ -296,8 +300,7 @@ def occupancy_loss(
             raise ValueError("a view-consistency weight needs the batch's complete_points and complete_queries")
         with torch.no_grad():
             reference = model.descriptors(model.encode(batch["complete_points"]), batch["complete_queries"])
-        gap_of = CONSISTENCY_GAPS[gap]
-        term = (gap_of(descriptors, reference, batch["complete_queries"]) if gap in POSITIONAL_GAPS else gap_of(descriptors, reference)).mean()
+        term = CONSISTENCY_GAPS[gap](descriptors, reference, batch["complete_queries"]).mean()
         metrics |= {"bce": float(loss.detach()), "descriptor_gap": float(term.detach())}
         loss = loss + consistency * term
     return loss, metrics
