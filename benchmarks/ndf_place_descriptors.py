@@ -44,7 +44,10 @@ axis, by ``--span``), with the demo query encoded on camera views or on complete
 searched on either: the simulator's own demo (its view of the demo object), and the first saved
 episode's object at its scripted grasp as the demo for the other episodes. Where the profile's
 minimum lies tells a field that puts the demo grasp elsewhere on the object (the search only
-finds that minimum) from a search that misses it.
+finds that minimum) from a search that misses it. Its table gives the demo descriptors' mean
+magnitude per decoder layer too; with ``--layer-balanced`` the profile's distance weighs every
+layer the same (:func:`useek.baselines.ndf.model.layer_balanced_distance`): whether a field is
+lost by one layer outgrowing the others.
 """
 
 from __future__ import annotations
@@ -57,6 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
+from useek.baselines.ndf.model import layer_magnitudes
 from useek.geometry.normalization import normalize_unit_sphere
 from useek.geometry.transforms import pose_error
 from useek.provenance import portable_command
@@ -129,19 +133,24 @@ def _demo_name(saved, path: Path, demo_name: str | None, prefix: str = "demo_gri
     return name
 
 
-def distance_profile(finder, cloud: np.ndarray, query, pose: np.ndarray, shifts: np.ndarray, axis: int = 0) -> np.ndarray:
-    """The query's mean L1 distance on ``cloud`` with its frame at ``pose`` moved by each of
-    ``shifts`` (metres) along the pose's own ``axis``."""
+def distance_profile(
+    finder, cloud: np.ndarray, query, pose: np.ndarray, shifts: np.ndarray, axis: int = 0, layer_balanced: bool = False
+) -> np.ndarray:
+    """The query's mean L1 distance (or its layer-balanced one) on ``cloud`` with its frame at
+    ``pose`` moved by each of ``shifts`` (metres) along the pose's own ``axis``."""
     poses = np.repeat(np.asarray(pose, dtype=np.float64)[None], len(shifts), axis=0)
     poses[:, :3, 3] += np.asarray(shifts, dtype=np.float64)[:, None] * poses[:, :3, axis]
-    return finder.distances(cloud, query, poses)
+    return finder.distances(cloud, query, poses, layer_balanced=layer_balanced)
 
 
-def pick_profile_rows(path: Path, finder, reference: Path, shifts: np.ndarray, demo_name: str | None = None) -> list[dict]:
+def pick_profile_rows(
+    path: Path, finder, reference: Path, shifts: np.ndarray, demo_name: str | None = None, layer_balanced: bool = False
+) -> list[dict]:
     """One row per :data:`PROFILE_PAIRINGS` entry for one saved episode: the shift along the
     scripted grasp's x axis at which the pick query's distance is lowest, the distances there
     and at the scripted grasp itself, and the whole profile. ``reference`` is the saved episode
-    whose object, at its scripted grasp, is the demo of the pairings other than the simulator's."""
+    whose object, at its scripted grasp, is the demo of the pairings other than the simulator's;
+    ``layer_balanced``: the profile of :func:`distance_profile` with every layer weighed the same."""
     saved, ref = np.load(path), np.load(reference)
     name = _demo_name(saved, path, demo_name)
     truth = saved[f"truth_pick/{name}"]
@@ -151,30 +160,33 @@ def pick_profile_rows(path: Path, finder, reference: Path, shifts: np.ndarray, d
             query = finder.encode_gripper(saved[f"demo_cloud/{name}"], saved[f"demo_gripper/{name}"])
         else:
             query = finder.encode_gripper(ref[demo_kind], ref[f"truth_pick/{name}"])
-        at_truth, *profile = distance_profile(finder, saved[kind], query, truth, np.concatenate([[0.0], shifts]))  # one encoding
+        at_truth, *profile = distance_profile(finder, saved[kind], query, truth, np.concatenate([[0.0], shifts]), layer_balanced=layer_balanced)
         profile = np.asarray(profile)
         best = int(np.argmin(profile))
         rows.append({
             "episode": path.stem, "pairing": pairing, "best_shift_m": float(shifts[best]), "min_distance": float(profile[best]),
             "scripted_distance": float(at_truth), "demo_magnitude": float(query.target.abs().mean()),
+            "demo_layer_magnitudes": layer_magnitudes(query.target, finder.model.config.decoder).tolist(),
             "profile": profile.round(5).tolist(),
         })
     return rows
 
 
-def pick_profile_table(rows: list[dict], command: str, settings, tolerance: float = 0.02) -> str:
+def pick_profile_table(rows: list[dict], command: str, settings, tolerance: float = 0.02, layer_balanced: bool = False) -> str:
     """Per pairing: the medians and spread of the profile minimum's shift, and how many
     episodes have it within ``tolerance`` of the scripted grasp or beyond it on either side;
-    the demo descriptors' mean magnitude (``|descriptor|``) sets the distances' scale."""
+    the demo descriptors' mean magnitude (``|descriptor|``, all layers and per decoder layer)
+    sets the distances' scale. ``layer_balanced`` names the distance the rows were made with."""
     mm = f"{tolerance * 1000:.0f}"
     lines = [
         "# NDF's pick: the demo query's distance along the handle through the scripted grasp", "",
         f"Command: `{command}`", "",
         f"Query: {settings.queries} points in the box {settings.box} m about the gripper. Shift: along the scripted gripper's x axis "
-        "(on the knife the handle's axis, + toward the handle's end), metres; the profile's lowest point.", "",
+        "(on the knife the handle's axis, + toward the handle's end), metres; the profile's lowest point.",
+        "Distance: " + ("the mean over decoder layers of each layer's mean L1 distance over its demo magnitude (layer-balanced)." if layer_balanced else "the mean L1 distance over all descriptor channels (the method's)."), "",
         f"| demo to searched cloud | episodes | median shift (mm) | 10 % / 90 % (mm) | within {mm} mm | below -{mm} mm | above +{mm} mm | "
-        "median distance at the scripted grasp / at the minimum | mean demo descriptor magnitude |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "median distance at the scripted grasp / at the minimum | mean demo descriptor magnitude | per decoder layer, first to last |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for pairing in PROFILE_PAIRINGS:
         rs = [r for r in rows if r["pairing"] == pairing]
@@ -185,7 +197,7 @@ def pick_profile_table(rows: list[dict], command: str, settings, tolerance: floa
             f"| {pairing} | {len(rs)} | {1000 * np.median(shift):+.0f} | {1000 * np.percentile(shift, 10):+.0f} / {1000 * np.percentile(shift, 90):+.0f} | "
             f"{int((np.abs(shift) <= tolerance + 1e-9).sum())} | {int((shift < -tolerance - 1e-9).sum())} | {int((shift > tolerance + 1e-9).sum())} | "
             f"{np.median([r['scripted_distance'] for r in rs]):.3f} / {np.median([r['min_distance'] for r in rs]):.3f} | "
-            f"{np.mean([r['demo_magnitude'] for r in rs]):.3f} |"
+            f"{np.mean([r['demo_magnitude'] for r in rs]):.3f} | {' / '.join(f'{m:.3f}' for m in np.mean([r['demo_layer_magnitudes'] for r in rs], axis=0))} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -212,8 +224,8 @@ def _place_demo_rows(path: Path) -> list[dict]:
     return [place_demo_row(path, _FINDER)]
 
 
-def _pick_profile_rows(path: Path, reference: Path, shifts: np.ndarray) -> list[dict]:
-    return pick_profile_rows(path, _FINDER, reference, shifts)
+def _pick_profile_rows(path: Path, reference: Path, shifts: np.ndarray, layer_balanced: bool) -> list[dict]:
+    return pick_profile_rows(path, _FINDER, reference, shifts, layer_balanced=layer_balanced)
 
 
 def place_demo_row(path: Path, finder, demo_name: str | None = None) -> dict:
@@ -385,6 +397,7 @@ def main() -> None:
     parser.add_argument("--place-demo", action="store_true", help="replay ndf-place-demo's pick and place searches (observations of a run of that method)")
     parser.add_argument("--pick-profile", action="store_true", help="no search: the pick query's distance along the scripted grasp's x axis, views and complete clouds")
     parser.add_argument("--span", type=float, default=0.2, help="--pick-profile: the profile runs from -SPAN to +SPAN metres (10 mm steps)")
+    parser.add_argument("--layer-balanced", action="store_true", help="--pick-profile: weigh every decoder layer of the descriptor the same (a diagnostic)")
     parser.add_argument("--ndf", default=None, help="STARTS,QUERIES,ITERATIONS[,BOX_X,BOX_Y,BOX_Z] (default: the simulator's)")
     parser.add_argument("--resample", action="store_true", help="encode every cloud at the run's training size (FPS), not as observed (the simulator's default)")
     parser.add_argument("--episodes", type=int, default=None, help="only the first N files")
@@ -410,18 +423,20 @@ def main() -> None:
     kinds = tuple(k.strip() for k in args.kinds.split(","))
     if args.pick_profile and len(files) < 2:
         raise SystemExit("--pick-profile needs at least two saved episodes (the first is the demo of the others)")
+    if args.layer_balanced and not args.pick_profile:
+        raise SystemExit("--layer-balanced applies to --pick-profile only")
     if args.span <= 0:
         raise SystemExit(f"--span must be positive, got {args.span}")
     with ProcessPoolExecutor(args.workers, initializer=_start_worker, initargs=(args.ndf_run, settings, kinds, args.resample)) as pool:
         if args.pick_profile:
             shifts = np.linspace(-args.span, args.span, 2 * int(round(args.span / 0.01)) + 1)
-            replay, files = partial(_pick_profile_rows, reference=files[0], shifts=shifts), files[1:]
+            replay, files = partial(_pick_profile_rows, reference=files[0], shifts=shifts, layer_balanced=args.layer_balanced), files[1:]
         else:
             replay = _truth_rows if args.at_truth else _place_demo_rows if args.place_demo else _episode_rows
         rows = [row for rs in pool.map(replay, files) for row in rs]
     command = portable_command(["python", *sys.argv])
     if args.pick_profile:
-        text = pick_profile_table(rows, command, settings)
+        text = pick_profile_table(rows, command, settings, layer_balanced=args.layer_balanced)
     elif args.at_truth:
         text = truth_table(rows, command)
     elif args.place_demo:

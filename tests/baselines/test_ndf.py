@@ -342,6 +342,30 @@ def test_the_contrastive_gap_asks_where_a_query_is():
         gap(near, ref, positions, temperature=0.0)
 
 
+def test_the_layer_balanced_distance_weighs_every_layer_the_same():
+    """Per-layer magnitudes read each layer's block; a layer grown 100 times rules the plain L1
+    distance but not the balanced one, which is unchanged by rescaling one layer of both and is
+    the mean of the layers' relative gaps; mismatched widths and shapes are refused."""
+    from useek.baselines.ndf.model import layer_balanced_distance, layer_magnitudes
+
+    gen = torch.Generator().manual_seed(0)
+    target = torch.rand(5, 6, generator=gen) + 0.5  # two layers of widths 2 and 4
+    moved = target[None] + 0.1 * torch.randn(3, 5, 6, generator=gen)
+    torch.testing.assert_close(layer_magnitudes(target, (2, 4)), torch.stack([target[:, :2].abs().mean(), target[:, 2:].abs().mean()]))
+    assert layer_magnitudes(moved, [2, 4]).shape == (3, 2)
+    grow = torch.tensor([1.0, 1.0, 100.0, 100.0, 100.0, 100.0])
+    plain = lambda d, t: (d - t[None]).abs().mean(dim=(1, 2))  # noqa: E731
+    torch.testing.assert_close(layer_balanced_distance(moved * grow, target * grow, (2, 4)), layer_balanced_distance(moved, target, (2, 4)))
+    assert (plain(moved * grow, target * grow) > 50 * plain(moved, target)).all()
+    by_layer = [(moved[..., s] - target[None, :, s]).abs().mean(dim=(1, 2)) / target[:, s].abs().mean() for s in (slice(0, 2), slice(2, 6))]
+    torch.testing.assert_close(layer_balanced_distance(moved, target, (2, 4)), (by_layer[0] + by_layer[1]) / 2)
+    assert torch.equal(layer_balanced_distance(target[None], target, (2, 4)), torch.zeros(1))
+    with pytest.raises(ValueError, match="add up"):
+        layer_balanced_distance(moved, target, (2, 3))
+    with pytest.raises(ValueError, match=r"\(P, M, D\)"):
+        layer_balanced_distance(moved[0], target, (2, 4))
+
+
 def test_the_view_consistency_term_pulls_views_toward_the_complete_cloud(ndf_data, tmp_path):
     """``NDFSettings(consistency=w)``: each batch also carries the complete cloud and the same
     queries normalised by it, without changing the random stream; the loss is the BCE plus ``w``
@@ -650,6 +674,15 @@ def test_the_pick_profile_is_lowest_where_the_demo_grasp_sits_on_the_moved_objec
         finder.distances(moved, query, along)
     assert "| view to view | 1 | -30 | -30 / -30 | 0 | 1 | 0 |" in script.pick_profile_table(rows, "cmd", finder.s)
     assert rows[0]["demo_magnitude"] == pytest.approx(float(query.target.abs().mean()))
+    widths = net.config.decoder
+    assert len(rows[0]["demo_layer_magnitudes"]) == len(widths)
+    # the layers' magnitudes, weighed by their widths, make up the whole descriptor's
+    assert np.dot(rows[0]["demo_layer_magnitudes"], widths) / sum(widths) == pytest.approx(rows[0]["demo_magnitude"], rel=1e-5)
+    balanced = script.pick_profile_rows(tmp_path / "episode_0001.npz", finder, tmp_path / "episode_0000.npz", shifts, layer_balanced=True)
+    for r in balanced:  # the balanced distance is 0 where the moved demo grasp sits too
+        assert r["best_shift_m"] == pytest.approx(-0.03) and r["min_distance"] < 1e-4 < r["scripted_distance"], r
+    np.testing.assert_allclose(balanced[0]["profile"], script.distance_profile(finder, moved, query, along, shifts, layer_balanced=True), atol=1e-5)
+    assert "(layer-balanced)" in script.pick_profile_table(balanced, "cmd", finder.s, layer_balanced=True)
     with pytest.raises(ValueError, match="no demo grasp 'blade'"):
         script.pick_profile_rows(tmp_path / "episode_0001.npz", finder, tmp_path / "episode_0000.npz", shifts, demo_name="blade")
 

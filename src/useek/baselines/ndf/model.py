@@ -283,6 +283,39 @@ def contrastive_descriptor_gap(
     return -torch.diagonal(logits.log_softmax(dim=-1), dim1=1, dim2=2).mean(dim=1)
 
 
+def _layer_slices(widths: tuple[int, ...] | list[int], depth: int) -> list[slice]:
+    """The slices of a descriptor of ``depth`` channels that hold each decoder layer of ``widths``."""
+    if not widths or any(int(w) <= 0 for w in widths) or sum(int(w) for w in widths) != depth:
+        raise ValueError(f"layer widths {list(widths)} must be positive and add up to the descriptor's {depth} channels")
+    edges = [0]
+    for w in widths:
+        edges.append(edges[-1] + int(w))
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def layer_magnitudes(descriptors: Tensor, widths: tuple[int, ...] | list[int]) -> Tensor:
+    """``(..., L)`` mean absolute value of each decoder layer's block (widths ``widths``, in order)
+    of descriptors (..., M, D), over the queries and the layer's channels: which layers carry a
+    descriptor's size (:meth:`NDFNet.descriptors` concatenates the layers)."""
+    return torch.stack([descriptors[..., s].abs().mean(dim=(-2, -1)) for s in _layer_slices(widths, descriptors.shape[-1])], dim=-1)
+
+
+def layer_balanced_distance(descriptors: Tensor, target: Tensor, widths: tuple[int, ...] | list[int]) -> Tensor:
+    """``(P,)`` the mean over decoder layers of each layer's mean L1 distance of descriptors
+    (P, M, D) from ``target`` (M, D), divided by that layer's magnitude in ``target``
+    (:func:`layer_magnitudes`): every layer weighs the same whatever its size, where the plain mean
+    L1 distance is ruled by the largest layer. Unchanged by rescaling one layer of both.
+
+    Raises:
+        ValueError: the shapes do not match, or ``widths`` do not add up to D.
+    """
+    if descriptors.ndim != 3 or descriptors.shape[1:] != target.shape:
+        raise ValueError(f"descriptors {tuple(descriptors.shape)} must be (P, M, D) with the target's (M, D) {tuple(target.shape)}")
+    slices = _layer_slices(widths, target.shape[-1])
+    gaps = [(descriptors[..., s] - target[None, :, s]).abs().mean(dim=(1, 2)) / target[:, s].abs().mean().clamp_min(EPS) for s in slices]
+    return torch.stack(gaps, dim=-1).mean(dim=-1)
+
+
 def latent_singular_values(latent: Tensor) -> Tensor:
     """``(B, 3)`` singular values, largest first, of each latent (B, C, 3) divided by its largest:
     the second and third say how far the latent's vectors spread off one axis (0: all on it)."""
@@ -290,4 +323,4 @@ def latent_singular_values(latent: Tensor) -> Tensor:
     return s / s[:, :1].clamp_min(EPS)
 
 
-__all__ = ["NDFConfig", "NDFNet", "VNLeakyReLU", "VNLinear", "VNMaxPool", "centred_descriptor_gap", "contrastive_descriptor_gap", "descriptor_gap", "edge_features", "latent_singular_values", "normalize"]
+__all__ = ["NDFConfig", "NDFNet", "VNLeakyReLU", "VNLinear", "VNMaxPool", "centred_descriptor_gap", "contrastive_descriptor_gap", "descriptor_gap", "edge_features", "latent_singular_values", "layer_balanced_distance", "layer_magnitudes", "normalize"]

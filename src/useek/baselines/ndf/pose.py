@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from useek.checks import check_fields
-from useek.baselines.ndf.model import NDFNet, normalize
+from useek.baselines.ndf.model import NDFNet, layer_balanced_distance, normalize
 from useek.geometry.transforms import make_transform, random_rotations
 
 
@@ -141,8 +141,10 @@ class NDFPoseFinder:
         (0 at the demo pose on the demo cloud, and at ``T @ reference`` on the demo cloud moved by T)."""
         return float(self.distances(cloud, query, np.asarray(pose)[None])[0])
 
-    def distances(self, cloud: np.ndarray, query: QueryCloud, poses: np.ndarray) -> np.ndarray:
-        """:meth:`distance` at each of ``poses`` (P, 4, 4), with ``cloud`` encoded once.
+    def distances(self, cloud: np.ndarray, query: QueryCloud, poses: np.ndarray, layer_balanced: bool = False) -> np.ndarray:
+        """:meth:`distance` at each of ``poses`` (P, 4, 4), with ``cloud`` encoded once. With
+        ``layer_balanced``, every decoder layer of the descriptor weighs the same
+        (:func:`~useek.baselines.ndf.model.layer_balanced_distance`; a diagnostic, not the method).
 
         Raises:
             ValueError: ``poses`` is not a finite (P, 4, 4) array.
@@ -151,6 +153,8 @@ class NDFPoseFinder:
         if poses.ndim != 3 or poses.shape[1:] != (4, 4) or not np.isfinite(poses).all():
             raise ValueError(f"poses: expected finite (P, 4, 4) poses, got shape {poses.shape}")
         moved = self._descriptors_at(self._latent(cloud), query.local, poses)
+        if layer_balanced:
+            return layer_balanced_distance(moved, query.target, self.model.config.decoder).double().numpy()
         return (moved - query.target[None]).abs().mean(dim=(1, 2)).double().numpy()
 
     def _descriptors_at(self, encoded: tuple[torch.Tensor, torch.Tensor, torch.Tensor], local: np.ndarray, poses: np.ndarray) -> torch.Tensor:
