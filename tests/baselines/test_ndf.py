@@ -714,3 +714,48 @@ def test_a_fixed_input_scale_trains_on_what_the_simulator_feeds(ndf_data, tmp_pa
     assert "radius" not in NDFConfig().to_dict() and NDFConfig.from_dict(NDFConfig().to_dict()).radius is None  # older runs' records, which resume
     with pytest.raises(ValueError, match="positive length"):
         NDFConfig(radius=0.0)
+
+
+def _layer_growth_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "ndf_layer_growth.py"
+    spec = importlib.util.spec_from_file_location("ndf_layer_growth", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_layer_growth_report_tells_growth_the_head_does_not_read(tmp_path):
+    """benchmarks/ndf_layer_growth.py: the head-direction share is 1 for activations varying
+    along the head's weights and falls when they grow across them; a run's rows hold its
+    per-layer magnitudes (those of the demo query's descriptors) and the table their ratios."""
+    script = _layer_growth_script()
+    gen = torch.Generator().manual_seed(0)
+    weight = torch.randn(8, generator=gen)
+    along = torch.randn(20, 1, generator=gen) * weight[None]
+    assert script.head_direction_share(along, weight) == pytest.approx(1.0)
+    across = torch.randn(20, 8, generator=gen)
+    across = across - (across @ weight)[:, None] * weight[None] / weight.square().sum()
+    assert script.head_direction_share(along + 100 * across, weight) < 1e-3
+    assert script.head_direction_share(torch.ones(5, 8), weight) == 0.0
+    with pytest.raises(ValueError, match="must be"):
+        script.head_direction_share(along, weight[:4])
+    net = _net().float()
+    rng = np.random.default_rng(5)
+    cloud = (rng.normal(size=(300, 3)) * [0.2, 0.05, 0.1]).astype(np.float32)
+    grip = make_transform(None, [0.05, 0.0, 0.02])
+    np.savez(tmp_path / "episode_0000.npz", **{"demo_cloud/handle": cloud, "demo_gripper/handle": grip})
+    finder = NDFPoseFinder(net, NDFPoseSettings(queries=32))
+    rows = script.run_rows(finder, [tmp_path / "episode_0000.npz"])
+    from useek.baselines.ndf.model import layer_magnitudes
+
+    np.testing.assert_allclose(rows[0]["layer_magnitudes"], layer_magnitudes(finder.encode_gripper(cloud, grip).target, net.config.decoder).numpy(), rtol=1e-6)
+    assert 0.0 <= rows[0]["head_share"] <= 1.0 and rows[0]["mean_abs_logit"] >= 0.0
+    doubled = [dict(rows[0], layer_magnitudes=[2 * m for m in rows[0]["layer_magnitudes"]])]
+    table = script.growth_table({"a": rows, "b": doubled}, "cmd")
+    assert "| b | 1 |" in table and " / ".join(["2"] * len(net.config.decoder)) in table
+    np.savez(tmp_path / "episode_0001.npz", cloud=cloud)
+    with pytest.raises(ValueError, match="no demo grasp"):
+        script.run_rows(finder, [tmp_path / "episode_0001.npz"])
