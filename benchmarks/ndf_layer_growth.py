@@ -88,7 +88,7 @@ def growth_table(results: dict[str, list[dict]], command: str) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("observations", type=Path, help="folder of episode_XXXX.npz written by --save-observations")
-    parser.add_argument("--runs", action="append", required=True, help="LABEL=PATH of an NDF run (useek ndf train --out); repeat; the first is the reference")
+    parser.add_argument("--runs", action="append", required=True, help="LABEL=PATH of an NDF run (useek ndf train --out); repeat (the last = splits); the first is the reference")
     parser.add_argument("--episodes", type=int, default=None, help="only the first N files")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--out", type=Path, help="markdown file (default: print)")
@@ -101,7 +101,7 @@ def main() -> None:
         raise SystemExit(f"{args.observations}: no episode_*.npz (write them with useek sim evaluate --save-observations N)")
     results = {}
     for spec in args.runs:
-        label, sep, path = spec.partition("=")
+        label, sep, path = spec.rpartition("=")
         if not sep or not label or not path:
             raise SystemExit(f"--runs expects LABEL=PATH, got {spec!r}")
         results[label] = run_rows(NDFPoseFinder.from_run(Path(path)), files)
