@@ -45,7 +45,8 @@ def head_direction_share(last: torch.Tensor, weight: torch.Tensor) -> float:
 
 def run_rows(finder, files: list[Path]) -> list[dict]:
     """One row per saved episode: the first demo grasp's query descriptors on its demo view,
-    their magnitude per layer, the head-direction share of the last layer and the mean |logit|."""
+    their magnitude per layer, the head-direction share of the last layer, the mean |logit| and
+    the head's mean |weight|."""
     widths = finder.model.config.decoder
     head = finder.model.occupancy
     rows = []
@@ -61,6 +62,7 @@ def run_rows(finder, files: list[Path]) -> list[dict]:
         rows.append({
             "episode": path.stem, "layer_magnitudes": layer_magnitudes(query.target, widths).tolist(),
             "head_share": head_direction_share(last, head.weight[0].detach()), "mean_abs_logit": float(logits.abs().mean()),
+            "head_weight": float(head.weight.detach().abs().mean()),
         })
     return rows
 
@@ -71,8 +73,8 @@ def growth_table(results: dict[str, list[dict]], command: str) -> str:
         "# NDF descriptors per decoder layer on the demo views", "", f"Command: `{command}`", "",
         "Magnitude: mean |activation| of the demo grasp's query descriptors, per layer (first to last), and its ratio to the first run's.",
         "Head share: the last layer's variance over the queries along the occupancy head's weights, over its total variance.", "",
-        "| run | episodes | magnitude per layer | ratio to the first run | head share (median) | mean abs logit (median) |",
-        "|---|---|---|---|---|---|",
+        "| run | episodes | magnitude per layer | ratio to the first run | head share (median) | mean abs logit (median) | head's mean abs weight |",
+        "|---|---|---|---|---|---|---|",
     ]
     reference = None
     for label, rows in results.items():
@@ -80,7 +82,7 @@ def growth_table(results: dict[str, list[dict]], command: str) -> str:
         reference = mags if reference is None else reference
         lines.append(
             f"| {label} | {len(rows)} | {' / '.join(f'{m:.3g}' for m in mags)} | {' / '.join(f'{m:.3g}' for m in mags / reference)} | "
-            f"{np.median([r['head_share'] for r in rows]):.2e} | {np.median([r['mean_abs_logit'] for r in rows]):.2f} |"
+            f"{np.median([r['head_share'] for r in rows]):.2e} | {np.median([r['mean_abs_logit'] for r in rows]):.2f} | {rows[0]['head_weight']:.4f} |"
         )
     return "\n".join(lines) + "\n"
 
