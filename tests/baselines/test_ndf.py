@@ -753,7 +753,7 @@ def test_the_layer_growth_report_tells_growth_the_head_does_not_read(tmp_path):
 
     np.testing.assert_allclose(rows[0]["layer_magnitudes"], layer_magnitudes(finder.encode_gripper(cloud, grip).target, net.config.decoder).numpy(), rtol=1e-6)
     assert 0.0 <= rows[0]["head_share"] <= 1.0 and rows[0]["mean_abs_logit"] >= 0.0
-    assert rows[0]["head_weight"] == pytest.approx(float(net.occupancy.weight.abs().mean()))
+    assert rows[0]["head_weight"] == pytest.approx(float(net.occupancy.weight.detach().abs().mean()))
     doubled = [dict(rows[0], layer_magnitudes=[2 * m for m in rows[0]["layer_magnitudes"]])]
     table = script.growth_table({"a": rows, "b": doubled}, "cmd")
     assert "| b | 1 |" in table and " / ".join(["2"] * len(net.config.decoder)) in table
