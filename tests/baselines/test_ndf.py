@@ -380,6 +380,8 @@ def test_the_view_consistency_term_pulls_views_toward_the_complete_cloud(ndf_dat
     assert task.run_config()["consistency"] == 1.0 and "consistency" not in plain.run_config()  # runs made before the option resume
     centred = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, partial_views=2, model=small, consistency=1.0, consistency_gap="centred"), cache_dir=tmp_path)
     assert centred.run_config()["consistency_gap"] == "centred" and "consistency_gap" not in task.run_config()
+    decayed = NDFTask(ndf_data, NDFSettings("knife", samples_per_shape=256, partial_views=2, model=small, consistency=1.0, descriptor_decay=0.01), cache_dir=tmp_path)
+    assert decayed.run_config()["descriptor_decay"] == 0.01 and "descriptor_decay" not in task.run_config()
     indices = torch.arange(6)
     batch = task.batch("train", indices, torch.Generator().manual_seed(0))
     before = plain.batch("train", indices, torch.Generator().manual_seed(0))
@@ -425,6 +427,46 @@ def test_the_view_consistency_term_pulls_views_toward_the_complete_cloud(ndf_dat
     for bad, match in (({"consistency": -1.0}, "consistency"), ({"consistency": 1.0, "partial_views": 0}, "ring views")):
         with pytest.raises(ValueError, match=match):
             NDFSettings("knife", **{"partial_views": 2, **bad})
+
+
+def test_the_descriptor_decay_adds_the_mean_squared_descriptor_and_holds_its_size():
+    """``occupancy_loss(descriptor_decay=w)`` is the BCE plus w times the drawn cloud's mean
+    squared descriptor (logged), with or without a consistency term; steps with it leave smaller
+    descriptors than the same steps without; a negative weight is refused."""
+    from useek.baselines.ndf.model import NDFConfig
+    from useek.baselines.ndf.training import NDFSettings, occupancy_loss
+
+    small = NDFConfig(hidden=16, latent=8, decoder=(32, 32))
+    gen = torch.Generator().manual_seed(0)
+    points = torch.randn(3, 64, 3, generator=gen) * torch.tensor([0.6, 0.2, 0.1])
+    queries = torch.rand(3, 96, 3, generator=gen) * 2 - 1
+    batch = {"points": points, "queries": queries, "occupancy": (queries.norm(dim=-1) < 0.4).float(),
+             "complete_points": points, "complete_queries": queries}
+    torch.manual_seed(0)
+    net = NDFNet(small)
+    plain, _ = occupancy_loss(net, batch)
+    with torch.no_grad():
+        square = net.decode(net.encode(points), queries)[1].square().mean()
+    decayed, parts = occupancy_loss(net, batch, descriptor_decay=0.5)
+    assert parts["descriptor_square"] == pytest.approx(float(square), rel=1e-5) and parts["bce"] == pytest.approx(float(plain.detach()), rel=1e-6)
+    assert float(decayed.detach()) == pytest.approx(float(plain.detach()) + 0.5 * float(square), rel=1e-5)
+    both, both_parts = occupancy_loss(net, batch, 1.0, "contrastive", descriptor_decay=0.5)
+    assert float(both.detach()) == pytest.approx(both_parts["bce"] + both_parts["descriptor_gap"] + 0.5 * both_parts["descriptor_square"], rel=1e-5)
+
+    def square_after(decay: float) -> float:
+        torch.manual_seed(0)
+        model = NDFNet(small)
+        optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+        for _ in range(20):
+            loss, _ = occupancy_loss(model, batch, 1.0, "contrastive", descriptor_decay=decay)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        return occupancy_loss(model, batch, descriptor_decay=1.0)[1]["descriptor_square"]
+
+    assert square_after(1.0) < 0.5 * square_after(0.0)
+    with pytest.raises(ValueError, match="descriptor_decay"):
+        NDFSettings("knife", descriptor_decay=-0.1)
 
 
 def test_a_run_starts_from_another_runs_weights(ndf_data, tmp_path):

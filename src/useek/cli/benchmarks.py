@@ -141,6 +141,11 @@ def ndf_train(
         "relative",
         help="The consistency term's gap: 'relative' (L1 over the complete cloud's mean |descriptor|), 'centred' (over its spread about the mean over queries, which a descriptor offset shared by every query cannot lower) or 'contrastive' (InfoNCE: each query's complete-cloud descriptor must be the view's nearest among those of queries farther than 0.1 of the cloud's radius).",
     ),
+    descriptor_decay: float = typer.Option(
+        0.0,
+        min=0.0,
+        help="Weight of a penalty on the drawn cloud's mean squared descriptor (not in the original NDF): holds the descriptors' size, which a consistency term otherwise grows.",
+    ),
     init: Optional[Path] = typer.Option(None, help="Start from this NDF run's weights (same category and network; a fresh optimiser): fine-tuning."),
 ) -> None:
     """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
@@ -149,7 +154,10 @@ def ndf_train(
     from useek.baselines.ndf.training import NDFSettings, NDFTask
 
     def make_task() -> tuple[NDFTask, str]:
-        settings = NDFSettings(category, partial_views=partial_views, view_kind=view_kind, model=NDFConfig(radius=radius), consistency=consistency, consistency_gap=consistency_gap)
+        settings = NDFSettings(
+            category, partial_views=partial_views, view_kind=view_kind, model=NDFConfig(radius=radius), consistency=consistency, consistency_gap=consistency_gap,
+            descriptor_decay=descriptor_decay,
+        )
         return NDFTask(data, settings, cache_dir=out, init=init), f"ndf {category}"
 
     fit_options = dict(epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, progress=progress, max_steps=max_steps)

@@ -150,6 +150,9 @@ class NDFSettings:
     # descriptor offset cannot lower) or "contrastive" (contrastive_descriptor_gap: each query's
     # complete-cloud descriptor must be the view's nearest among those of far queries)
     consistency_gap: Literal["relative", "centred", "contrastive"] = "relative"
+    # weight of a penalty on the drawn cloud's mean squared descriptor (0: none; not in the
+    # original NDF): holds the descriptors' size, which the consistency terms otherwise grow
+    descriptor_decay: float = 0.0
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -157,6 +160,8 @@ class NDFSettings:
             raise ValueError(f"partial_views must be >= 0, got {self.partial_views}")
         if not self.consistency >= 0:
             raise ValueError(f"consistency must be a weight >= 0, got {self.consistency}")
+        if not self.descriptor_decay >= 0:
+            raise ValueError(f"descriptor_decay must be a weight >= 0, got {self.descriptor_decay}")
         if self.view_kind not in NDF_VIEW_KINDS:
             raise ValueError(f"view_kind must be one of {list(NDF_VIEW_KINDS)}, got {self.view_kind!r}")
         if self.consistency_gap not in CONSISTENCY_GAPS:
@@ -251,7 +256,8 @@ class NDFTask:
         return batch
 
     def loss(self, model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-        return occupancy_loss(model, batch, self.settings.consistency, self.settings.consistency_gap)
+        s = self.settings
+        return occupancy_loss(model, batch, s.consistency, s.consistency_gap, s.descriptor_decay)
 
     def run_config(self) -> dict[str, Any]:
         s = self.settings
@@ -268,6 +274,7 @@ class NDFTask:
             # recorded only when used, as runs made before the option were: they still resume
             **({"consistency": s.consistency} if s.consistency > 0 else {}),
             **({"consistency_gap": s.consistency_gap} if s.consistency_gap != "relative" else {}),
+            **({"descriptor_decay": s.descriptor_decay} if s.descriptor_decay > 0 else {}),
             **({"init": portable_path(self.init)} if self.init is not None else {}),
             "model": s.model.to_dict(),
             "data": {"root": str(self.data_root), "fingerprint": self.fingerprint, "n_train": self.n_train, "n_val": self.n_val},
@@ -275,7 +282,11 @@ class NDFTask:
 
 
 def occupancy_loss(
-    model: torch.nn.Module, batch: dict[str, torch.Tensor], consistency: float = 0.0, gap: Literal["relative", "centred", "contrastive"] = "relative"
+    model: torch.nn.Module,
+    batch: dict[str, torch.Tensor],
+    consistency: float = 0.0,
+    gap: Literal["relative", "centred", "contrastive"] = "relative",
+    descriptor_decay: float = 0.0,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """``(BCE, {"accuracy", "iou"})`` of the occupancy logits of ``batch["queries"]`` (B, M, 3)
     on the latents of ``batch["points"]`` (B, N, 3) against ``batch["occupancy"]`` (B, M, 0/1).
@@ -288,7 +299,12 @@ def occupancy_loss(
     of ``batch["complete_points"]`` at the same queries (``batch["complete_queries"]``, normalised
     by the complete cloud), the complete cloud's held fixed (no gradient): every view is pulled
     toward what the whole shape gives, so two views of a shape agree. The gap is logged as
-    ``"descriptor_gap"`` (for the pointwise gaps 0 where the drawn cloud is the complete one)."""
+    ``"descriptor_gap"`` (for the pointwise gaps 0 where the drawn cloud is the complete one).
+
+    With ``descriptor_decay`` > 0 it adds ``descriptor_decay`` times the drawn cloud's mean
+    squared descriptor at its queries (logged as ``"descriptor_square"``): a scale-free gap can
+    be met in directions the occupancy head does not read, which grows the last layers a hundred
+    times (docs/results/ndf/README.md); the decay makes that growth cost."""
     latent = model.encode(batch["points"])
     logits, descriptors = model.decode(latent, batch["queries"])
     loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, batch["occupancy"])
@@ -303,6 +319,10 @@ def occupancy_loss(
         term = CONSISTENCY_GAPS[gap](descriptors, reference, batch["complete_queries"]).mean()
         metrics |= {"bce": float(loss.detach()), "descriptor_gap": float(term.detach())}
         loss = loss + consistency * term
+    if descriptor_decay > 0:
+        square = descriptors.square().mean()
+        metrics |= {"bce": metrics.get("bce", float(loss.detach())), "descriptor_square": float(square.detach())}
+        loss = loss + descriptor_decay * square
     return loss, metrics
 
 
