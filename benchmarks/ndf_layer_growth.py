@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from useek.baselines.ndf.model import layer_magnitudes
+from useek.io import print_or_write
 from useek.provenance import portable_command
 
 
@@ -108,11 +109,7 @@ def main() -> None:
             raise SystemExit(f"--runs expects LABEL=PATH, got {spec!r}")
         results[label] = run_rows(NDFPoseFinder.from_run(Path(path)), files)
     text = growth_table(results, portable_command(["python", *sys.argv]))
-    if args.out is None:
-        print(text, end="")
-    else:
-        args.out.write_text(text)
-        print(f"wrote {args.out}")
+    print_or_write(text, args.out)
 
 
 if __name__ == "__main__":

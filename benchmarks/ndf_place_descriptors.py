@@ -63,6 +63,7 @@ import numpy as np
 from useek.baselines.ndf.model import layer_magnitudes
 from useek.geometry.normalization import normalize_unit_sphere
 from useek.geometry.transforms import pose_error
+from useek.io import atomic_write_text, print_or_write
 from useek.provenance import portable_command
 
 #: A place within this of the exact one counts as right (metres, radians).
@@ -448,13 +449,9 @@ def main() -> None:
 
 def _write(text: str, out: Path | None, rows: list[dict] | None) -> None:
     """Print ``text``, or write it to ``out`` with ``rows`` (if any) beside it as ``.jsonl``."""
-    if out is None:
-        print(text, end="")
-        return
-    out.write_text(text)
-    if rows is not None:
-        out.with_suffix(".jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    print(f"wrote {out}")
+    if out is not None and rows is not None:
+        atomic_write_text(out.with_suffix(".jsonl"), "".join(json.dumps(r) + "\n" for r in rows))
+    print_or_write(text, out)
 
 
 if __name__ == "__main__":

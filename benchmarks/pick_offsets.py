@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from useek.io import print_or_write
 from useek.provenance import portable_command
 
 #: An offset beyond this angle (rad) is a grasp from the wrong side.
@@ -76,11 +77,7 @@ def main() -> None:
             place = "-" if r["place_mm"] is None else f"{r['place_mm']:.1f} / {r['place_rad']:.3f}"
             lines.append(f"| {r['report']} | {r['category']} | {r['method']} | {r['outcome']} | {r['episodes']} | {r['median_mm']:.1f} / {r['median_rad']:.3f} | {r['flipped']} | {r['places']} | {place} |")
     text = "\n".join(lines) + "\n"
-    if args.out is None:
-        print(text, end="")
-    else:
-        args.out.write_text(text)
-        print(f"wrote {args.out}")
+    print_or_write(text, args.out)
 
 
 if __name__ == "__main__":

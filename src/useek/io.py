@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DataFormatError", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "read_json", "read_text", "read_yaml_mapping"]
+__all__ = ["DataFormatError", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "print_or_write", "read_json", "read_text", "read_yaml_mapping"]
 
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)
@@ -81,6 +81,16 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     """Atomically write ``text`` as UTF-8."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def print_or_write(text: str, out: str | os.PathLike[str] | None) -> None:
+    """Print ``text`` when ``out`` is None, else write it to ``out`` atomically and say where (a
+    report script's ``--out``)."""
+    if out is None:
+        print(text, end="")
+        return
+    atomic_write_text(out, text)
+    print(f"wrote {out}")
 
 
 def atomic_write_json(path: str | os.PathLike[str], obj: Any, default: Callable[[Any], Any] | None = None) -> None:

@@ -609,15 +609,20 @@ def test_the_finder_encodes_clouds_at_the_training_size():
         NDFPoseFinder(net, settings, n_points=net.config.neighbours)
 
 
-def _place_descriptors_script():
+def _benchmark_script(name: str):
+    """The module of ``benchmarks/<name>.py`` (benchmarks are scripts, not a package)."""
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "ndf_place_descriptors.py"
-    spec = importlib.util.spec_from_file_location("ndf_place_descriptors", path)
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _place_descriptors_script():
+    return _benchmark_script("ndf_place_descriptors")
 
 
 def test_the_place_descriptor_check_finds_the_exact_place_on_a_moved_copy(tmp_path):
@@ -758,22 +763,11 @@ def test_a_fixed_input_scale_trains_on_what_the_simulator_feeds(ndf_data, tmp_pa
         NDFConfig(radius=0.0)
 
 
-def _layer_growth_script():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "ndf_layer_growth.py"
-    spec = importlib.util.spec_from_file_location("ndf_layer_growth", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_the_layer_growth_report_tells_growth_the_head_does_not_read(tmp_path):
     """benchmarks/ndf_layer_growth.py: the head-direction share is 1 for activations varying
     along the head's weights and falls when they grow across them; a run's rows hold its
     per-layer magnitudes (those of the demo query's descriptors) and the table their ratios."""
-    script = _layer_growth_script()
+    script = _benchmark_script("ndf_layer_growth")
     gen = torch.Generator().manual_seed(0)
     weight = torch.randn(8, generator=gen)
     along = torch.randn(20, 1, generator=gen) * weight[None]
