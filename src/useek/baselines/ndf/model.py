@@ -303,17 +303,16 @@ def layer_magnitudes(descriptors: Tensor, widths: tuple[int, ...] | list[int]) -
 def layer_balanced_distance(descriptors: Tensor, target: Tensor, widths: tuple[int, ...] | list[int]) -> Tensor:
     """``(P,)`` the mean over decoder layers of each layer's mean L1 distance of descriptors
     (P, M, D) from ``target`` (M, D), divided by that layer's magnitude in ``target``
-    (:func:`layer_magnitudes`): every layer weighs the same whatever its size, where the plain mean
-    L1 distance is ruled by the largest layer. Unchanged by rescaling one layer of both.
+    (:func:`descriptor_gap` per layer): every layer weighs the same whatever its size, where the
+    plain mean L1 distance is ruled by the largest layer. Unchanged by rescaling one layer of both.
 
     Raises:
         ValueError: the shapes do not match, or ``widths`` do not add up to D.
     """
     if descriptors.ndim != 3 or descriptors.shape[1:] != target.shape:
         raise ValueError(f"descriptors {tuple(descriptors.shape)} must be (P, M, D) with the target's (M, D) {tuple(target.shape)}")
-    slices = _layer_slices(widths, target.shape[-1])
-    gaps = [(descriptors[..., s] - target[None, :, s]).abs().mean(dim=(1, 2)) / target[:, s].abs().mean().clamp_min(EPS) for s in slices]
-    return torch.stack(gaps, dim=-1).mean(dim=-1)
+    reference = target.expand_as(descriptors)
+    return torch.stack([descriptor_gap(descriptors[..., s], reference[..., s]) for s in _layer_slices(widths, target.shape[-1])], dim=-1).mean(dim=-1)
 
 
 def latent_singular_values(latent: Tensor) -> Tensor:

@@ -311,17 +311,19 @@ def occupancy_loss(
     inside = batch["occupancy"] > 0.5
     accuracy = ((logits > 0) == inside).float().mean()
     metrics = {"accuracy": float(accuracy), "iou": float(occupancy_iou(logits > 0, inside).mean())}
+    if consistency > 0 or descriptor_decay > 0:  # the loss is no longer the BCE alone
+        metrics["bce"] = float(loss.detach())
     if consistency > 0:
         if "complete_points" not in batch:
             raise ValueError("a view-consistency weight needs the batch's complete_points and complete_queries")
         with torch.no_grad():
             reference = model.descriptors(model.encode(batch["complete_points"]), batch["complete_queries"])
         term = CONSISTENCY_GAPS[gap](descriptors, reference, batch["complete_queries"]).mean()
-        metrics |= {"bce": float(loss.detach()), "descriptor_gap": float(term.detach())}
+        metrics["descriptor_gap"] = float(term.detach())
         loss = loss + consistency * term
     if descriptor_decay > 0:
         square = descriptors.square().mean()
-        metrics |= {"bce": metrics.get("bce", float(loss.detach())), "descriptor_square": float(square.detach())}
+        metrics["descriptor_square"] = float(square.detach())
         loss = loss + descriptor_decay * square
     return loss, metrics
 
