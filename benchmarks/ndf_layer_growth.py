@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from useek.baselines.ndf.model import layer_magnitudes
-from useek.io import print_or_write
+from useek.io import labelled_path, print_or_write, unique_pairs
 from useek.provenance import portable_command
 
 
@@ -91,11 +91,15 @@ def growth_table(results: dict[str, list[dict]], command: str) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("observations", type=Path, help="folder of episode_XXXX.npz written by --save-observations")
-    parser.add_argument("--runs", action="append", required=True, help="LABEL=PATH of an NDF run (useek ndf train --out); repeat (the last = splits); the first is the reference")
+    parser.add_argument("--runs", action="append", required=True, type=labelled_path, help="LABEL=PATH of an NDF run (useek ndf train --out); repeat (the last = splits); the first is the reference")
     parser.add_argument("--episodes", type=int, default=None, help="only the first N files")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--out", type=Path, help="markdown file (default: print)")
     args = parser.parse_args()
+    try:
+        runs = unique_pairs(args.runs, "--runs")
+    except ValueError as exc:
+        parser.error(str(exc))
     from useek.baselines.ndf.pose import NDFPoseFinder
 
     torch.set_num_threads(args.threads)
@@ -103,11 +107,8 @@ def main() -> None:
     if not files:
         raise SystemExit(f"{args.observations}: no episode_*.npz (write them with useek sim evaluate --save-observations N)")
     results = {}
-    for spec in args.runs:
-        label, sep, path = spec.rpartition("=")
-        if not sep or not label or not path:
-            raise SystemExit(f"--runs expects LABEL=PATH, got {spec!r}")
-        results[label] = run_rows(NDFPoseFinder.from_run(Path(path)), files)
+    for label, path in runs.items():
+        results[label] = run_rows(NDFPoseFinder.from_run(path), files)
     text = growth_table(results, portable_command(["python", *sys.argv]))
     print_or_write(text, args.out)
 

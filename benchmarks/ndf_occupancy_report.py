@@ -27,6 +27,7 @@ from pathlib import Path
 import torch
 
 from useek.baselines.ndf.training import NDFSettings, NDFTask, evaluate_occupancy, load_ndf
+from useek.io import labelled_path, unique_pairs
 from useek.provenance import portable_command, portable_path, provenance
 from useek.training.curves import read_log
 
@@ -50,14 +51,17 @@ def training_log(run: Path) -> tuple[int, float, str]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True, type=Path)
-    ap.add_argument("--runs", action="append", required=True, help="NAME=DIR (DIR/C is a `useek ndf train` run); repeat")
+    ap.add_argument("--runs", action="append", required=True, type=labelled_path, help="NAME=DIR (DIR/C is a `useek ndf train` run); repeat")
     ap.add_argument("--labels", required=True, type=Path, help="DIR/C/occupancy.npz holds (or receives) the labels")
     ap.add_argument("--categories", default="airplane,guitar,knife,mug")
     ap.add_argument("--views", type=int, default=0, help="also score on V ring views per validation shape")
     ap.add_argument("--out", required=True, type=Path)
     args = ap.parse_args()
+    try:
+        runs = unique_pairs(args.runs, "--runs").items()
+    except ValueError as exc:
+        ap.error(str(exc))
     torch.set_num_threads(1)
-    runs = [tuple(item.split("=", 1)) for item in args.runs]
     rows = []
     for category in [c for c in args.categories.split(",") if c]:
         task = None

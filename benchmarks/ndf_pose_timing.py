@@ -19,7 +19,6 @@ import statistics
 import sys
 import time
 
-import numpy as np
 import torch
 
 from ndf_self_transfer import metric_cloud, pose_error

@@ -21,6 +21,8 @@ import json
 import sys
 from pathlib import Path
 
+from useek.io import category_path, unique_pairs
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -34,12 +36,17 @@ def _evaluate(method: str, category: str, shapes: list, transform: bool, **optio
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--old-commit", required=True, help="the commit whose shipped models are the 'old' ones")
-    ap.add_argument("--data", action="append", required=True, help="CATEGORY=ROOT, repeated")
-    ap.add_argument("--teachers", action="append", default=[], help="CATEGORY=TEACHER_RUN (with its kept channels in RUN/../channels.json)")
+    ap.add_argument("--data", action="append", required=True, type=category_path, help="CATEGORY=ROOT, repeated")
+    ap.add_argument("--teachers", action="append", default=[], type=category_path, help="CATEGORY=TEACHER_RUN (with its kept channels in RUN/../channels.json)")
     ap.add_argument("--real-airplanes", type=Path, default=None)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
+    try:
+        data = unique_pairs(args.data, "--data")
+        teachers = unique_pairs(args.teachers, "--teachers")
+    except ValueError as exc:
+        ap.error(str(exc))
 
     import torch
 
@@ -50,22 +57,19 @@ def main() -> None:
     import tempfile
 
     old_root = Path(tempfile.mkdtemp(prefix="old_zoo_"))
-    for item in args.data:
-        category = item.split("=", 1)[0]
+    for category in data:
         (old_root / category).mkdir()
         for name in ("config.json", "model.safetensors"):
             (old_root / category / name).write_bytes(committed_file(args.old_commit, f"src/useek/models_zoo/{category}/{name}"))
     args.old = old_root
-    teachers = dict(t.split("=", 1) for t in args.teachers)
     # the teacher report as committed with the old models: today's report holds the new teachers
     old_report = json.loads(committed_file(args.old_commit, "docs/results/teacher/results.json"))
     old_teacher = {r["category"]: r["teacher_canonical"]["miou"] for r in old_report["rows"]}
     zoo = REPO / "src" / "useek" / "models_zoo"
     rows = []
-    for item in args.data:
-        category, root = item.split("=", 1)
+    for category, root in data.items():
         shapes = list(load_category(root, category, split="test").shapes)
-        row = {"category": category, "data": root, "old_teacher_canonical": old_teacher.get(category)}
+        row = {"category": category, "data": str(root), "old_teacher_canonical": old_teacher.get(category)}
         row["old_useek"] = _evaluate("useek", category, shapes, True, model=str(args.old / category))
         row["new_useek"] = _evaluate("useek", category, shapes, True, model=str(zoo / category))
         if category in teachers:

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from useek.io import category_path, unique_pairs
 from useek.training.curves import curve_summary, read_log
 from useek.training.teacher_metrics import COLLAPSE_SEPARATION
 
@@ -245,14 +246,14 @@ def report(args: argparse.Namespace) -> None:
 
     meta = script_provenance(sys.argv)  # before any output is written: they would make the tree dirty
     torch.set_num_threads(args.threads)
-    roots = dict(item.split("=", 1) for item in args.data)
+    roots = args.data
     results: dict[str, list[dict]] = {}
     for cat_dir in sorted(p for p in args.runs.iterdir() if p.is_dir()):
         if cat_dir.name not in roots:
             continue
         for run in sorted(cat_dir.iterdir()):
             if RUN_NAME.match(run.name) and (run / "log.csv").is_file() and (run / "model.safetensors").is_file():
-                results.setdefault(cat_dir.name, []).append(evaluate_run(run, Path(roots[cat_dir.name]), cat_dir.name))
+                results.setdefault(cat_dir.name, []).append(evaluate_run(run, roots[cat_dir.name], cat_dir.name))
                 print(f"{cat_dir.name}/{run.name}: {100 * results[cat_dir.name][-1]['test_miou']:.1f}", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     _plot_curves(results, args.out / "curves.png")
@@ -260,7 +261,7 @@ def report(args: argparse.Namespace) -> None:
     best = {}
     for cat, rs in results.items():
         r = max(rs, key=lambda x: x["test_miou"])
-        best[cat] = (args.runs / cat / r["run"], Path(roots[cat]), r["kept"])
+        best[cat] = (args.runs / cat / r["run"], roots[cat], r["kept"])
     _plot_channels(best, args.out / "channels.png")
     (args.out / "results.json").write_text(json.dumps({**meta, "results": results}, indent=1))
     text = [
@@ -303,10 +304,15 @@ def main() -> None:
     t.add_argument("--threads", type=int, default=1)
     r = sub.add_parser("report")
     r.add_argument("--runs", type=Path, required=True)
-    r.add_argument("--data", action="append", required=True, help="CATEGORY=ROOT, repeated")
+    r.add_argument("--data", action="append", required=True, type=category_path, help="CATEGORY=ROOT, repeated")
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
+    if args.command == "report":
+        try:
+            args.data = unique_pairs(args.data, "--data")
+        except ValueError as exc:
+            ap.error(str(exc))
     train(args) if args.command == "train" else report(args)
 
 

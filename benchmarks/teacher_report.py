@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from useek.io import atomic_write_json, atomic_write_text, read_json
+from useek.io import atomic_write_json, atomic_write_text, category_path, read_json, unique_pairs
 from useek.provenance import code_version, portable_command, portable_path
 
 #: this report's rows -> the keypoint report's rows they are read from
@@ -140,20 +140,10 @@ def table_markdown(results: dict[str, Any], previous: dict[str, Any] | None) -> 
     return "\n".join(lines) + "\n"
 
 
-def _pairs(values: list[str], flag: str) -> dict[str, Path]:
-    out = {}
-    for v in values:
-        name, sep, path = v.partition("=")
-        if not sep or not name or not path:
-            raise SystemExit(f"{flag} takes CATEGORY=PATH, got {v!r}")
-        out[name] = Path(path)
-    return out
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--keypoints", type=Path, required=True, help="a useek benchmark keypoints results.json")
-    ap.add_argument("--run", action="append", default=[], help="CATEGORY=RUN: a teacher or pipeline run to evaluate here")
+    ap.add_argument("--run", action="append", default=[], type=category_path, help="CATEGORY=RUN: a teacher or pipeline run to evaluate here")
     ap.add_argument("--procedural", type=Path, default=Path("data/procedural"))
     ap.add_argument("--real", type=Path, default=None, help="KeypointNet root, for --run categories with real clouds")
     ap.add_argument("--previous", type=Path, default=None, help="an earlier results.json of this script")
@@ -161,6 +151,10 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
+    try:
+        runs = unique_pairs(args.run, "--run")
+    except ValueError as exc:
+        ap.error(str(exc))
     import torch
 
     from useek.data.categories import get_category
@@ -168,7 +162,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     version = code_version()  # before the evaluations below write their metrics under --out
     rows = rows_from_keypoint_report(read_json(args.keypoints))
-    for category, run in _pairs(args.run, "--run").items():
+    for category, run in runs.items():
         procedural = get_category(category).procedural
         data = args.procedural if procedural else args.real
         if data is None:

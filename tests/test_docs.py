@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
+from repo_scripts import load_repo_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _tables_module():
-    spec = importlib.util.spec_from_file_location("readme_tables", ROOT / "scripts" / "readme_tables.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_repo_script("scripts/readme_tables.py")
 
 
 def test_readme_result_tables_match_their_reports():
@@ -84,9 +81,7 @@ def test_every_readme_block_fails_the_check_when_a_cell_changes():
 def test_the_scanned_mug_report_is_written_from_its_episodes():
     """benchmarks/scanned_mugs.py counts placements per scanned object from the episode records
     and writes its table from results.json alone."""
-    spec = importlib.util.spec_from_file_location("scanned_mugs", ROOT / "benchmarks" / "scanned_mugs.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_repo_script("benchmarks/scanned_mugs.py")
     records = [{"instance": name, "overall_success": ok} for name, ok in [("mug", True), ("blue_cup", False), ("mug", False), ("blue_cup", True), ("mug", True)]]
     assert module.per_object(records) == {"mug": [2, 3], "blue_cup": [1, 2]}
     summary = {"grasp_success": 0.8, "overall_success": 0.6, "failures": {"none": 3, "ik": 2}}
@@ -100,9 +95,7 @@ def test_the_scanned_mug_report_is_written_from_its_episodes():
 def test_the_pick_offset_report_splits_episodes_by_outcome(tmp_path):
     """benchmarks/pick_offsets.py reads a report's episodes and counts flipped grasps per outcome;
     a report written before pick offsets is refused."""
-    spec = importlib.util.spec_from_file_location("pick_offsets", ROOT / "benchmarks" / "pick_offsets.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_repo_script("benchmarks/pick_offsets.py")
     folder = tmp_path / "report" / "knife" / "ndf"
     folder.mkdir(parents=True)
     records = [
@@ -126,9 +119,7 @@ def test_the_pick_offset_report_splits_episodes_by_outcome(tmp_path):
 
 
 def test_committed_reports_record_no_absolute_paths():
-    spec = importlib.util.spec_from_file_location("portable_reports", ROOT / "scripts" / "portable_reports.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_repo_script("scripts/portable_reports.py")
     files = module.report_files(ROOT / "docs" / "results")
     assert files, "no reports found"
     bad = {str(f.relative_to(ROOT)): module.absolute_paths(f)[:3] for f in files if module.absolute_paths(f)}
@@ -259,9 +250,7 @@ def test_the_shipped_models_table_is_the_zoo():
     re-shipped model with a stale table fails here."""
     import json
 
-    spec = importlib.util.spec_from_file_location("shipped_models_table", ROOT / "scripts" / "shipped_models_table.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_repo_script("scripts/shipped_models_table.py")
     report = ROOT / "docs" / "results" / "shipped_models"
     committed = json.loads((report / "results.json").read_text())
     assert committed["rows"] == module.model_rows(), "run `python scripts/shipped_models_table.py`"

@@ -93,6 +93,48 @@ def print_or_write(text: str, out: str | os.PathLike[str] | None) -> None:
     print(f"wrote {out}")
 
 
+def labelled_path(spec: str) -> tuple[str, Path]:
+    """``LABEL=PATH`` of a report script's repeatable option, split at the last ``=`` (a label may
+    hold one, "W=0.3 relative=../runs/x"; a path may not). An ``argparse`` ``type=``.
+
+    Raises:
+        ValueError: no ``=``, or an empty label or path.
+    """
+    label, sep, path = spec.rpartition("=")
+    return _checked_pair(spec, label, sep, path, "LABEL=PATH")
+
+
+def category_path(spec: str) -> tuple[str, Path]:
+    """``CATEGORY=PATH``, split at the first ``=`` (a category never holds one; a path may). An
+    ``argparse`` ``type=``.
+
+    Raises:
+        ValueError: no ``=``, or an empty category or path.
+    """
+    category, sep, path = spec.partition("=")
+    return _checked_pair(spec, category, sep, path, "CATEGORY=PATH")
+
+
+def _checked_pair(spec: str, key: str, sep: str, path: str, form: str) -> tuple[str, Path]:
+    if not sep or not key or not path:
+        raise ValueError(f"expected {form}, got {spec!r}")
+    return key, Path(path)
+
+
+def unique_pairs(pairs: list[tuple[str, Path]], flag: str) -> dict[str, Path]:
+    """``pairs`` (from :func:`labelled_path` / :func:`category_path`) as a dict, in their order.
+
+    Raises:
+        ValueError: a label given twice (the later would silently replace the earlier).
+    """
+    out: dict[str, Path] = {}
+    for key, path in pairs:
+        if key in out:
+            raise ValueError(f"{flag}: {key!r} given twice ({out[key]} and {path})")
+        out[key] = path
+    return out
+
+
 def atomic_write_json(path: str | os.PathLike[str], obj: Any, default: Callable[[Any], Any] | None = None) -> None:
     """Atomically write ``obj`` as indented JSON followed by a newline (``default`` as in
     :func:`json.dumps`: converts what JSON cannot hold)."""

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from repo_scripts import load_repo_script
 
 from useek.baselines.ndf.model import NDFNet, normalize
 from useek.baselines.ndf.pose import NDFPoseFinder, NDFPoseSettings, _so3_exp
@@ -610,15 +611,8 @@ def test_the_finder_encodes_clouds_at_the_training_size():
 
 
 def _benchmark_script(name: str):
-    """The module of ``benchmarks/<name>.py`` (benchmarks are scripts, not a package)."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """The module of ``benchmarks/<name>.py``."""
+    return load_repo_script(f"benchmarks/{name}.py")
 
 
 def _place_descriptors_script():
