@@ -93,6 +93,11 @@ def test_ndf_overfit_command_records_the_network_it_fitted(ndf_data, tmp_path):
     assert saved["model"]["whitened"] is False and len(saved["history"]) == 2 and saved["code_version"]
     assert CliRunner().invoke(app, [*args, "--out", str(out)]).exit_code == 0
     assert json.loads(out.read_text())["model"]["whitened"] is True
+    assert CliRunner().invoke(app, [*args, "--out", str(out), "--latent", "8", "--decoder", "32, 16"]).exit_code == 0
+    assert {k: json.loads(out.read_text())["model"][k] for k in ("latent", "decoder")} == {"latent": 8, "decoder": [32, 16]}
+    for bad in ("32,x", "32,0", ","):
+        result = CliRunner().invoke(app, [*args, "--out", str(out), "--decoder", bad])
+        assert result.exit_code == 2 and "--decoder must be comma-separated positive integers" in result.output
 
 
 @pytest.mark.slow
@@ -472,7 +477,10 @@ def test_the_descriptor_decay_adds_the_mean_squared_descriptor_and_holds_its_siz
 
 def test_a_run_starts_from_another_runs_weights(ndf_data, tmp_path):
     """``NDFTask(init=RUN)`` (`useek ndf train --init`): the network starts as the run's, the
-    config records where from, and a run of another network is refused."""
+    config records where from, and a run of another network is refused; `--latent` and
+    `--decoder` size the network a run trains."""
+    import json
+
     from useek.baselines.ndf.model import NDFConfig
     from useek.baselines.ndf.training import NDFSettings, NDFTask, load_ndf
     from useek.training.checkpoints import CheckpointError
@@ -497,6 +505,10 @@ def test_a_run_starts_from_another_runs_weights(ndf_data, tmp_path):
     args = ["ndf", "train", "--data", str(ndf_data), "--category", "knife", "--out", str(tmp_path / "second"), "--threads", "1", "--no-progress"]
     result = CliRunner().invoke(app, [*args, "--init", str(tmp_path / "first")])  # the default network is not the small one
     assert result.exit_code != 0 and "differs" in result.output
+    sized = ["--latent", "8", "--decoder", "32,32", "--epochs", "1", "--max-steps", "1", "--batch-size", "2"]
+    assert CliRunner().invoke(app, [*args, *sized]).exit_code == 0  # the network's size from the options, recorded in the run
+    model = json.loads((tmp_path / "second" / "config.json").read_text())["model"]
+    assert (model["latent"], model["decoder"], model["hidden"]) == (8, [32, 32], NDFConfig().hidden)
 
 
 def test_convex_part_occupancy_equals_the_union_mesh_inside_test(ndf_data):

@@ -13,6 +13,8 @@ from useek.cli.common import (
     Epochs,
     LearningRate,
     MaxSteps,
+    NdfDecoder,
+    NdfLatent,
     Progress,
     Resume,
     StudentEpochs,
@@ -24,6 +26,7 @@ from useek.cli.common import (
     _train,
     _report,
     _threads,
+    _widths,
     benchmark_app,
     console,
     ndf_app,
@@ -147,15 +150,19 @@ def ndf_train(
         help="Weight of a penalty on the drawn cloud's mean squared descriptor (not in the original NDF): holds the descriptors' size, which a consistency term otherwise grows.",
     ),
     init: Optional[Path] = typer.Option(None, help="Start from this NDF run's weights (same category and network; a fresh optimiser): fine-tuning."),
+    latent: NdfLatent = 64,
+    decoder: NdfDecoder = "256,256,256,256",
 ) -> None:
     """Train the NDF occupancy network (Vector-Neuron PointNet encoder) on one category; the
     occupancy labels are computed from the meshes once and cached in the run folder."""
     from useek.baselines.ndf.model import NDFConfig
     from useek.baselines.ndf.training import NDFSettings, NDFTask
 
+    network = NDFConfig(radius=radius, latent=latent, decoder=_widths(decoder, "--decoder"))
+
     def make_task() -> tuple[NDFTask, str]:
         settings = NDFSettings(
-            category, partial_views=partial_views, view_kind=view_kind, model=NDFConfig(radius=radius), consistency=consistency, consistency_gap=consistency_gap,
+            category, partial_views=partial_views, view_kind=view_kind, model=network, consistency=consistency, consistency_gap=consistency_gap,
             descriptor_decay=descriptor_decay,
         )
         return NDFTask(data, settings, cache_dir=out, init=init), f"ndf {category}"
@@ -175,6 +182,8 @@ def ndf_overfit(
     lr: LearningRate = 1e-3,
     seed: int = typer.Option(0, help="Seed."),
     whitened: bool = typer.Option(True, "--whitened/--no-whitened", help="Feed the decoder the whitened (query, latent) dots (the default network) or not (the ablation)."),
+    latent: NdfLatent = 64,
+    decoder: NdfDecoder = "256,256,256,256",
     threads: Threads = 2,
 ) -> None:
     """Fit a fresh NDF occupancy network to one fixed batch: a capacity and optimisation check
@@ -186,7 +195,7 @@ def ndf_overfit(
     from useek.training.loop import overfit_batch
 
     _threads(threads)
-    model = NDFConfig(whitened=whitened)
+    model = NDFConfig(whitened=whitened, latent=latent, decoder=_widths(decoder, "--decoder"))
     try:
         task = NDFTask(data, NDFSettings(category, model=model), cache_dir=labels)
         history = overfit_batch(task, shapes=shapes, steps=steps, lr=lr, seed=seed)

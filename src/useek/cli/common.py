@@ -51,6 +51,8 @@ GlobalBatch = Annotated[int, typer.Option(min=1, help="Global batch size (split 
 KeypointNetRoot = Annotated[Path, typer.Option(help="KeypointNet-format data root.")]
 LabelFolder = Annotated[Path, typer.Option(help="Label folder written by `useek label`.")]
 LearningRate = Annotated[float, typer.Option(help="Adam learning rate (on --resume, it replaces the saved run's rate).")]
+NdfLatent = Annotated[int, typer.Option(min=1, help="Vector channels of the NDF latent (each a 3-vector).")]
+NdfDecoder = Annotated[str, typer.Option(help="The NDF occupancy decoder's hidden widths, first to last, comma-separated.")]
 MaxSteps = Annotated[Optional[int], typer.Option(min=1, help="Cap on steps per epoch (smoke tests).")]
 NdfRuns = Annotated[
     Optional[Path], typer.Option(help="For --methods ...,ndf (or ndf-object, ndf-place-demo): a folder with one `useek ndf train` run per category.")
@@ -127,6 +129,17 @@ def _emit_json(text: str, out: Optional[Path], done: str) -> None:
 def _fail(message: str) -> None:
     console.print(f"[bold red]error:[/] {message}")
     raise typer.Exit(code=2)
+
+
+def _widths(text: str, option: str) -> tuple[int, ...]:
+    """The positive integers of a comma-separated layer-width option (e.g. ``--decoder 256,256``)."""
+    try:
+        widths = tuple(int(w) for w in _csv(text))
+    except ValueError:
+        _fail(f"{option} must be comma-separated positive integers, got {text!r}")
+    if not widths or min(widths) < 1:
+        _fail(f"{option} must be comma-separated positive integers, got {text!r}")
+    return widths
 
 
 def _parse_channels(text: Optional[str]) -> Optional[list[int]]:
