@@ -83,7 +83,8 @@ def _destroy_process_group() -> None:
 
     Left to the interpreter's exit, the backend's threads can be destroyed while still joinable,
     and the process aborts ("terminate called without an active exception", SIGABRT) after its
-    work is done: torchrun then reports the run as failed."""
+    work is done: torchrun then reports the run as failed. Destroying the group here does
+    not rule it out: a torchrun test worker still aborted so once, in a clean-clone CI run."""
     if dist.is_initialized():
         dist.destroy_process_group()
 
