@@ -51,17 +51,21 @@ def _torchrun(*args: str, outputs: tuple[Path, ...], timeout: int = 180) -> subp
 
     source = Path(useek.__file__).resolve().parents[1]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([str(HERE), str(source)])}
-    for attempt in (1, 2):
+
+    def launch() -> subprocess.CompletedProcess:
         for path in outputs:
-            shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+            if path.is_dir():
+                shutil.rmtree(path)
+            else:
+                path.unlink(missing_ok=True)
         cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr",
                "127.0.0.1", "--master_port", str(_free_port()), *args]
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
-        output = proc.stdout + proc.stderr
-        if proc.returncode != 0 and GLOO_ABORT in output and attempt == 1:
-            warnings.warn(f"torchrun worker aborted ({GLOO_ABORT!r}); launching once more", stacklevel=2)
-            continue
-        break
+        return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
+
+    proc = launch()
+    if proc.returncode != 0 and GLOO_ABORT in proc.stdout + proc.stderr:
+        warnings.warn(f"torchrun worker aborted ({GLOO_ABORT!r}); launching once more", stacklevel=2)
+        proc = launch()
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return proc
 
