@@ -319,14 +319,14 @@ def test_manipulation_table_shows_paper_numbers_and_failures():
     assert s["grasp_success"] == 0.5 and s["failures"] == {"ik": 1, "none": 1} and s["mean_pos_err_m"] == 0.01
     text = manipulation_table({"episodes": 2, "seed": 0, "categories": {"airplane": {"useek": s}}})
     # no slip measured in these records, no planning time: "-" and 0
-    assert "| airplane | useek | 0.50 | 0.50 | 0.90 / 0.81 | 0.010 | 0.020 | 0.100 | 1.50 | 0.000 | - | -; - | ik 1 |" in text
+    assert "| airplane | useek | 0.50 | 0.50 | 0.90 / 0.81 | 0.010 | 0.020 | 0.100 | - | 1.50 | 0.000 | - | -; -; - | ik 1 |" in text
     records[0].update(slip_carry_m=0.004, slip_carry_rad=0.05, pose_draws=3, planning_s=0.2, pick_offset_m=0.002, pick_offset_rad=0.1, place_offset_m=0.003, place_offset_rad=0.2)
     records[1].update(pose_draws=1, pick_offset_m=0.05, pick_offset_rad=1.5)
     s = summarize(records)
     assert s["pose_rejection_rate"] == pytest.approx(0.5) and s["median_slip_carry_rad"] == 0.05
     assert s["median_pick_offset_m"] == pytest.approx(0.026) and s["median_pick_offset_rad"] == pytest.approx(0.8)
     text = manipulation_table({"episodes": 2, "seed": 0, "episodes_kind": "feasible", "categories": {"airplane": {"useek": s}}})
-    assert "| 0.100 | 1.50 | 0.100 | 4.0 / 0.050 | 26.0 / 0.800; 3.0 / 0.200 | ik 1 |" in text and "rejected by the feasibility filter" in text and "airplane 0.50 (4 draws" in text
+    assert "| 0.100 | - | 1.50 | 0.100 | 4.0 / 0.050 | 26.0 / 0.800; 3.0 / 0.200; - | ik 1 |" in text and "rejected by the feasibility filter" in text and "airplane 0.50 (4 draws" in text
 
 
 def test_sim_cli_refuses_bad_methods(tmp_path):

@@ -236,7 +236,10 @@ def test_a_dropped_object_is_scored_dropped(airplanes):
 @pytest.mark.parametrize(("category", "episodes"), [("airplane", 3), ("guitar", 3), ("knife", 3), ("mug", 6)])
 def test_oracle_episodes_succeed_on_every_task(category, episodes, tmp_path_factory):
     """With a fixed seed, oracle episodes of every task pick and place (feasible poses, OMPL,
-    Cartesian moves and the tuned contact model): at least two of three. The mug gets six
+    Cartesian moves, the tuned contact model and the closed loop): at least two of three. A
+    success either held the object within 0.2 rad of the grasp, or executed a place that a look
+    at the held object corrected, to within 0.1 rad of the exact place for where the object
+    really sat in the hand. The mug gets six
     episodes: its oracle places 0.72 of the main table's 100, and on a second CPU its three
     episodes placed one (a draw with no feasible pose, a 0.25 rad tilt), so three are too few
     to tell a broken task from an unlucky seed."""
@@ -254,7 +257,9 @@ def test_oracle_episodes_succeed_on_every_task(category, episodes, tmp_path_fact
     assert summary["overall_success"] >= 2 / 3, records
     for r in records:
         if r["overall_success"]:
-            assert r["pose_draws"] >= 1 and r["candidate"] is not None and r["slip_carry_rad"] < 0.2, r
+            assert r["pose_draws"] >= 1 and r["candidate"] is not None, r
+            assert r["slip_carry_rad"] < 0.2 or r["place_source"] in ("lifted", "pre-place"), r
+            assert r["final_place_offset_m"] < 0.01 and r["final_place_offset_rad"] < 0.1, r
             # the oracle's grasp is the scripted one up to its frame rule (here 0 to 3.2 cm, under 0.07 rad)
             assert r["pick_offset_m"] < 0.05 and r["pick_offset_rad"] < 0.2, r
             # and its place is the exact one up to the same rule (here under 0.06 rad, all of it the knife's cloud-read roll)

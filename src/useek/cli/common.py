@@ -64,6 +64,9 @@ Perception = Annotated[
         "(the whole images cut by the scene path: workspace crop, support plane, clusters; no mask)."
     ),
 ]
+InHandCameras = Annotated[
+    str, typer.Option(help="Cameras of the closed loop's looks at the held object: hand (four cameras aimed at it) or task (the table-corner cameras).")
+]
 ProceduralMeshes = Annotated[Path, typer.Option(help="Procedural data root with meshes.")]
 Progress = Annotated[bool, typer.Option(help="Show a progress bar.")]
 Resume = Annotated[bool, typer.Option("--resume", help="Continue the run in --out from its last epoch.")]

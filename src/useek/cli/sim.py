@@ -11,6 +11,7 @@ import typer
 from useek.cli.common import (
     AllPoses,
     DepthNoise,
+    InHandCameras,
     Dropout,
     NdfRuns,
     Perception,
@@ -66,11 +67,16 @@ def sim_evaluate(
     save_observations: int = typer.Option(
         0, min=0, help="Write what the method saw in the first N episodes (the demo, initial and target camera clouds, complete surfaces of both, true poses, ground-truth grasps) as OUT/observations/episode_XXXX.npz, to replay methods without physics."
     ),
+    open_loop: bool = typer.Option(False, "--open-loop", help="Place from the commanded grasp, never looking at the held object (the benchmark before the closed loop)."),
+    protocol: str = typer.Option("executed", help="executed (the arm carries and places the object) or teleport (NDF's: once lifted, the object is put at the commanded place in the commanded grasp's relation and scored there)."),
+    in_hand_cameras: InHandCameras = "hand",
 ) -> None:
     """Run pick-and-place episodes: one scripted demo per grasp, unseen instances in random SE(3)
     poses observed by four depth cameras, grasps transferred by the method, planned (OMPL) and
-    executed by a Franka Panda; writes per-episode results and the success summary. Poses are
-    drawn until the ground-truth grasp is executable there, unless --all-poses."""
+    executed by a Franka Panda; the held object is looked at again after the lift and at the
+    pre-place pose and the place corrected (unless --open-loop); writes per-episode results and
+    the success summary. Poses are drawn until the ground-truth grasp is executable there, unless
+    --all-poses."""
     from dataclasses import replace
 
     from useek.data.keypointnet import count_shapes
@@ -79,6 +85,7 @@ def sim_evaluate(
     from useek.sim.tasks import task_spec
 
     from useek.sim.methods import METHODS, needs_ndf_run
+    from useek.sim.runner import with_loop
 
     try:
         from useek.sim.episode import register_user_files
@@ -107,6 +114,7 @@ def sim_evaluate(
         configs = [replace(c, observations=str(out / "observations" / f"episode_{c.episode:04d}.npz")) if c.episode < save_observations else c for c in configs]
         files = {"tasks_file": None if tasks is None else str(tasks.resolve()), "rules_file": None if rules is None else str(rules.resolve())}
         configs = [replace(c, all_poses=all_poses, **files) for c in configs]
+        configs = with_loop(configs, not open_loop, protocol, in_hand_cameras)
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     summary = run_episodes(configs, out, workers=workers, time_limit=time_limit, provenance={"command": _command_line(), **provenance()})
@@ -175,10 +183,14 @@ def sim_benchmark(
     perception: str = typer.Option(
         "segmentation", help="Comma-separated perceptions, each run on the same episodes: segmentation (PyBullet's buffer) and/or scene (no mask)."
     ),
+    loop: str = typer.Option("closed", help="Comma-separated: closed (look at the held object and correct the place) and/or open (the place from the commanded grasp); each a row."),
+    protocol: str = typer.Option("executed", help="Comma-separated: executed (the arm places it) and/or teleport (NDF's protocol: the lifted object put at the commanded place); each a row."),
+    in_hand_cameras: InHandCameras = "hand",
 ) -> None:
     """The paper's manipulation table: every method on the same episodes, success rates with the
     paper's numbers beside ours. Episodes are feasible (the ground-truth grasp is executable)
-    unless --all-poses."""
+    unless --all-poses. Rows per method: the executed protocol closed loop (the headline), open
+    loop (--loop closed,open), and the teleport protocol (--protocol executed,teleport)."""
     from useek.sim.benchmark import run_manipulation_benchmark
     from useek.sim.cameras import CameraSettings
     from useek.sim.methods import METHODS
@@ -199,6 +211,9 @@ def sim_benchmark(
             ndf_settings=_ndf_settings(ndf),
             all_poses=all_poses,
             perceptions=_csv(perception),
+            loops=_csv(loop),
+            protocols=_csv(protocol),
+            in_hand_cameras=in_hand_cameras,
         )
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))

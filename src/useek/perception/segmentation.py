@@ -10,7 +10,7 @@ Geometry only (pure numpy/scipy); the steps are pose-dependent by nature (a box,
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -159,9 +159,18 @@ def euclidean_clusters(points: np.ndarray, voxel: float, distance: float) -> np.
     return rank[label]
 
 
-def scene_to_cloud(frames: Sequence[CameraFrame], settings: SceneSettings | None = None, use_masks: bool = True) -> SceneCloud:
+#: A point filter: ``(N, 3)`` world points -> boolean mask (N,) of the points to drop (the robot's).
+PointFilter = Callable[[np.ndarray], np.ndarray]
+
+
+def scene_to_cloud(
+    frames: Sequence[CameraFrame], settings: SceneSettings | None = None, use_masks: bool = True, exclude: PointFilter | None = None
+) -> SceneCloud:
     """The object's cloud from a scene's frames (see the module docstring). With ``use_masks``
     and a mask on every camera, the mask pixels are the object and nothing is segmented.
+    ``exclude`` (optional, e.g. the robot self-filter of :mod:`useek.perception.self_filter`)
+    drops points right after the crop (after fusion with masks); ``counts["off_robot"]`` says
+    how many are left.
 
     Raises:
         SceneError: nothing measured, an empty crop, or no cluster left once the support plane
@@ -179,8 +188,16 @@ def scene_to_cloud(frames: Sequence[CameraFrame], settings: SceneSettings | None
     if counts["fused"] == 0:
         raise SceneError("no camera measured any depth" + (" inside its mask" if masked else "") + f" ({len(frames)} cameras)")
     if masked:
-        seconds["total"] = seconds["fuse"]
-        return SceneCloud(fused.points.astype(np.float32), {**counts, "object": counts["fused"]}, seconds, source=np.arange(counts["fused"]), fused=fused.points, used_masks=True)
+        source = np.arange(counts["fused"])
+        if exclude is not None:
+            t = time.perf_counter()
+            source = source[~np.asarray(exclude(fused.points), dtype=bool)]
+            seconds["self_filter"] = time.perf_counter() - t
+            counts["off_robot"] = len(source)
+            if len(source) == 0:
+                raise SceneError(f"every one of the {counts['fused']} masked points lies on the robot")
+        seconds["total"] = time.perf_counter() - start
+        return SceneCloud(fused.points[source].astype(np.float32), {**counts, "object": len(source)}, seconds, source=source, fused=fused.points, used_masks=True)
 
     t = time.perf_counter()
     idx = crop_to_box(fused.points, s.box_min, s.box_max)
@@ -188,6 +205,13 @@ def scene_to_cloud(frames: Sequence[CameraFrame], settings: SceneSettings | None
     counts["cropped"] = len(idx)
     if len(idx) == 0:
         raise SceneError(f"the workspace box {list(s.box_min)} .. {list(s.box_max)} holds none of the {counts['fused']} fused points: check the box and world_T_camera")
+    if exclude is not None:
+        t = time.perf_counter()
+        idx = idx[~np.asarray(exclude(fused.points[idx]), dtype=bool)]
+        seconds["self_filter"] = time.perf_counter() - t
+        counts["off_robot"] = len(idx)
+        if len(idx) == 0:
+            raise SceneError(f"every one of the {counts['cropped']} cropped points lies on the robot")
     P = fused.points[idx]
 
     t = time.perf_counter()
@@ -231,4 +255,4 @@ def scene_to_cloud(frames: Sequence[CameraFrame], settings: SceneSettings | None
     return SceneCloud(P[pick].astype(np.float32), counts, seconds, plane, [int(v) for v in sizes[real]], idx[pick], fused.points)
 
 
-__all__ = ["SELECTIONS", "SceneCloud", "SceneError", "SceneSettings", "crop_to_box", "euclidean_clusters", "fit_support_plane", "scene_to_cloud"]
+__all__ = ["SELECTIONS", "PointFilter", "SceneCloud", "SceneError", "SceneSettings", "crop_to_box", "euclidean_clusters", "fit_support_plane", "scene_to_cloud"]

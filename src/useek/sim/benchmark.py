@@ -42,8 +42,12 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "Methods see the object's pixels of PyBullet's segmentation buffer; a `(scene)` row sees the whole images cut by the scene",
         "path instead (`--perception scene`: workspace crop, RANSAC support plane, clusters, the cluster nearest where the object was put).",
         "",
-        "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | wall s / episode | planning s / episode | median slip in hand (mm / rad) | median offset of pick; place (mm / rad) | failures |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "Rows: the executed protocol with the closed loop (the headline: the held object is looked at again after the lift and",
+        "at the pre-place pose, and the place corrected); `(open loop)`: the place from the commanded grasp; `(teleport)`: NDF's",
+        "protocol, the lifted object put at the commanded place in the commanded grasp's relation and scored there.",
+        "",
+        "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | re-perception s / episode | wall s / episode | planning s / episode | median slip in hand (mm / rad) | median offset of pick; place; executed place (mm / rad) | failures |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for category, per_method in results["categories"].items():
         for method, s in per_method.items():
@@ -53,11 +57,12 @@ def manipulation_table(results: dict[str, Any]) -> str:
             rot = "-" if s["mean_rot_err_rad"] is None else f"{s['mean_rot_err_rad']:.3f}"
             fails = ", ".join(f"{k} {v}" for k, v in s["failures"].items() if k != "none")
             slip = _mm_rad(s, "median_slip_carry")
-            offset = f"{_mm_rad(s, 'median_pick_offset')}; {_mm_rad(s, 'median_place_offset')}"
+            offset = f"{_mm_rad(s, 'median_pick_offset')}; {_mm_rad(s, 'median_place_offset')}; {_mm_rad(s, 'median_final_place_offset')}"
             planning = "-" if s.get("mean_planning_s") is None else f"{s['mean_planning_s']:.3f}"
+            looking = "-" if s.get("mean_reperception_s") is None else f"{s['mean_reperception_s']:.3f}"
             lines.append(
                 f"| {category} | {method} | {s['grasp_success']:.2f} | {s['overall_success']:.2f} | {paper_txt} | {pos} | {rot} | "
-                f"{s['mean_inference_s'] / 2:.3f} | {s['mean_wall_s']:.2f} | {planning} | {slip} | {offset} | {fails} |"
+                f"{s['mean_inference_s'] / 2:.3f} | {looking} | {s['mean_wall_s']:.2f} | {planning} | {slip} | {offset} | {fails} |"
             )
     rejection = [
         f"{category} {s['pose_rejection_rate']:.2f} ({s['pose_draws']} draws, {s['skipped_instances']} instances replaced)"
@@ -67,6 +72,7 @@ def manipulation_table(results: dict[str, Any]) -> str:
     ]
     if rejection and results.get("episodes_kind") == "feasible":
         lines += ["", "Pose draws rejected by the feasibility filter (the ground-truth grasp not executable): " + "; ".join(rejection) + "."]
+    lines += ["", *loop_table(results)]
     lines += [
         "",
         "Slip: the object's motion in the hand from closing the fingers to the place pose (median over the episodes that got there).",
@@ -74,6 +80,9 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "annotated keypoints), the smaller over the gripper's half turn; median over the episodes with a transferred grasp.",
         "Place offset: the commanded place pose against the one that moves the object exactly from its initial to its target",
         "pose with the executed pick (the method's place error before any slip); median over the episodes that got a place pose.",
+        "Executed place offset: the place pose executed after the looks against the exact one for the object's true pose in the",
+        "hand before the descent (what the closed loop leaves of the error); median over the episodes that got there.",
+        "Re-perception: the method's inference on the looks at the held object (not the cameras' rendering), per episode that looked.",
         "",
         "Inference per execution = half an episode's inference (each episode perceives two clouds: the observed",
         "object and the target). Keypoint methods and ICP: detection (or registration) plus the frame, per cloud.",
@@ -83,6 +92,61 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def loop_table(results: dict[str, Any]) -> list[str]:
+    """Markdown lines on the closed loop's looks, per closed-loop row: how often each look
+    corrected the place, kept it or saw nothing usable; which relation the executed places used;
+    and what the robot in view did to the first look (the occlusion diagnostic)."""
+    rows = []
+    for category, per_method in results["categories"].items():
+        for method, s in per_method.items():
+            if not s.get("looks"):
+                continue
+            looks = "; ".join(f"{name}: " + ", ".join(f"{k} {v}" for k, v in counts.items()) for name, counts in s["looks"].items())
+            sources = ", ".join(f"{k} {v}" for k, v in s.get("place_sources", {}).items() if k != "none")
+            o = s.get("occlusion") or {}
+            hidden = "-" if o.get("median_hidden") is None else f"{100 * o['median_hidden']:.0f} %"
+            frame = "-" if o.get("median_frame_m") is None else f"{1000 * o['median_frame_m']:.1f} / {o['median_frame_rad']:.3f}"
+            shift = "-" if o.get("median_keypoint_shift_m") is None else f"{o['keypoints_moved_over_1cm']} of {o['episodes']}; {1000 * o['median_keypoint_shift_m']:.1f} / {1000 * o['max_keypoint_shift_m']:.1f}"
+            rows.append(f"| {category} | {method} | {looks} | {sources} | {hidden} | {frame} | {shift} |")
+    if not rows:
+        return []
+    return [
+        "The closed loop's looks (corrected: the observed relation in the hand differed from the assumed one by more than the",
+        "tolerance; failed: no object or no frame on the in-hand view). Occlusion: the first look rendered again with the robot",
+        "out of sight: the share of the object's points the robot hid, the frame's shift (median), and the episodes whose",
+        "keypoints moved more than 1 cm (the largest shift per episode: median / max).",
+        "",
+        "| category | method | looks | executed place from | points hidden by the robot | frame shift by the robot (mm / rad) | keypoints moved > 1 cm; shift median / max (mm) |",
+        "|---|---|---|---|---|---|---|",
+        *rows,
+    ]
+
+
+#: The rows a method runs as: (label suffix, folder suffix, closed loop, protocol).
+LOOP_VARIANTS = {
+    ("closed", "executed"): ("", "", True, "executed"),
+    ("open", "executed"): ("open loop", "-open-loop", False, "executed"),
+    ("closed", "teleport"): ("teleport", "-teleport", False, "teleport"),
+}
+
+
+def loop_variants(loops: Sequence[str], protocols: Sequence[str]) -> list[tuple[str, str, bool, str]]:
+    """The rows of ``loops`` x ``protocols``: the executed protocol once per loop, the teleport
+    protocol once (its object is reset into the commanded relation: a loop has nothing to correct).
+
+    Raises:
+        ValueError: an unknown loop or protocol.
+    """
+    from useek.sim.placing import PROTOCOLS
+
+    if not loops or any(l not in ("closed", "open") for l in loops):
+        raise ValueError(f"loops must be among closed, open; got {list(loops)}")
+    if not protocols or any(p not in PROTOCOLS for p in protocols):
+        raise ValueError(f"protocols must be among {', '.join(PROTOCOLS)}; got {list(protocols)}")
+    keys = [(l, "executed") for l in loops if "executed" in protocols] + ([("closed", "teleport")] if "teleport" in protocols else [])
+    return [LOOP_VARIANTS[k] for k in keys]
 
 
 def run_manipulation_benchmark(
@@ -100,17 +164,25 @@ def run_manipulation_benchmark(
     ndf_settings: tuple[float, ...] | None = None,
     all_poses: bool = False,
     perceptions: Sequence[str] = ("segmentation",),
+    loops: Sequence[str] = ("closed",),
+    protocols: Sequence[str] = ("executed",),
+    in_hand_cameras: str = "hand",
 ) -> dict[str, Any]:
     """Run every method on the same episodes of every category; write ``results.json`` and
     ``table.md`` into ``out`` (per-run episode files under ``out/<category>/<method>/``). The
     ``ndf`` method reads its trained run from ``ndf_runs/<category>``. Each method runs once per
-    perception of ``perceptions`` (:data:`useek.sim.recording.PERCEPTIONS`); a ``scene`` run is
-    reported as ``<method> (scene)`` and written under ``out/<category>/<method>-scene/``."""
+    perception of ``perceptions`` (:data:`useek.sim.recording.PERCEPTIONS`) and per row of
+    :func:`loop_variants`; a ``scene`` run is reported as ``<method> (scene)`` and written under
+    ``out/<category>/<method>-scene/``, an open-loop one as ``<method> (open loop)`` under
+    ``<method>-open-loop/``, a teleport one as ``<method> (teleport)`` under ``<method>-teleport/``;
+    the looks of the closed loop are taken by ``in_hand_cameras``."""
     from useek.sim.recording import PERCEPTIONS
+    from useek.sim.runner import with_loop
 
     unknown = [p for p in perceptions if p not in PERCEPTIONS]
     if unknown or not perceptions:
         raise ValueError(f"perceptions must be among {PERCEPTIONS}, got {list(perceptions)}")
+    variants = loop_variants(loops, protocols)
     out = Path(out)
     cam = camera or CameraSettings()
     from useek.provenance import provenance
@@ -124,6 +196,9 @@ def run_manipulation_benchmark(
         "camera": {"depth_noise": cam.depth_noise, "dropout": cam.dropout, "width": cam.width, "height": cam.height},
         "episodes_kind": "all poses" if all_poses else "feasible",
         "perceptions": list(perceptions),
+        "loops": list(loops),
+        "protocols": list(protocols),
+        "in_hand_cameras": in_hand_cameras,
         "categories": {},
     }
     start = time.perf_counter()
@@ -138,9 +213,11 @@ def run_manipulation_benchmark(
                 configs = [replace(c, model=str(Path(ndf_runs) / category)) for c in configs]
             for perception in perceptions:
                 scene = perception == "scene"
-                runs = [replace(c, perception=perception) for c in configs]
-                summary = run_episodes(runs, out / category / (f"{method}-scene" if scene else method), workers, time_limit, progress=True)
-                results["categories"][category][f"{method} (scene)" if scene else method] = summary
+                for label, folder, closed, protocol in variants:
+                    runs = with_loop([replace(c, perception=perception) for c in configs], closed, protocol, in_hand_cameras)
+                    summary = run_episodes(runs, out / category / f"{method}{'-scene' if scene else ''}{folder}", workers, time_limit, progress=True)
+                    tags = ", ".join(t for t in ("scene" if scene else "", label) if t)
+                    results["categories"][category][f"{method} ({tags})" if tags else method] = summary
     results["wall_s"] = time.perf_counter() - start
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
@@ -148,4 +225,4 @@ def run_manipulation_benchmark(
     return results
 
 
-__all__ = ["PAPER_SUCCESS", "manipulation_table", "run_manipulation_benchmark"]
+__all__ = ["LOOP_VARIANTS", "PAPER_SUCCESS", "loop_table", "loop_variants", "manipulation_table", "run_manipulation_benchmark"]

@@ -62,6 +62,21 @@ def corner_cameras(target: Sequence[float] = (0.5, 0.0, 0.25), radius: float = 0
     return out
 
 
+def hand_cameras(centre: Sequence[float], distance: float = 0.6, floor: float = 0.03) -> list[Camera]:
+    """Four cameras aimed at ``centre`` (where the robot expects the object it holds) from
+    ``distance``: at the azimuths of the corner cameras, two looking down from 35 degrees above
+    it and two looking up from 15 degrees below, none lower than ``floor`` above the table. A
+    held object shows its underside too, which the table hid before the grasp."""
+    c = np.asarray(centre, dtype=np.float64)
+    out = []
+    for i, angle in enumerate((np.pi / 4, 3 * np.pi / 4, 5 * np.pi / 4, 7 * np.pi / 4)):
+        elevation = np.radians(35.0 if i % 2 == 0 else -15.0)
+        eye = c + distance * np.array([np.cos(elevation) * np.cos(angle), np.cos(elevation) * np.sin(angle), np.sin(elevation)])
+        eye[2] = max(eye[2], floor)
+        out.append(Camera(tuple(eye.tolist()), tuple(c.tolist())))
+    return out
+
+
 def _matrices(client, camera: Camera, s: CameraSettings) -> tuple[list[float], list[float]]:
     view = client.computeViewMatrix(camera.eye, camera.target, [0, 0, 1])
     proj = client.computeProjectionMatrixFOV(s.fov, s.width / s.height, s.near, s.far)
@@ -185,6 +200,7 @@ __all__ = [
     "Camera",
     "CameraSettings",
     "corner_cameras",
+    "hand_cameras",
     "observe_body",
     "render_mesh_views",
     "render_rgb",

@@ -100,11 +100,17 @@ class KeypointFrameMethod(FramePick):
     def transfer(self) -> GraspTransfer:  # type: ignore[override]
         return self.imitation.transfer
 
+    def _source(self, truth: dict[int, np.ndarray]):
+        return self.detector_source if self.detector_source is not None else FixedKeypoints(truth)
+
     def frame(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> tuple[np.ndarray, float]:
-        source = self.detector_source if self.detector_source is not None else FixedKeypoints(truth)
         start = time.perf_counter()
-        frame = self.imitation.object_frame(cloud, source)
+        frame = self.imitation.object_frame(cloud, self._source(truth))
         return frame, time.perf_counter() - start
+
+    def keypoints(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
+        """The semantic keypoints the frame is built from (the oracle's: ``truth``)."""
+        return self._source(truth).semantic_keypoints(np.asarray(cloud, dtype=np.float64))
 
 
 @dataclass

@@ -92,6 +92,17 @@ class Panda:
             self.client.resetJointState(self.body, j, fingers)
         self._command(q, fingers)
 
+    def joint_state(self):
+        """The measured positions of the arm and finger joints, by URDF joint name, as a
+        :class:`~useek.robot.state.JointState` (the base at the world origin): what a real
+        robot reports, for the perception that needs no simulator."""
+        from useek.robot.state import JointState
+
+        c = self.client
+        names = [c.getJointInfo(self.body, j)[1].decode() for j in (*ARM_JOINTS, *FINGER_JOINTS)]
+        values = [s[0] for s in c.getJointStates(self.body, [*ARM_JOINTS, *FINGER_JOINTS])]
+        return JointState(dict(zip(names, map(float, values))), np.eye(4))
+
     def ee_pose(self) -> np.ndarray:
         state = self.client.getLinkState(self.body, EE_LINK, computeForwardKinematics=True)
         return pose_from_pybullet(state[4], state[5])

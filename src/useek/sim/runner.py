@@ -171,7 +171,40 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "mean_inference_s": float(np.mean([r["inference_s"] for r in records])),
         "mean_wall_s": float(np.mean([r["wall_s"] for r in records])),
         **_filter_slip_and_offset(records),
+        **_looks(records),
     }
+
+
+def _looks(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The closed loop's looks: their inference time per episode (mean over the episodes that
+    looked), how often each look corrected the place or found nothing, which relation the
+    executed places used, and the occlusion diagnostic (how often, and by how much, the robot
+    in view moved the keypoints and the frame)."""
+    looked = [r for r in records if r.get("looks")]
+    out: dict[str, Any] = {"mean_reperception_s": float(np.mean([r["reperception_s"] for r in looked])) if looked else None}
+    per_look: dict[str, Counter] = {}
+    for r in looked:
+        for look in r["looks"]:
+            kind = "failed" if "error" in look else ("corrected" if look.get("corrected") else "kept")
+            per_look.setdefault(look["look"], Counter())[kind] += 1
+    out["looks"] = {name: dict(sorted(c.items())) for name, c in per_look.items()}
+    out["place_sources"] = dict(sorted(Counter(r.get("place_source") or "none" for r in records).items()))
+    shifts = [r["occlusion_keypoint_m"] for r in records if r.get("occlusion_keypoint_m") is not None]
+    out["occlusion"] = {
+        "episodes": sum(1 for r in records if r.get("occlusion_frame_m") is not None),
+        "median_hidden": _median(r.get("occlusion_hidden") for r in records),
+        "median_frame_m": _median(r.get("occlusion_frame_m") for r in records),
+        "median_frame_rad": _median(r.get("occlusion_frame_rad") for r in records),
+        "keypoints_moved_over_1cm": sum(1 for v in shifts if v > 0.01),
+        "median_keypoint_shift_m": _median(shifts),
+        "max_keypoint_shift_m": float(max(shifts)) if shifts else None,
+    }
+    return out
+
+
+def _median(values) -> float | None:
+    kept = [v for v in values if v is not None]
+    return float(np.median(kept)) if kept else None
 
 
 def _filter_slip_and_offset(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -183,9 +216,11 @@ def _filter_slip_and_offset(records: Sequence[dict[str, Any]]) -> dict[str, Any]
         "skipped_instances": sum(r.get("skipped_instances") or 0 for r in records),
         "mean_planning_s": float(np.mean([r.get("planning_s") or 0.0 for r in records])),
     }
-    for key in ("slip_lift_m", "slip_lift_rad", "slip_carry_m", "slip_carry_rad", "pick_offset_m", "pick_offset_rad", "place_offset_m", "place_offset_rad"):
-        values = [r[key] for r in records if r.get(key) is not None]
-        out[f"median_{key}"] = float(np.median(values)) if values else None
+    for key in (
+        "slip_lift_m", "slip_lift_rad", "slip_carry_m", "slip_carry_rad", "pick_offset_m", "pick_offset_rad", "place_offset_m", "place_offset_rad",
+        "final_place_offset_m", "final_place_offset_rad",
+    ):
+        out[f"median_{key}"] = _median(r.get(key) for r in records)
     return out
 
 
@@ -243,4 +278,14 @@ def with_method(configs: Sequence[EpisodeConfig], method: str) -> list[EpisodeCo
     return [replace(c, method=method) for c in configs]
 
 
-__all__ = ["EpisodeTimeout", "guarded_episode", "plan_episodes", "run_episodes", "summarize", "with_method"]
+def with_loop(configs: Sequence[EpisodeConfig], closed: bool = True, protocol: str = "executed", cameras: str | None = None) -> list[EpisodeConfig]:
+    """The same episodes with the closed loop on or off, under ``protocol``, the looks taken by
+    ``cameras`` (default: as configured)."""
+    out = []
+    for c in configs:
+        loop = replace(c.execution.closed_loop, enabled=closed, **({} if cameras is None else {"cameras": cameras}))
+        out.append(replace(c, protocol=protocol, execution=replace(c.execution, closed_loop=loop)))
+    return out
+
+
+__all__ = ["EpisodeTimeout", "guarded_episode", "plan_episodes", "run_episodes", "summarize", "with_loop", "with_method"]

@@ -72,6 +72,55 @@ class ContactSettings:
 UNTUNED_CONTACT = ContactSettings(finger_spinning_friction=0.2, friction_anchor=False)
 
 
+#: Which cameras look at the held object: the task's four table-corner cameras, or four cameras
+#: aimed at the object in the hand (as EDF re-observes the grasped object).
+IN_HAND_CAMERAS = ("task", "hand")
+
+
+@dataclass(frozen=True)
+class ClosedLoopSettings:
+    """Looking at the object again once it is held, and correcting the place from what is seen
+    (:mod:`useek.manipulation.correction`).
+
+    Attributes:
+        enabled: look and correct (False: the open-loop place of the commanded grasp).
+        cameras: ``task`` (the table-corner cameras) or ``hand`` (cameras aimed at the held
+            object, ``camera_distance`` from the centre the robot expects it at).
+        camera_distance: how far the hand cameras stand from that centre (m).
+        tolerance_m, tolerance_rad: a look corrects the place only when the object's observed
+            relation to the hand differs from the one the place assumes by more than this.
+        pre_place_look: look once more at the pre-place pose, before the straight descent.
+        margin: inflation of the robot's collision parts in the self-filter (m).
+        measure_occlusion: a diagnostic of the first look (read by no method): the same view
+            rendered with the robot out of sight, to tell how much the fingers change the
+            keypoints and the frame.
+    """
+
+    enabled: bool = True
+    cameras: str = "hand"
+    camera_distance: float = 0.6
+    tolerance_m: float = 0.005
+    tolerance_rad: float = 0.03
+    pre_place_look: bool = True
+    margin: float = 0.01
+    measure_occlusion: bool = True
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if self.cameras not in IN_HAND_CAMERAS:
+            raise ValueError(f"closed-loop cameras must be one of {IN_HAND_CAMERAS}, got {self.cameras!r}")
+        for name in ("camera_distance",):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"closed-loop setting {name} must be positive, got {getattr(self, name)}")
+        for name in ("tolerance_m", "tolerance_rad", "margin"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"closed-loop setting {name} must be >= 0, got {getattr(self, name)}")
+
+
+#: The open loop: the place computed once, from the commanded grasp (the benchmark before the loop).
+OPEN_LOOP = ClosedLoopSettings(enabled=False)
+
+
 @dataclass(frozen=True)
 class ExecutionSettings:
     """How an episode executes a grasp and a place.
@@ -96,6 +145,7 @@ class ExecutionSettings:
             approach axes (m), and turn about the approach axis (rad).
         contact: the finger and object contact model.
         ik, planner: inverse-kinematics and motion-planning settings.
+        closed_loop: looking at the held object again and correcting the place.
     """
 
     approach_distance: float = 0.10
@@ -115,6 +165,7 @@ class ExecutionSettings:
     contact: ContactSettings = field(default_factory=ContactSettings)
     ik: IKSettings = field(default_factory=IKSettings)
     planner: PlannerSettings = field(default_factory=PlannerSettings)
+    closed_loop: ClosedLoopSettings = field(default_factory=ClosedLoopSettings)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -127,4 +178,4 @@ class ExecutionSettings:
                 raise ValueError(f"execution setting {name} must be positive, got {getattr(self, name)}")
 
 
-__all__ = ["ContactSettings", "ExecutionSettings", "IKSettings", "UNTUNED_CONTACT"]
+__all__ = ["ClosedLoopSettings", "ContactSettings", "ExecutionSettings", "IKSettings", "IN_HAND_CAMERAS", "OPEN_LOOP", "UNTUNED_CONTACT"]

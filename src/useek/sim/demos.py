@@ -1,0 +1,82 @@
+"""The episode's demonstration: the demo object observed in its demo pose, one scripted demo grasp
+per grasp of the task, and the method built from each (cached per process: every episode of a run
+shares the demo). A method that learns the place from a demonstration (``ndf-place-demo``) also
+sees the demo object at the task's demo place pose, the demo gripper carried with it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from useek.manipulation.frames import frame_rule
+from useek.sim.instances import add_instance
+from useek.sim.methods import FrameMethod, build_frame_method, needs_place_demo
+from useek.sim.observation import observe
+from useek.sim.tasks import TaskSpec, demo_gripper_pose
+
+#: Where the demo object stands (world, m); its lowest point on the table.
+DEMO_POSITION = (0.5, 0.25, 0.0)
+
+
+@dataclass(frozen=True)
+class DemoGrasp:
+    """One scripted demo grasp, the demo cloud and gripper pose it was built from (world frame)
+    and the method built from them."""
+
+    name: str
+    method: FrameMethod
+    cloud: np.ndarray
+    gripper: np.ndarray
+    place: tuple[np.ndarray, np.ndarray] | None = None  # (cloud, gripper) of the place demonstration
+
+
+_DEMO_CACHE: dict[tuple, list[DemoGrasp]] = {}
+
+
+def demo_cache_key(cfg) -> tuple:
+    """What the demo of an episode (an :class:`~useek.sim.episode.EpisodeConfig`) depends on:
+    everything but the episode's own instance, target, poses and outputs. The task and
+    frame-rule files, the declared objects and the execution settings are in it, so that
+    episodes run in one process with another task file or object set never reuse a demo made
+    for the first."""
+    return (
+        cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.demo_declared, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings, cfg.seed,
+        cfg.perception, cfg.tasks_file, cfg.rules_file, cfg.scanned_root, cfg.scanned_scale, cfg.objects_file, cfg.execution,
+    )
+
+
+def demo_grasps(scene, task: TaskSpec, cfg) -> list[DemoGrasp]:
+    """One :class:`DemoGrasp` per scripted demo grasp of the task (cached per process under
+    :func:`demo_cache_key`)."""
+    key = demo_cache_key(cfg)
+    if key in _DEMO_CACHE:
+        return _DEMO_CACHE[key]
+    cloud, truth = _observe_demo(scene, cfg, task.demo_rotation, lambda lift: np.asarray(DEMO_POSITION) + [0, 0, lift], 0)
+    placed, place_pose = None, task.demo_place_pose()
+    if needs_place_demo(cfg.method):
+        placed = _observe_demo(scene, cfg, place_pose[:3, :3], lambda lift: place_pose[:3, 3], 1)
+    rule = frame_rule(cfg.category)
+    out = []
+    for grasp in task.grasps:
+        gripper = demo_gripper_pose(grasp, truth, task.demo_rotation)
+        place = None if placed is None else (placed[0], demo_gripper_pose(grasp, placed[1], place_pose[:3, :3]))
+        method = build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings, place)
+        out.append(DemoGrasp(grasp.name, method, cloud, gripper, place))
+    _DEMO_CACHE[key] = out
+    return out
+
+
+def _observe_demo(scene, cfg, rotation: np.ndarray, position_for_lift, view: int) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """Put the demo object with ``rotation`` at ``position_for_lift(lift)``, observe it (the
+    sensing stream of demo view ``view``), remove it: its camera cloud and ground-truth keypoints."""
+    demo = add_instance(scene, cfg, cfg.demo_model, rotation, position_for_lift, cfg.demo_declared)
+    position = np.asarray(scene.client.getBasePositionAndOrientation(demo.body)[0])
+    cloud = observe(scene, demo.body, cfg, np.random.default_rng([cfg.seed, 10**6 + view]), position)
+    truth = demo.world_keypoints(scene.client)
+    scene.release(demo)
+    scene.client.removeBody(demo.body)
+    return cloud, truth
+
+
+__all__ = ["DEMO_POSITION", "DemoGrasp", "demo_cache_key", "demo_grasps"]

@@ -1,0 +1,204 @@
+"""The place stages of an episode, once the object is held up: look at it again, correct the place,
+carry it, look once more at the pre-place pose, lower it and score; or, under the anchors'
+``teleport`` protocol, put the object at the commanded place in the commanded relation and score it
+there.
+
+The closed loop (:class:`~useek.sim.settings.ClosedLoopSettings`) looks with the method's own
+perception at the held object (:func:`~useek.sim.observation.observe_held`: rendered frames and
+the joint state only) and corrects the place by :func:`~useek.manipulation.correction.look_again`.
+Ground truth is read only by the diagnostics (how far the commanded place is from the exact one)
+and the score.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from useek.geometry.transforms import invert_transform, make_transform, pose_error
+from useek.manipulation.correction import InHandRelation, look_again
+from useek.manipulation.imitation import GraspTransfer
+from useek.sim.grasping import ChosenGrasp, Lifted
+from useek.sim.scoring import score_at_place_pose, score_placement
+from useek.sim.tasks import TaskSpec
+
+#: The episode's scoring protocols: the place executed by the arm (ours, the headline), or the
+#: object teleported to the commanded place in the commanded relation once the grasp has lifted it
+#: (NDF's evaluation, "place [teleport]"), which assumes no slip in the hand.
+PROTOCOLS = ("executed", "teleport")
+
+
+@dataclass
+class PlaceStage:
+    """What the place stages act on and read.
+
+    Attributes:
+        target: the target's ground-truth keypoints and surface (scoring only).
+        target_pose: the object's true target pose when the target is the picked instance (the
+            exact-place diagnostics), else None.
+        centroid: the centroid of the cloud the method saw before the grasp (world): where the
+            hand cameras aim, carried by the hand.
+        seed: the sensing seed of the looks (one stream per look).
+    """
+
+    panda: object
+    scene: object
+    obj: object
+    cfg: object
+    task: TaskSpec
+    recorder: object
+    result: object
+    target: tuple
+    target_pose: np.ndarray | None
+    centroid: np.ndarray
+    seed: tuple[int, ...]
+
+    @property
+    def client(self):
+        return self.scene.client
+
+
+def _look(stage: PlaceStage, grasp: ChosenGrasp, relation: InHandRelation, name: str, index: int) -> InHandRelation:
+    """One look at the held object; the relation the place assumes afterwards (unchanged when the
+    look finds no object or no frame, or sees no motion beyond the tolerances). The look is
+    recorded in ``result.looks``."""
+    from useek.sim.observation import observe_held
+
+    loop = stage.cfg.execution.closed_loop
+    hand = stage.panda.ee_pose()
+    centre = hand @ relation.hand_T_frame @ invert_transform(grasp.frame)
+    expected = centre[:3, :3] @ stage.centroid + centre[:3, 3]
+    record: dict = {"look": name}
+    stage.result.looks.append(record)
+    truth = stage.obj.world_keypoints(stage.client)
+    try:
+        view = observe_held(stage.scene, stage.panda, stage.obj.body, stage.cfg, np.random.default_rng([*stage.seed, index]), expected)
+        frame, seconds = grasp.method.frame(view.cloud, truth)
+    except ValueError as exc:  # SceneError, FrameError: nothing usable seen; the place stays as it was
+        record["error"] = str(exc)
+        return relation
+    stage.result.reperception_s += seconds
+    outcome = look_again(relation, frame, view.hand, name, loop.tolerance_m, loop.tolerance_rad)
+    record.update(points=view.points, seconds=seconds, moved_m=outcome.moved_m, moved_rad=outcome.moved_rad, corrected=outcome.corrected)
+    if loop.measure_occlusion and index == 0:
+        _measure_occlusion(stage, grasp, view, frame, truth, expected, index)
+    return outcome.relation
+
+
+def _measure_occlusion(stage: PlaceStage, grasp: ChosenGrasp, view, frame: np.ndarray, truth, expected: np.ndarray, index: int) -> None:
+    """The diagnostic of :class:`~useek.sim.settings.ClosedLoopSettings.measure_occlusion`: the same
+    look with the robot out of sight (same cameras, same sensor noise), and how far the fingers
+    moved the frame and, for keypoint methods, the keypoints."""
+    from useek.sim.observation import observe_held
+
+    r = stage.result
+    try:
+        clear = observe_held(stage.scene, stage.panda, stage.obj.body, stage.cfg, np.random.default_rng([*stage.seed, index]), expected, robot_in_view=False)
+        clear_frame, _ = grasp.method.frame(clear.cloud, truth)
+    except ValueError:
+        return
+    r.occlusion_hidden = float(1.0 - view.points / max(clear.points, 1))
+    r.occlusion_frame_m, r.occlusion_frame_rad = pose_error(frame, clear_frame)
+    keypoints = getattr(grasp.method, "keypoints", None)
+    if keypoints is not None:
+        seen, unseen = keypoints(view.cloud, truth), keypoints(clear.cloud, truth)
+        r.occlusion_keypoint_m = float(max(np.linalg.norm(np.asarray(seen[k]) - np.asarray(unseen[k])) for k in seen))
+
+
+def _reach_place(stage: PlaceStage, place: np.ndarray, q_from: np.ndarray):
+    """``(carry path, descent)`` to ``place``: IK at the pre-place pose (held object free of the
+    table), a planned carry with the object in the hand and a straight descent.
+
+    Raises:
+        IKError, PlanningError: unreachable.
+    """
+    panda, s = stage.panda, stage.panda.settings
+    pre_place = make_transform(place[:3, :3], place[:3, 3] + [0, 0, s.place_clearance])
+    free_held = panda.collision_checker([stage.scene.table], held=stage.obj.body)
+    q_preplace = panda.inverse(pre_place, seed_q=q_from, is_free=free_held)
+    plan = panda.plan(q_preplace, [stage.scene.table], held=stage.obj.body)
+    stage.result.planning_s += plan.seconds
+    return plan.path, panda.cartesian_path(q_preplace, place)
+
+
+def place_and_score(stage: PlaceStage, grasp: ChosenGrasp, lifted: Lifted) -> None:
+    """Executed protocol: (closed loop) look at the held object and correct the place; carry the
+    object to the pre-place pose (planned with it in the hand); (closed loop) look again and
+    correct if it moved; lower it in a straight line to the place pose; score its ground-truth
+    frame against the target's. A corrected place that the arm cannot reach falls back to the
+    open-loop place (``result.place_source`` says which was executed)."""
+    from useek.sim.panda import IKError
+    from useek.sim.planner import PlanningError
+
+    panda, result, loop = stage.panda, stage.result, stage.cfg.execution.closed_loop
+    relation = open_loop = InHandRelation.at_grasp(grasp.frame, grasp.pick)
+    if stage.target_pose is not None:  # the method's place error before any slip or correction
+        exact = stage.target_pose @ invert_transform(lifted.body_at_grasp) @ grasp.pick
+        result.place_offset_m, result.place_offset_rad = pose_error(open_loop.place(grasp.target_frame, grasp.pick), exact)
+    if loop.enabled:
+        stage.recorder.phase("looking at the object in the hand")
+        relation = _look(stage, grasp, relation, "lifted", 0)
+    try:
+        try:
+            carry, descent = _reach_place(stage, relation.place(grasp.target_frame, panda.ee_pose()), lifted.q)
+        except (IKError, PlanningError):
+            if relation is open_loop:
+                raise
+            relation = InHandRelation(open_loop.hand_T_frame, "grasp (corrected place unreachable)")
+            carry, descent = _reach_place(stage, relation.place(grasp.target_frame, panda.ee_pose()), lifted.q)
+    except IKError:
+        result.failure = "ik (place)"
+        return
+    except PlanningError:
+        result.failure = "planning (place)"
+        return
+    stage.recorder.phase("carrying to the place pose")
+    panda.follow(carry, 0.0, holding=True)
+    if loop.enabled and loop.pre_place_look:
+        before = relation
+        relation = _look(stage, grasp, relation, "pre-place", 1)
+        if relation is not before:
+            try:
+                descent = panda.cartesian_path(panda.joints(), relation.place(grasp.target_frame, panda.ee_pose()))
+            except IKError:
+                relation = before
+                result.looks[-1]["unreachable"] = True
+    result.place_source = relation.source
+    if stage.target_pose is not None:  # the executed place against the exact one for the true relation now
+        hand, body = panda.ee_pose(), stage.obj.pose(stage.client)
+        exact = stage.target_pose @ invert_transform(body) @ hand
+        result.final_place_offset_m, result.final_place_offset_rad = pose_error(relation.place(grasp.target_frame, hand), exact)
+    panda.follow(descent, 0.0, holding=True)
+    stage.recorder.snap(stage.scene, "at the place pose")
+    result.slip_carry_m, result.slip_carry_rad = pose_error(panda.hand_T_body(stage.obj.body), lifted.hand_T_body)
+    c = stage.client
+    score_at_place_pose(panda.finger_contacts(stage.obj.body), stage.obj.world_keypoints(c), stage.obj.world_surface(c), stage.target, stage.task, stage.cfg.category, result)
+
+
+def teleport_and_score(stage: PlaceStage, grasp: ChosenGrasp, lifted: Lifted) -> None:
+    """Teleport protocol (NDF's "place [teleport]"): once the grasp has lifted the object, the arm
+    opens and steps back, and the object is put at the commanded (open-loop) place in the
+    relation the commanded grasp assumed, ``place @ inv(pick) @ object at the grasp``, held there
+    by a support (the tasks' targets stand in free space, so holding it is what "stable" means
+    here), and scored. Slip in the hand and the arm's reach play no part."""
+    from useek.sim.panda import REST_POSE
+    from useek.sim.scene import pose_to_pybullet
+
+    place = GraspTransfer.place(grasp.target_frame, grasp.frame, grasp.pick)
+    body = place @ invert_transform(grasp.pick) @ lifted.body_at_grasp
+    if stage.target_pose is not None:
+        exact = stage.target_pose @ invert_transform(lifted.body_at_grasp) @ grasp.pick
+        stage.result.place_offset_m, stage.result.place_offset_rad = pose_error(place, exact)
+    stage.panda.reset(REST_POSE)
+    stage.client.resetBasePositionAndOrientation(stage.obj.body, *pose_to_pybullet(body))
+    stage.client.resetBaseVelocity(stage.obj.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    stage.scene.hold(stage.obj)
+    stage.scene.step(stage.panda.settings.settle_steps)
+    stage.recorder.snap(stage.scene, "teleported to the commanded place")
+    stage.result.place_source = "teleported"
+    c = stage.client
+    score_placement(stage.obj.world_keypoints(c), stage.obj.world_surface(c), stage.target, stage.task, stage.cfg.category, stage.result)
+
+
+__all__ = ["PROTOCOLS", "PlaceStage", "place_and_score", "teleport_and_score"]
