@@ -67,6 +67,9 @@ def sim_evaluate(
     save_observations: int = typer.Option(
         0, min=0, help="Write what the method saw in the first N episodes (the demo, initial and target camera clouds, complete surfaces of both, true poses, ground-truth grasps) as OUT/observations/episode_XXXX.npz, to replay methods without physics."
     ),
+    record_looks: int = typer.Option(
+        0, min=0, help="Write the first look at the held object of the first N episodes as OUT/looks/episode_XXXX/ (held/ frames, joint_state.json, demo/, target.ply, truth.json): input for `useek place`."
+    ),
     open_loop: bool = typer.Option(False, "--open-loop", help="Place from the commanded grasp, never looking at the held object (the benchmark before the closed loop)."),
     protocol: str = typer.Option("executed", help="executed (the arm carries and places the object) or teleport (NDF's: once lifted, the object is put at the commanded place in the commanded grasp's relation and scored there)."),
     in_hand_cameras: InHandCameras = "hand",
@@ -112,6 +115,7 @@ def sim_evaluate(
         )
         configs = [replace(c, record=str(out / f"episode_{c.episode:04d}.{record_as}")) if c.episode < record else c for c in configs]
         configs = [replace(c, observations=str(out / "observations" / f"episode_{c.episode:04d}.npz")) if c.episode < save_observations else c for c in configs]
+        configs = [replace(c, record_look=str(out / "looks" / f"episode_{c.episode:04d}")) if c.episode < record_looks else c for c in configs]
         files = {"tasks_file": None if tasks is None else str(tasks.resolve()), "rules_file": None if rules is None else str(rules.resolve())}
         configs = [replace(c, all_poses=all_poses, **files) for c in configs]
         configs = with_loop(configs, not open_loop, protocol, in_hand_cameras)

@@ -90,6 +90,42 @@ class GraspResult:
         }
 
 
+@dataclass
+class Transfer:
+    """The demo's grasp made transferable: the detector, its channels named on the demo, the
+    one-shot imitation built from the demo cloud, and the point budget clouds are reduced to."""
+
+    detector: object
+    source: object  # DetectorKeypoints
+    imitation: object  # OneShotImitation
+    n_points: int
+
+    def reduce(self, points: np.ndarray) -> np.ndarray:
+        """``points`` reduced to ``n_points`` by farthest point sampling when larger (float64)."""
+        from useek.geometry.sampling import resample_cloud
+
+        P = np.asarray(points, dtype=np.float64)
+        return P[resample_cloud(P, self.n_points)] if len(P) > self.n_points else P
+
+
+def prepare_transfer(model: str, rule: str, demo: GraspDemo, n_points: int = 2048) -> Transfer:
+    """Load ``model``, name its channels on the demo and build the one-shot imitation of ``rule``.
+
+    Raises:
+        ValueError: unknown model or rule, or a demo from which the frame cannot be built.
+    """
+    from useek.detector import Detector
+    from useek.manipulation.frames import frame_rule
+    from useek.manipulation.imitation import Demo, DetectorKeypoints, OneShotImitation
+
+    task_rule = frame_rule(rule)
+    detector = Detector.load(model)
+    empty = Transfer(detector, None, None, n_points)
+    demo_cloud = empty.reduce(demo.cloud)
+    source = DetectorKeypoints.name_channels(detector, demo_cloud, demo.keypoints, task_rule.required_ids)
+    return Transfer(detector, source, OneShotImitation(task_rule, Demo(demo_cloud, demo.gripper_pose), source), n_points)
+
+
 def grasp_from_frames(
     frames_dir: str | Path, model: str, rule: str, demo: str | Path | GraspDemo, settings: SceneSettings | None = None,
     use_masks: bool = True, n_points: int = 2048, approach_distance: float = 0.10,
@@ -102,63 +138,58 @@ def grasp_from_frames(
             object (:class:`~useek.perception.segmentation.SceneError`), unknown model or rule,
             or a frame that cannot be built from the keypoints.
     """
-    from useek.detector import Detector
-    from useek.geometry.sampling import resample_cloud
-    from useek.manipulation.frames import frame_rule
-    from useek.manipulation.imitation import Demo, DetectorKeypoints, OneShotImitation, approach_pose
+    from useek.manipulation.imitation import approach_pose
     from useek.perception.frames import read_frames
 
     seconds: dict[str, float] = {}
     start = time.perf_counter()
-    task_rule = frame_rule(rule)
-    detector = Detector.load(model)
     the_demo = demo if isinstance(demo, GraspDemo) else load_demo(demo, settings)
+    transfer = prepare_transfer(model, rule, the_demo, n_points)
     seconds["load"] = time.perf_counter() - start
-
-    def reduce(P: np.ndarray) -> np.ndarray:
-        return P[resample_cloud(P, n_points)] if len(P) > n_points else P
 
     t = time.perf_counter()
     scene = scene_to_cloud(read_frames(frames_dir), settings, use_masks=use_masks)
     seconds["scene_to_cloud"] = time.perf_counter() - t
     t = time.perf_counter()
-    cloud = reduce(np.asarray(scene.points, dtype=np.float64))
-    demo_cloud = reduce(the_demo.cloud)
-    source = DetectorKeypoints.name_channels(detector, demo_cloud, the_demo.keypoints, task_rule.required_ids)
-    imitation = OneShotImitation(task_rule, Demo(demo_cloud, the_demo.gripper_pose), source)
-    keypoints = np.asarray(detector.detect(cloud).xyz, dtype=np.float64)
-    pick = imitation.pick_pose(cloud, source)
+    cloud = transfer.reduce(scene.points)
+    keypoints = np.asarray(transfer.detector.detect(cloud).xyz, dtype=np.float64)
+    pick = transfer.imitation.pick_pose(cloud, transfer.source)
     seconds["keypoints_and_frame"] = time.perf_counter() - t
     seconds["total"] = time.perf_counter() - start
-    return GraspResult(keypoints, source.semantic_keypoints(cloud), pick.frame, pick.pose, approach_pose(pick.pose, approach_distance), scene, seconds)
+    return GraspResult(keypoints, transfer.source.semantic_keypoints(cloud), pick.frame, pick.pose, approach_pose(pick.pose, approach_distance), scene, seconds)
 
 
-def grasp_html(result: GraspResult, path: Path, title: str = "", max_scene_points: int = 20000) -> Path:
-    """An interactive view (plotly): the fused scene, the chosen cluster, the keypoints, the task
-    frame's axes and the gripper at the pick pose (fingers, palm and approach)."""
+#: A parallel gripper drawn in its own frame: fingers along y (8 cm apart), approach along +z.
+GRIPPER_SKETCH = np.array([[0, -0.04, 0], [0, -0.04, -0.05], [0, 0.04, -0.05], [0, 0.04, 0], [np.nan] * 3, [0, 0, -0.05], [0, 0, -0.12]])
+
+
+def pose_view_html(
+    path: Path, title: str, clouds: dict[str, tuple[np.ndarray, str]], keypoints: np.ndarray, frames: dict[str, np.ndarray], grippers: dict[str, np.ndarray],
+    max_points: int = 20000,
+) -> Path:
+    """An interactive view (plotly) of clouds (name -> (points, colour)), numbered keypoints
+    coloured by channel, frames' axes (name -> 4x4) and gripper poses (name -> 4x4)."""
     import plotly.graph_objects as go
 
     from useek.visualization import channel_colors
 
-    fused = np.asarray(result.scene.fused if result.scene.fused is not None else result.scene.points)
-    if len(fused) > max_scene_points:
-        fused = fused[np.random.default_rng(0).choice(len(fused), max_scene_points, replace=False)]
-    P, K = np.asarray(result.scene.points), result.keypoints
+    rng = np.random.default_rng(0)
+    traces = []
+    for name, (points, color) in clouds.items():
+        P = np.asarray(points)
+        if len(P) > max_points:
+            P = P[rng.choice(len(P), max_points, replace=False)]
+        traces.append(go.Scatter3d(x=P[:, 0], y=P[:, 1], z=P[:, 2], mode="markers", marker={"size": 1.5, "color": color}, name=name))
+    K = np.asarray(keypoints)
     colors = [f"rgb({int(255 * c[0])},{int(255 * c[1])},{int(255 * c[2])})" for c in channel_colors(len(K))]
-    T = result.pick
-    # a parallel gripper in its own frame: fingers along y (8 cm apart), approach along +z
-    local = np.array([[0, -0.04, 0], [0, -0.04, -0.05], [0, 0.04, -0.05], [0, 0.04, 0], [np.nan] * 3, [0, 0, -0.05], [0, 0, -0.12]])
-    G = local @ T[:3, :3].T + T[:3, 3]
-    traces = [
-        go.Scatter3d(x=fused[:, 0], y=fused[:, 1], z=fused[:, 2], mode="markers", marker={"size": 1, "color": "lightgray"}, name="fused scene"),
-        go.Scatter3d(x=P[:, 0], y=P[:, 1], z=P[:, 2], mode="markers", marker={"size": 1.5, "color": "steelblue"}, name="chosen cluster"),
-        go.Scatter3d(x=K[:, 0], y=K[:, 1], z=K[:, 2], mode="markers+text", text=[str(i) for i in range(len(K))], marker={"size": 6, "color": colors}, name="keypoints"),
-        go.Scatter3d(x=G[:, 0], y=G[:, 1], z=G[:, 2], mode="lines", line={"width": 8, "color": "black"}, name="gripper (pick)"),
-    ]
-    for axis, color in zip(range(3), ("red", "green", "blue")):
-        end = result.frame[:3, 3] + 0.08 * result.frame[:3, axis]
-        traces.append(go.Scatter3d(x=[result.frame[0, 3], end[0]], y=[result.frame[1, 3], end[1]], z=[result.frame[2, 3], end[2]], mode="lines",
-                                   line={"width": 6, "color": color}, name=f"task frame {'xyz'[axis]}"))
+    traces.append(go.Scatter3d(x=K[:, 0], y=K[:, 1], z=K[:, 2], mode="markers+text", text=[str(i) for i in range(len(K))], marker={"size": 6, "color": colors}, name="keypoints"))
+    for name, T in grippers.items():
+        G = GRIPPER_SKETCH @ T[:3, :3].T + T[:3, 3]
+        traces.append(go.Scatter3d(x=G[:, 0], y=G[:, 1], z=G[:, 2], mode="lines", line={"width": 8, "color": "black"}, name=name))
+    for name, F in frames.items():
+        for axis, color in zip(range(3), ("red", "green", "blue")):
+            end = F[:3, 3] + 0.08 * F[:3, axis]
+            traces.append(go.Scatter3d(x=[F[0, 3], end[0]], y=[F[1, 3], end[1]], z=[F[2, 3], end[2]], mode="lines", line={"width": 6, "color": color}, name=f"{name} {'xyz'[axis]}"))
     fig = go.Figure(traces)
     fig.update_layout(title=title, scene={"aspectmode": "data"})
     path = Path(path)
@@ -167,4 +198,12 @@ def grasp_html(result: GraspResult, path: Path, title: str = "", max_scene_point
     return path
 
 
-__all__ = ["GraspDemo", "GraspResult", "grasp_from_frames", "grasp_html", "load_demo"]
+def grasp_html(result: GraspResult, path: Path, title: str = "", max_scene_points: int = 20000) -> Path:
+    """An interactive view (plotly): the fused scene, the chosen cluster, the keypoints, the task
+    frame's axes and the gripper at the pick pose (fingers, palm and approach)."""
+    fused = np.asarray(result.scene.fused if result.scene.fused is not None else result.scene.points)
+    clouds = {"fused scene": (fused, "lightgray"), "chosen cluster": (np.asarray(result.scene.points), "steelblue")}
+    return pose_view_html(path, title, clouds, result.keypoints, {"task frame": result.frame}, {"gripper (pick)": result.pick}, max_scene_points)
+
+
+__all__ = ["GRIPPER_SKETCH", "GraspDemo", "GraspResult", "Transfer", "grasp_from_frames", "grasp_html", "load_demo", "pose_view_html", "prepare_transfer"]

@@ -32,13 +32,15 @@ class InHandSettings:
         margin: inflation (m) of the robot's collision parts in the self-filter.
         reach: half-side (m) of the box about the hand's grasp point that holds the object
             (larger than the object's extent from the grasp).
-        scene: the clustering and plane settings (its box is replaced by the hand's, clipped to
-            it, and its selection by the point nearest the grasp).
+        scene: the clustering settings (its box is replaced by the hand's, clipped to it, and
+            its selection by the point nearest the grasp). No support plane is looked for by
+            default: the held object stands on nothing, a flat face of its own (a guitar's body)
+            could pass for a plane, and the cluster nearest the hand leaves the table out anyway.
     """
 
     margin: float = SELF_FILTER_MARGIN
     reach: float = 0.45
-    scene: SceneSettings = SceneSettings()
+    scene: SceneSettings = SceneSettings(support_plane=False)
 
     def __post_init__(self) -> None:
         check_fields(self)

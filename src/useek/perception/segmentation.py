@@ -30,6 +30,8 @@ class SceneSettings:
 
     Attributes:
         box_min, box_max: the workspace box (points outside are dropped).
+        support_plane: look for a support plane at all (a held object has none under it, and a
+            flat face of its own could pass for one).
         plane_threshold: RANSAC inlier distance of the support plane; points within it, or below
             the plane (away from the cameras), are removed.
         plane_min_fraction: the plane is removed only when it holds at least this fraction of
@@ -45,6 +47,7 @@ class SceneSettings:
 
     box_min: tuple[float, float, float] = (0.15, -0.6, -0.1)
     box_max: tuple[float, float, float] = (1.0, 0.6, 1.2)
+    support_plane: bool = True
     plane_threshold: float = 0.004
     plane_min_fraction: float = 0.3
     plane_iterations: int = 100
@@ -216,7 +219,7 @@ def scene_to_cloud(
 
     t = time.perf_counter()
     plane = None
-    if len(P) >= 3:
+    if s.support_plane and len(P) >= 3:
         normal, offset, fraction = fit_support_plane(P, s.plane_threshold, s.plane_iterations, s.plane_samples, s.seed)
         if fraction >= s.plane_min_fraction:
             eyes = np.stack([f.world_T_camera[:3, 3] for f in frames])

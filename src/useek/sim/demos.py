@@ -29,6 +29,7 @@ class DemoGrasp:
     cloud: np.ndarray
     gripper: np.ndarray
     place: tuple[np.ndarray, np.ndarray] | None = None  # (cloud, gripper) of the place demonstration
+    keypoints: dict | None = None  # the demo object's annotated keypoints (world), which name a detector's channels
 
 
 _DEMO_CACHE: dict[tuple, list[DemoGrasp]] = {}
@@ -62,7 +63,7 @@ def demo_grasps(scene, task: TaskSpec, cfg) -> list[DemoGrasp]:
         gripper = demo_gripper_pose(grasp, truth, task.demo_rotation)
         place = None if placed is None else (placed[0], demo_gripper_pose(grasp, placed[1], place_pose[:3, :3]))
         method = build_frame_method(cfg.method, rule, cloud, gripper, truth, cfg.model, cfg.ndf_settings, place)
-        out.append(DemoGrasp(grasp.name, method, cloud, gripper, place))
+        out.append(DemoGrasp(grasp.name, method, cloud, gripper, place, truth))
     _DEMO_CACHE[key] = out
     return out
 

@@ -77,6 +77,7 @@ class EpisodeConfig:
     spare_models: tuple[str, ...] = ()  # instances tried in turn when instance_model has no feasible pose
     perception: str = "segmentation"  # "segmentation" (PyBullet's buffer) or "scene" (useek.perception, no mask)
     protocol: str = "executed"  # "executed" (the arm places it) or "teleport" (NDF's: put at the commanded place)
+    record_look: str | None = None  # a folder: the first look at the held object as frames + joint state (for useek place)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -237,7 +238,7 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     if lifted is None:
         return result
     stage = PlaceStage(
-        panda, scene, obj, cfg, task, recorder, result, (target_truth, target_surface),
+        panda, scene, obj, cfg, task, recorder, result, (target_truth, target_surface), target_cloud,
         poses.target if cfg.target_model == cfg.instance_model else None, np.asarray(cloud, dtype=np.float64).mean(axis=0), (cfg.seed, cfg.episode, 3),
     )
     (teleport_and_score if cfg.protocol == "teleport" else place_and_score)(stage, grasp, lifted)

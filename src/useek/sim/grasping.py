@@ -24,10 +24,14 @@ class ChosenGrasp:
     pick: np.ndarray
     frame: np.ndarray  # the object's frame on the observed cloud
     target_frame: np.ndarray  # the frame the place brings the object to
-    method: object  # the demo's method (it looks at the held object again)
+    origin: object  # the DemoGrasp: its method looks at the held object again
     q_pre: np.ndarray
     approach: list  # joint path: current -> pre-grasp (planned)
     descent: list  # joint path: pre-grasp -> grasp (straight line)
+
+    @property
+    def method(self):
+        return self.origin.method
 
 
 @dataclass
@@ -96,7 +100,7 @@ def choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.n
             reasons.append(f"{demo.name} {label}: planning")
             continue
         result.planning_s += plan.seconds
-        return ChosenGrasp(demo.name, label, pick, frame, target_frame, demo.method, q_pre, plan.path, descent)
+        return ChosenGrasp(demo.name, label, pick, frame, target_frame, demo, q_pre, plan.path, descent)
     kind = "ik" if reasons and all(r.endswith("ik") for r in reasons) else ("planning" if any(r.endswith("planning") for r in reasons) else "no frame")
     result.failure = f"{kind} ({'; '.join(reasons[:4])})"
     return None

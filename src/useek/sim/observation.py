@@ -41,6 +41,7 @@ class HeldView:
     cloud: np.ndarray
     hand: np.ndarray
     points: int
+    frames: list = None  # the rendered CameraFrames the cloud was cut from
 
 
 def observe_held(scene, panda, body: int, cfg, rng: np.random.Generator, expected_centre: np.ndarray, robot_in_view: bool = True) -> HeldView:
@@ -60,18 +61,41 @@ def observe_held(scene, panda, body: int, cfg, rng: np.random.Generator, expecte
     from useek.perception.segmentation import SceneSettings
     from useek.robot.panda import GRASP_LINK
     from useek.sim.instances import set_aside
-    from useek.sim.recording import SIM_PLANE_THRESHOLD, WORKSPACE_MAX, WORKSPACE_MIN, render_views
+    from useek.sim.recording import WORKSPACE_MAX, WORKSPACE_MIN, render_views
 
     loop = cfg.execution.closed_loop
     cameras = corner_cameras() if loop.cameras == "task" else hand_cameras(expected_centre, loop.camera_distance)
     masked = cfg.perception != "scene"
     with set_aside(scene.client, panda.body, active=not robot_in_view):
         frames = [v.frame for v in render_views(scene.client, cameras, cfg.camera, rng, mask_body=body if masked else None)]
-    plane = max(SIM_PLANE_THRESHOLD, 3.0 * cfg.camera.depth_noise)
-    settings = InHandSettings(loop.margin, scene=SceneSettings(WORKSPACE_MIN, WORKSPACE_MAX, plane_threshold=plane))
+    settings = InHandSettings(loop.margin, scene=SceneSettings(WORKSPACE_MIN, WORKSPACE_MAX, support_plane=False))
     cut, hand = held_object_cloud(frames, simulated_robot(), panda.joint_state(), GRASP_LINK, settings, use_masks=masked, filter_robot=robot_in_view)
     cloud = np.asarray(cut.points, dtype=np.float64)
-    return HeldView(cloud[resample_cloud(cloud, cfg.n_points)] if len(cloud) > cfg.n_points else cloud, hand, len(cloud))
+    return HeldView(cloud[resample_cloud(cloud, cfg.n_points)] if len(cloud) > cfg.n_points else cloud, hand, len(cloud), frames)
+
+
+def record_look(folder: Path, view: HeldView, joint_state, demo_cloud: np.ndarray, demo_gripper: np.ndarray, demo_keypoints, target_cloud: np.ndarray, truth: dict) -> Path:
+    """Write one look as a real robot would have it, for ``useek place``: ``held/`` (the frames,
+    :mod:`useek.perception.frames`), ``joint_state.json`` (:mod:`useek.robot.state`),
+    ``demo/demo.json`` with ``demo/demo.ply`` (:mod:`useek.perception.grasp`), ``target.ply`` (the
+    target cloud) and ``truth.json`` (what the episode computed and the ground truth; read by no
+    command)."""
+    import json
+
+    from useek.data.cloud_io import write_cloud
+    from useek.perception.frames import write_frames
+    from useek.robot.state import write_joint_state
+
+    folder = Path(folder)
+    write_frames(folder / "held", view.frames)
+    write_joint_state(folder / "joint_state.json", joint_state)
+    (folder / "demo").mkdir(parents=True, exist_ok=True)
+    write_cloud(folder / "demo" / "demo.ply", np.asarray(demo_cloud, dtype=np.float32), binary=True)
+    demo = {"cloud": "demo.ply", "gripper_pose": np.asarray(demo_gripper).tolist(), "keypoints": {str(k): np.asarray(v).tolist() for k, v in demo_keypoints.items()}}
+    (folder / "demo" / "demo.json").write_text(json.dumps(demo, indent=1) + "\n")
+    write_cloud(folder / "target.ply", np.asarray(target_cloud, dtype=np.float32), binary=True)
+    (folder / "truth.json").write_text(json.dumps(truth, indent=1) + "\n")
+    return folder
 
 
 def save_observations(
@@ -116,4 +140,4 @@ def save_observations(
     np.savez_compressed(path, **arrays)
 
 
-__all__ = ["HeldView", "observe", "observe_held", "save_observations", "simulated_robot"]
+__all__ = ["HeldView", "observe", "observe_held", "record_look", "save_observations", "simulated_robot"]

@@ -13,6 +13,7 @@ and the score.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -35,6 +36,7 @@ class PlaceStage:
 
     Attributes:
         target: the target's ground-truth keypoints and surface (scoring only).
+        target_cloud: what the method saw of the target (for a recorded look).
         target_pose: the object's true target pose when the target is the picked instance (the
             exact-place diagnostics), else None.
         centroid: the centroid of the cloud the method saw before the grasp (world): where the
@@ -50,6 +52,7 @@ class PlaceStage:
     recorder: object
     result: object
     target: tuple
+    target_cloud: np.ndarray
     target_pose: np.ndarray | None
     centroid: np.ndarray
     seed: tuple[int, ...]
@@ -83,7 +86,25 @@ def _look(stage: PlaceStage, grasp: ChosenGrasp, relation: InHandRelation, name:
     record.update(points=view.points, seconds=seconds, moved_m=outcome.moved_m, moved_rad=outcome.moved_rad, corrected=outcome.corrected)
     if loop.measure_occlusion and index == 0:
         _measure_occlusion(stage, grasp, view, frame, truth, expected, index)
+    if stage.cfg.record_look is not None and index == 0:
+        _record_look(stage, grasp, view, outcome.relation if outcome.corrected else InHandRelation(outcome.relation.hand_T_frame, name))
     return outcome.relation
+
+
+def _record_look(stage: PlaceStage, grasp: ChosenGrasp, view, seen: InHandRelation) -> None:
+    """Write the look for ``useek place`` (:func:`~useek.sim.observation.record_look`), with the
+    place this look's observed relation gives and, for the picked instance, the exact one."""
+    from useek.sim.observation import record_look
+
+    body = stage.obj.pose(stage.client)
+    truth = {
+        "category": stage.cfg.category, "instance": stage.cfg.instance_model, "episode": stage.cfg.episode, "method": stage.cfg.method,
+        "model": stage.cfg.model or stage.cfg.category, "perception": stage.cfg.perception, "hand_pose": view.hand.tolist(), "object_pose": body.tolist(),
+        "episode_place": seen.place(grasp.target_frame, view.hand).tolist(),
+        "exact_place": None if stage.target_pose is None else (stage.target_pose @ invert_transform(body) @ view.hand).tolist(),
+    }
+    o = grasp.origin
+    record_look(Path(stage.cfg.record_look), view, stage.panda.joint_state(), o.cloud, o.gripper, o.keypoints or {}, stage.target_cloud, truth)
 
 
 def _measure_occlusion(stage: PlaceStage, grasp: ChosenGrasp, view, frame: np.ndarray, truth, expected: np.ndarray, index: int) -> None:
@@ -193,6 +214,7 @@ def teleport_and_score(stage: PlaceStage, grasp: ChosenGrasp, lifted: Lifted) ->
     stage.panda.reset(REST_POSE)
     stage.client.resetBasePositionAndOrientation(stage.obj.body, *pose_to_pybullet(body))
     stage.client.resetBaseVelocity(stage.obj.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    stage.scene.release(stage.obj)  # a support taken before (if any) would put it back where it was
     stage.scene.hold(stage.obj)
     stage.scene.step(stage.panda.settings.settle_steps)
     stage.recorder.snap(stage.scene, "teleported to the commanded place")
