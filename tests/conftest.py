@@ -27,6 +27,15 @@ def keypointnet_root() -> Path:
 
 
 @pytest.fixture(scope="session")
+def real_objects_root() -> Path:
+    """The real object meshes (``../shared/data/real_objects``); skips when absent."""
+    root = SHARED_DATA / "real_objects"
+    if not root.is_dir():
+        pytest.skip(f"real objects not found at {root} (set USEEK_SHARED_DATA)")
+    return root
+
+
+@pytest.fixture(scope="session")
 def scanned_objects_root() -> Path:
     """The real scanned objects (``../shared/data/scanned_objects``); skips when absent."""
     root = SHARED_DATA / "scanned_objects"

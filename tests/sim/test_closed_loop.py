@@ -87,7 +87,7 @@ def test_the_teleport_protocol_scores_the_commanded_place(guitars):
             pick = frame @ make_transform(None, [0.0, 0.0, 0.05])
             grasp = ChosenGrasp("neck", "nominal", pick, frame, target_frame @ off, None, np.zeros(7), [], [])
             result = EpisodeResult(0, cfg.instance_model, grasp_success=True, protocol="teleport")
-            stage = PlaceStage(panda, scene, obj, cfg, task, _NoRecorder(), result, wanted, np.zeros((0, 3)), target, frame[:3, 3], (0, 0, 3))
+            stage = PlaceStage(panda, scene, obj, cfg, task, _NoRecorder(), result, wanted, np.zeros((0, 3)), target, frame[:3, 3], 0.5, (0, 0, 3))
             teleport_and_score(stage, grasp, Lifted(np.zeros(7), np.eye(4), initial))
             return result
 

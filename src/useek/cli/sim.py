@@ -57,7 +57,9 @@ def sim_evaluate(
         help="Run on declared objects whose folders are in this folder instead of procedural instances: by default the real scanned mug and cups "
         "(e.g. ../shared/data/scanned_objects, mug task); see --objects.",
     ),
-    objects: Optional[Path] = typer.Option(None, help="With --scanned: a YAML file declaring the objects (format: useek.sim.scanned)."),
+    objects: Optional[Path] = typer.Option(
+        None, help="With --scanned: a YAML file declaring the objects (format: useek.sim.scanned), or a shipped one by name: scanned (the default) or real (../shared/data/real_objects)."
+    ),
     tasks: Optional[Path] = typer.Option(None, help="A YAML task file adding or overriding tasks (format of useek/sim/tasks.yaml)."),
     rules: Optional[Path] = typer.Option(None, help="A YAML frame-rule file adding or overriding rules (format of useek/manipulation/frame_rules.yaml)."),
     scanned_scale: float = typer.Option(1.0, min=0.1, max=2.0, help="Uniform scale of the scanned objects (the Panda's fingers open 8 cm)."),

@@ -89,6 +89,7 @@ class FrameRule:
     origin: OriginRule
     tolerance: float = 0.05
     fallback: AxisRule | None = None
+    half_turn_check: bool = False
 
     def __post_init__(self) -> None:
         if self.primary.kind != "keypoints":
@@ -129,6 +130,12 @@ def _axis_rule(d: Mapping) -> AxisRule:
     )
 
 
+def _flag(value: object, name: str) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} must be true or false, got {value!r}")
+    return value
+
+
 def parse_frame_rules(data: Mapping) -> dict[str, FrameRule]:
     """Rules from the parsed YAML mapping ``category -> rule``.
 
@@ -136,8 +143,11 @@ def parse_frame_rules(data: Mapping) -> dict[str, FrameRule]:
         ValueError: a malformed rule (the message names the category and the problem).
     """
     rules = {}
+    known = {"primary", "secondary", "fallback", "origin", "tolerance", "half_turn_check"}
     for category, d in data.items():
         try:
+            if isinstance(d, Mapping) and set(d) - known:
+                raise ValueError(f"unknown keys {sorted(set(d) - known)}; known: {', '.join(sorted(known))}")
             rules[category] = FrameRule(
                 category=category,
                 primary=_axis_rule(d["primary"]),
@@ -145,6 +155,7 @@ def parse_frame_rules(data: Mapping) -> dict[str, FrameRule]:
                 origin=OriginRule(str(d["origin"]["kind"]), tuple(int(v) for v in d["origin"].get("ids", ()))),
                 tolerance=float(d.get("tolerance", 0.05)),
                 fallback=_axis_rule(d["fallback"]) if "fallback" in d else None,
+                half_turn_check=_flag(d.get("half_turn_check", False), "half_turn_check"),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"frame rule of {category!r}: {exc}") from exc
@@ -304,6 +315,33 @@ def frame_rotation(rule: FrameRule, keypoints: SemanticKeypoints, points: np.nda
     raise FrameError(f"{rule.category}: no usable secondary direction: " + "; ".join(problems))
 
 
+def half_turn(axis: str) -> np.ndarray:
+    """The 4x4 half turn about a frame's own ``axis`` (x, y or z)."""
+    d = -np.ones(3)
+    d[AXES[axis]] = 1.0
+    return make_transform(np.diag(d))
+
+
+def nearer_demo_turn(frame: np.ndarray, points: np.ndarray, demo_frame: np.ndarray, demo_points: np.ndarray, axis: str) -> np.ndarray:
+    """``frame`` or its half turn about its own ``axis``: the one under which the cloud, in frame
+    coordinates, lies nearer the demo cloud in the demo frame's coordinates (mean distance of
+    each point to the nearest demo point). A rule's roll taken from a small offset of one
+    keypoint flips with a small error of it; the two hypotheses put the object's parts on
+    opposite sides of the axis, and the demo says which side they belong on. Invariant: moving
+    the cloud and the frame together changes nothing. (Refining each hypothesis by a few ICP
+    steps first decided complete clouds better and camera clouds worse: not kept.)"""
+    from useek.geometry.neighbors import nearest_distance
+
+    demo_local = (np.asarray(demo_points, dtype=np.float64) - demo_frame[:3, 3]) @ demo_frame[:3, :3]
+    best, best_score = frame, np.inf
+    for candidate in (frame, frame @ half_turn(axis)):
+        local = (np.asarray(points, dtype=np.float64) - candidate[:3, 3]) @ candidate[:3, :3]
+        score = float(nearest_distance(demo_local, local).mean())
+        if score < best_score:
+            best, best_score = candidate, score
+    return best
+
+
 def fit_origin(rule: FrameRule, keypoints: SemanticKeypoints, grasp_position: np.ndarray) -> float:
     """For a ``grasp_on_axis`` origin: the fraction along the primary from -> to segment of the
     demo grasp position's projection (0 at ``from``, 1 at ``to``)."""
@@ -337,7 +375,9 @@ __all__ = [
     "fit_origin",
     "frame_rotation",
     "frame_rule",
+    "half_turn",
     "load_frame_rules",
+    "nearer_demo_turn",
     "parse_frame_rules",
     "register_frame_rules",
     "task_frame",

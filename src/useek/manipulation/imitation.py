@@ -23,7 +23,7 @@ import numpy as np
 
 from useek.geometry.transforms import invert_transform, make_transform
 from useek.geometry.validation import as_cloud, as_transform
-from useek.manipulation.frames import FrameError, FrameRule, fit_origin, task_frame
+from useek.manipulation.frames import FrameError, FrameRule, fit_origin, nearer_demo_turn, task_frame
 
 
 @runtime_checkable
@@ -176,9 +176,14 @@ class OneShotImitation:
         return self.transfer.object_T_gripper
 
     def object_frame(self, points: np.ndarray, source: KeypointSource) -> np.ndarray:
-        """The task frame of a new cloud, with keypoints from ``source``."""
+        """The task frame of a new cloud, with keypoints from ``source``; with the rule's
+        ``half_turn_check``, the frame or its half turn about the primary axis, whichever puts
+        the cloud nearer the demo cloud (:func:`~useek.manipulation.frames.nearer_demo_turn`)."""
         P = as_cloud(points, min_points=8)
-        return task_frame(self.rule, source.semantic_keypoints(P), P, self.origin_fraction)
+        frame = task_frame(self.rule, source.semantic_keypoints(P), P, self.origin_fraction)
+        if self.rule.half_turn_check:
+            frame = nearer_demo_turn(frame, P, self.demo_frame, self.demo.points, self.rule.primary.axis)
+        return frame
 
     def _timed(self, points: np.ndarray, source: KeypointSource) -> tuple[np.ndarray, float]:
         start = time.perf_counter()

@@ -62,6 +62,12 @@ def corner_cameras(target: Sequence[float] = (0.5, 0.0, 0.25), radius: float = 0
     return out
 
 
+def fitting_distance(radius: float, fov: float, least: float, fill: float = 0.8) -> float:
+    """How far a camera with vertical field of view ``fov`` (degrees) stands from a centre so that
+    a sphere of ``radius`` about it fills at most ``fill`` of half the view; at least ``least``."""
+    return max(float(least), float(radius) / (fill * np.tan(np.radians(fov) / 2.0)))
+
+
 def hand_cameras(centre: Sequence[float], distance: float = 0.6, floor: float = 0.03) -> list[Camera]:
     """Four cameras aimed at ``centre`` (where the robot expects the object it holds) from
     ``distance``: at the azimuths of the corner cameras, two looking down from 35 degrees above
@@ -200,6 +206,7 @@ __all__ = [
     "Camera",
     "CameraSettings",
     "corner_cameras",
+    "fitting_distance",
     "hand_cameras",
     "observe_body",
     "render_mesh_views",

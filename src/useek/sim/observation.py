@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from useek.sim.cameras import corner_cameras, hand_cameras, observe_cloud
+from useek.sim.cameras import corner_cameras, fitting_distance, hand_cameras, observe_cloud
 
 
 def observe(scene, body: int, cfg, rng: np.random.Generator, near: np.ndarray) -> np.ndarray:
@@ -44,10 +44,12 @@ class HeldView:
     frames: list = None  # the rendered CameraFrames the cloud was cut from
 
 
-def observe_held(scene, panda, body: int, cfg, rng: np.random.Generator, expected_centre: np.ndarray, robot_in_view: bool = True) -> HeldView:
+def observe_held(
+    scene, panda, body: int, cfg, rng: np.random.Generator, expected_centre: np.ndarray, radius: float, robot_in_view: bool = True
+) -> HeldView:
     """Look at the object the hand holds with the closed loop's cameras (``task``: the corner
     cameras; ``hand``: four cameras aimed at ``expected_centre``, where the robot expects the
-    object). With the segmentation perception the object's pixels are its mask; with the scene
+    object, far enough for an object of ``radius`` to be in view). With the segmentation perception the object's pixels are its mask; with the scene
     perception nothing is masked. Both go through the self-filter and the nearest-cluster choice
     of :func:`~useek.perception.in_hand.held_object_cloud`, from the rendered frames and the
     measured joint state only. ``robot_in_view=False`` renders the same views with the robot set
@@ -64,7 +66,8 @@ def observe_held(scene, panda, body: int, cfg, rng: np.random.Generator, expecte
     from useek.sim.recording import WORKSPACE_MAX, WORKSPACE_MIN, render_views
 
     loop = cfg.execution.closed_loop
-    cameras = corner_cameras() if loop.cameras == "task" else hand_cameras(expected_centre, loop.camera_distance)
+    distance = fitting_distance(radius, cfg.camera.fov, loop.camera_distance)
+    cameras = corner_cameras() if loop.cameras == "task" else hand_cameras(expected_centre, distance)
     masked = cfg.perception != "scene"
     with set_aside(scene.client, panda.body, active=not robot_in_view):
         frames = [v.frame for v in render_views(scene.client, cameras, cfg.camera, rng, mask_body=body if masked else None)]

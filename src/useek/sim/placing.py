@@ -39,8 +39,9 @@ class PlaceStage:
         target_cloud: what the method saw of the target (for a recorded look).
         target_pose: the object's true target pose when the target is the picked instance (the
             exact-place diagnostics), else None.
-        centroid: the centroid of the cloud the method saw before the grasp (world): where the
-            hand cameras aim, carried by the hand.
+        centroid, radius: the centroid of the cloud the method saw before the grasp (world),
+            and its largest distance from it: where the hand cameras aim, carried by the hand,
+            and how far they stand.
         seed: the sensing seed of the looks (one stream per look).
     """
 
@@ -55,6 +56,7 @@ class PlaceStage:
     target_cloud: np.ndarray
     target_pose: np.ndarray | None
     centroid: np.ndarray
+    radius: float
     seed: tuple[int, ...]
 
     @property
@@ -76,7 +78,7 @@ def _look(stage: PlaceStage, grasp: ChosenGrasp, relation: InHandRelation, name:
     stage.result.looks.append(record)
     truth = stage.obj.world_keypoints(stage.client)
     try:
-        view = observe_held(stage.scene, stage.panda, stage.obj.body, stage.cfg, np.random.default_rng([*stage.seed, index]), expected)
+        view = observe_held(stage.scene, stage.panda, stage.obj.body, stage.cfg, np.random.default_rng([*stage.seed, index]), expected, stage.radius)
         frame, seconds = grasp.method.frame(view.cloud, truth)
     except ValueError as exc:  # SceneError, FrameError: nothing usable seen; the place stays as it was
         record["error"] = str(exc)
@@ -115,7 +117,7 @@ def _measure_occlusion(stage: PlaceStage, grasp: ChosenGrasp, view, frame: np.nd
 
     r = stage.result
     try:
-        clear = observe_held(stage.scene, stage.panda, stage.obj.body, stage.cfg, np.random.default_rng([*stage.seed, index]), expected, robot_in_view=False)
+        clear = observe_held(stage.scene, stage.panda, stage.obj.body, stage.cfg, np.random.default_rng([*stage.seed, index]), expected, stage.radius, robot_in_view=False)
         clear_frame, _ = grasp.method.frame(clear.cloud, truth)
     except ValueError:
         return
@@ -194,7 +196,9 @@ def place_and_score(stage: PlaceStage, grasp: ChosenGrasp, lifted: Lifted) -> No
     stage.recorder.snap(stage.scene, "at the place pose")
     result.slip_carry_m, result.slip_carry_rad = pose_error(panda.hand_T_body(stage.obj.body), lifted.hand_T_body)
     c = stage.client
-    score_at_place_pose(panda.finger_contacts(stage.obj.body), stage.obj.world_keypoints(c), stage.obj.world_surface(c), stage.target, stage.task, stage.cfg.category, result)
+    score_at_place_pose(
+        panda.finger_contacts(stage.obj.body), stage.obj.world_keypoints(c), stage.obj.world_surface(c), stage.target, stage.task, stage.cfg.category, result, stage.obj.symmetry
+    )
 
 
 def teleport_and_score(stage: PlaceStage, grasp: ChosenGrasp, lifted: Lifted) -> None:
@@ -220,7 +224,7 @@ def teleport_and_score(stage: PlaceStage, grasp: ChosenGrasp, lifted: Lifted) ->
     stage.recorder.snap(stage.scene, "teleported to the commanded place")
     stage.result.place_source = "teleported"
     c = stage.client
-    score_placement(stage.obj.world_keypoints(c), stage.obj.world_surface(c), stage.target, stage.task, stage.cfg.category, stage.result)
+    score_placement(stage.obj.world_keypoints(c), stage.obj.world_surface(c), stage.target, stage.task, stage.cfg.category, stage.result, stage.obj.symmetry)
 
 
 __all__ = ["PROTOCOLS", "PlaceStage", "place_and_score", "teleport_and_score"]

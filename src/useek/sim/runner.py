@@ -112,7 +112,7 @@ def plan_episodes(
         missing = [n for n, d in declared.items() if not d.folder.is_dir()]
         if missing:
             raise ValueError(f"{scanned_root} lacks the declared objects {missing}")
-        unscored = [n for n, d in declared.items() if d.keypoint_rule is None and not d.keypoints]
+        unscored = [n for n, d in declared.items() if d.keypoint_rule is None and not d.keypoints and d.keypointnet is None]
         if unscored:
             raise ValueError(f"declared objects {unscored} have no keypoints: episodes could not be scored")
         instances = sorted(declared)

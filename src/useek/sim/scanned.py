@@ -1,33 +1,30 @@
 """Declared meshes (scans or models of a known category) as simulator instances.
 
-An object is declared in a small YAML file (see ``scanned_objects.yaml``, which declares the real
-scanned mug and cups of ``../shared/data/scanned_objects``)::
+An object is declared in a small YAML file (``scanned_objects.yaml`` declares the scanned mug
+and cups of ``../shared/data/scanned_objects``; ``real_objects.yaml`` the real mugs, cups, knives
+and airplanes of ``../shared/data/real_objects``)::
 
     objects:
       - name: mug               # the instance's name in episodes
         category: mug           # the task it runs on
         folder: mug             # relative to the base folder given at load time (default: the file's)
-        visual: textured.obj    # optional (default textured.obj); collision: collision.obj
+        visual: textured.obj    # optional (default textured.obj)
+        collision: collision.obj  # optional: one file, a list of convex parts, or vhacd
         up: +z                  # the file axis that points up: the category's +y
         front: +x               # the file axis along the category's +z
-        scale: 1.0              # optional; mass: 0.1 (kg at scale 1, scales with the volume)
-        keypoints: rule:mug     # optional: a rule name, or {id: [x, y, z]} in file coordinates
+        scale: 1.0              # optional: file units to metres; mass: 0.1 (kg at scale 1, scales with the volume)
+        keypoints: rule:mug     # optional: a rule, {id: [x, y, z]} in file coordinates, or
+                                #   {keypointnet: ANNOTATIONS.json, model_id: ID} (xyz in the file's frame)
+        symmetry: y             # optional: a turn about this category axis leaves the object the same
+
+Collision: PyBullet makes the convex hull of a mesh file, so a concave object needs convex parts:
+a list of part files (each a convex hull), or ``vhacd``: PyBullet's V-HACD decomposition of the
+visual mesh, made once and cached outside the data folder (``$USEEK_CACHE``, default
+``~/.cache/useek``).
 
 Keypoints only score episodes (methods see camera clouds); an object declared without them runs
-episodes that cannot be scored against ground truth and is refused by the episode runner.
-
-The ``mug`` rule annotates scanned mugs, which nobody labelled, geometrically (the mug frame: y
-up, handle toward -z, as the procedural mugs):
-
-- the body axis is the vertical line through the centre of the body's circle, found on the
-  horizontal axis across the handle (mid-range) and along it (the far side from the handle plus
-  the body radius);
-- rim keypoints (0-3) sit on the top rim at the diagonals (half a wall inside the outer radius),
-  bottom keypoints (4-7) on the base circle at the diagonals;
-- handle keypoints: top (8) and bottom (10) are the highest and lowest handle points, middle (9)
-  the handle point farthest from the axis.
-
-These ground-truth keypoints score episodes only; methods see camera clouds.
+episodes that cannot be scored against ground truth and is refused by the episode runner. The
+rules (:mod:`useek.sim.keypoint_rules`) annotate, geometrically, objects nobody labelled.
 """
 
 from __future__ import annotations
@@ -35,19 +32,24 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from useek.data.synthetic.mug import DIAGONALS
+from useek.sim.keypoint_rules import KEYPOINT_RULES, mug_keypoints
 
 #: the shipped declarations of the scanned mug and cups (folders relative to their root)
 SCANNED_OBJECTS_FILE = Path(__file__).with_name("scanned_objects.yaml")
+#: the shipped declarations of ../shared/data/real_objects (folders relative to that root)
+REAL_OBJECTS_FILE = Path(__file__).with_name("real_objects.yaml")
+#: names that stand for the shipped declaration files (``--objects real``)
+SHIPPED_DECLARATIONS = {"scanned": SCANNED_OBJECTS_FILE, "real": REAL_OBJECTS_FILE}
 COLLISION_FILE = "collision.obj"
 VISUAL_FILE = "textured.obj"
+#: ``collision: vhacd``: decompose the visual mesh into convex parts (PyBullet's V-HACD), once
+VHACD = "vhacd"
+SYMMETRY_AXES = ("x", "y", "z")
 _AXES = {"x": 0, "y": 1, "z": 2}
-#: a point is on the handle when its distance from the body axis exceeds the radius by this factor
-HANDLE_MARGIN = 1.12
 
 
 @dataclass
@@ -73,11 +75,21 @@ class ScannedObject:
     scale: float = 1.0
     category: str = "mug"
     visual: str = VISUAL_FILE
-    collision: str = COLLISION_FILE
+    collision: str | tuple[str, ...] = COLLISION_FILE
+    symmetry: str | None = None
 
     @property
     def collision_file(self) -> Path:
-        return self.folder / self.collision
+        """The one collision file (a declaration with several parts: the first)."""
+        return self.collision_files[0]
+
+    @property
+    def collision_files(self) -> list[Path]:
+        """The collision parts: the declared files, or the cached V-HACD decomposition."""
+        if self.collision == VHACD:
+            return [vhacd_parts(self.folder / self.visual)]
+        names = (self.collision,) if isinstance(self.collision, str) else self.collision
+        return [self.folder / n for n in names]
 
     @property
     def visual_file(self) -> Path:
@@ -111,39 +123,61 @@ def axes_rotation(up: str, front: str) -> np.ndarray:
     return np.stack([np.cross(y, z), y, z])
 
 
-def mug_keypoints(points: np.ndarray) -> dict[int, np.ndarray]:
-    """The rule of the module docstring on surface samples (N, 3) in the mug frame.
+def cache_folder() -> Path:
+    """Where derived files (V-HACD decompositions) are kept: ``$USEEK_CACHE`` or ``~/.cache/useek``."""
+    import os
+
+    return Path(os.environ.get("USEEK_CACHE") or Path.home() / ".cache" / "useek")
+
+
+def vhacd_parts(mesh: Path) -> Path:
+    """The V-HACD decomposition of ``mesh`` (one OBJ whose objects are convex parts), made once
+    and cached under :func:`cache_folder` by the mesh's content hash. The mesh is first written
+    again as a plain triangle OBJ (PyBullet's V-HACD crashed on a source OBJ as it is), and
+    V-HACD runs in a child process, so that a crash there is an error here, not the end of the run.
 
     Raises:
-        ValueError: no handle found (no point far enough from the body axis).
+        RuntimeError: V-HACD failed (the message names the mesh and its log).
     """
-    P = np.asarray(points, dtype=np.float64)
-    lo, hi = P.min(axis=0), P.max(axis=0)
-    cx = 0.5 * (lo[0] + hi[0])  # across the handle: symmetric
-    radius = 0.5 * (hi[0] - lo[0])
-    cz = hi[2] - radius  # along the handle (at -z): the far side is the body's
-    top, bottom = hi[1], lo[1]
-    horizontal = np.hypot(P[:, 0] - cx, P[:, 2] - cz)
-    handle = P[(horizontal > HANDLE_MARGIN * radius) & (P[:, 2] < cz)]
-    if len(handle) < 3:
-        raise ValueError("no handle found: no surface point is far enough from the body axis")
-    near_top = P[P[:, 1] > top - 0.05 * (top - bottom)]
-    wall = float(np.clip(radius - np.percentile(np.hypot(near_top[:, 0] - cx, near_top[:, 2] - cz), 10), 0.0, 0.3 * radius))
-    kp: dict[int, np.ndarray] = {}
-    for kid, a in DIAGONALS.items():
-        r_rim = radius - wall / 2
-        kp[kid] = np.array([cx + r_rim * np.cos(a), top, cz + r_rim * np.sin(a)])
-        kp[kid + 4] = np.array([cx + radius * np.cos(a), bottom, cz + radius * np.sin(a)])
-    h_dist = np.hypot(handle[:, 0] - cx, handle[:, 2] - cz)
-    kp[8] = handle[np.argmax(handle[:, 1])]
-    kp[9] = handle[np.argmax(h_dist)]
-    kp[10] = handle[np.argmin(handle[:, 1])]
-    return kp
+    import hashlib
+    import subprocess
+    import sys
+
+    import trimesh
+
+    digest = hashlib.sha256(Path(mesh).read_bytes()).hexdigest()[:16]
+    folder = cache_folder() / "vhacd"
+    out = folder / f"{Path(mesh).stem}_{digest}.obj"
+    if out.is_file():
+        return out
+    folder.mkdir(parents=True, exist_ok=True)
+    clean, log, tmp = (folder / f"{out.stem}.{kind}" for kind in ("source.obj", "log", "tmp.obj"))
+    trimesh.load(mesh, force="mesh").export(clean)
+    script = "import sys, pybullet as p; p.connect(p.DIRECT); p.vhacd(sys.argv[1], sys.argv[2], sys.argv[3], resolution=100000)"
+    done = subprocess.run([sys.executable, "-c", script, str(clean), str(tmp), str(log)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+    if done.returncode != 0 or not tmp.is_file():
+        raise RuntimeError(f"V-HACD failed on {mesh} (exit {done.returncode}; log {log})")
+    tmp.replace(out)
+    return out
 
 
-#: keypoint rules a declaration may name (``keypoints: rule:<name>``): surface samples in the
-#: category frame -> semantic id -> position
-KEYPOINT_RULES: dict[str, Callable[[np.ndarray], dict[int, np.ndarray]]] = {"mug": mug_keypoints}
+def keypointnet_keypoints(annotations: Path, model_id: str) -> dict[int, tuple[float, float, float]]:
+    """The KeypointNet annotation of ``model_id`` in the annotations file (semantic id -> xyz in
+    the model's file frame).
+
+    Raises:
+        ValueError: the file cannot be read, or does not annotate ``model_id``.
+    """
+    import json
+
+    try:
+        entries = json.loads(Path(annotations).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{annotations}: not a readable KeypointNet annotations file ({exc})") from None
+    for entry in entries if isinstance(entries, list) else []:
+        if isinstance(entry, dict) and entry.get("model_id") == model_id:
+            return {int(k["semantic_id"]): tuple(float(v) for v in k["xyz"]) for k in entry.get("keypoints", [])}
+    raise ValueError(f"{annotations} does not annotate model {model_id!r}")
 
 
 @dataclass(frozen=True)
@@ -156,11 +190,13 @@ class ObjectDeclaration:
     up: str
     front: str
     visual: str = VISUAL_FILE
-    collision: str = COLLISION_FILE
+    collision: str | tuple[str, ...] = COLLISION_FILE
     scale: float = 1.0
     mass: float = 0.1
     keypoint_rule: str | None = None
     keypoints: dict[int, tuple[float, float, float]] = field(default_factory=dict)
+    symmetry: str | None = None
+    keypointnet: tuple[Path, str] | None = None  # (annotations file, model id), read when the object is loaded
 
     @property
     def rotation(self) -> np.ndarray:
@@ -170,7 +206,7 @@ class ObjectDeclaration:
 def _declaration(d: Any, base: Path, where: str) -> ObjectDeclaration:
     if not isinstance(d, dict):
         raise ValueError(f"{where}: expected a mapping, got {d!r}")
-    known = {"name", "category", "folder", "visual", "collision", "up", "front", "scale", "mass", "keypoints"}
+    known = {"name", "category", "folder", "visual", "collision", "up", "front", "scale", "mass", "keypoints", "symmetry"}
     if set(d) - known:
         raise ValueError(f"{where}: unknown keys {sorted(set(d) - known)}; known: {', '.join(sorted(known))}")
     missing = [k for k in ("name", "category", "folder", "up", "front") if k not in d]
@@ -180,12 +216,16 @@ def _declaration(d: Any, base: Path, where: str) -> ObjectDeclaration:
         v = d.get(k, 1.0)
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v) or v <= 0:
             raise ValueError(f"{where}.{k}: expected a positive number, got {v!r}")
-    rule, points = None, {}
+    rule, points, keypointnet = None, {}, None
     kp = d.get("keypoints")
     if isinstance(kp, str):
         rule = kp.removeprefix("rule:")
         if not kp.startswith("rule:") or rule not in KEYPOINT_RULES:
             raise ValueError(f"{where}.keypoints: unknown rule {kp!r}; rules: {', '.join('rule:' + r for r in KEYPOINT_RULES)}")
+    elif isinstance(kp, dict) and "keypointnet" in kp:
+        if set(kp) != {"keypointnet", "model_id"}:
+            raise ValueError(f"{where}.keypoints: a KeypointNet annotation is {{keypointnet: FILE, model_id: ID}}, got keys {sorted(kp)}")
+        keypointnet = (base / str(kp["keypointnet"]), str(kp["model_id"]))
     elif isinstance(kp, dict):
         for kid, xyz in kp.items():
             ok = isinstance(kid, int) and isinstance(xyz, list) and len(xyz) == 3 and all(isinstance(v, (int, float)) and np.isfinite(v) for v in xyz)
@@ -194,9 +234,19 @@ def _declaration(d: Any, base: Path, where: str) -> ObjectDeclaration:
             points[int(kid)] = tuple(float(v) for v in xyz)
     elif kp is not None:
         raise ValueError(f"{where}.keypoints: expected a rule name (rule:mug) or a mapping id -> [x, y, z], got {kp!r}")
+    collision = d.get("collision", COLLISION_FILE)
+    if isinstance(collision, list):
+        if not collision or not all(isinstance(c, str) and c for c in collision):
+            raise ValueError(f"{where}.collision: expected a file, a non-empty list of part files, or {VHACD!r}, got {collision!r}")
+        collision = tuple(collision)
+    elif not isinstance(collision, str):
+        raise ValueError(f"{where}.collision: expected a file, a non-empty list of part files, or {VHACD!r}, got {collision!r}")
+    symmetry = d.get("symmetry")
+    if symmetry is not None and symmetry not in SYMMETRY_AXES:
+        raise ValueError(f"{where}.symmetry: expected one of {', '.join(SYMMETRY_AXES)}, got {symmetry!r}")
     decl = ObjectDeclaration(
         str(d["name"]), str(d["category"]), base / str(d["folder"]), str(d["up"]), str(d["front"]),
-        str(d.get("visual", VISUAL_FILE)), str(d.get("collision", COLLISION_FILE)), float(d.get("scale", 1.0)), float(d.get("mass", 0.1)), rule, points,
+        str(d.get("visual", VISUAL_FILE)), collision, float(d.get("scale", 1.0)), float(d.get("mass", 0.1)), rule, points, symmetry, keypointnet,
     )
     try:
         decl.rotation
@@ -240,7 +290,8 @@ def load_declared(decl: ObjectDeclaration, scale: float = 1.0, surface_points: i
     """
     import trimesh
 
-    for f in (decl.collision, decl.visual):
+    parts = () if decl.collision == VHACD else ((decl.collision,) if isinstance(decl.collision, str) else decl.collision)
+    for f in (*parts, decl.visual):
         if not (decl.folder / f).is_file():
             raise FileNotFoundError(f"declared object {decl.name!r}: file missing: {decl.folder / f}")
     if not scale > 0:
@@ -253,10 +304,11 @@ def load_declared(decl: ObjectDeclaration, scale: float = 1.0, surface_points: i
     if decl.keypoint_rule is not None:
         keypoints = KEYPOINT_RULES[decl.keypoint_rule](samples)
     else:
-        keypoints = {k: s * (R @ np.asarray(v)) for k, v in decl.keypoints.items()}
+        annotated = keypointnet_keypoints(*decl.keypointnet) if decl.keypointnet is not None else decl.keypoints
+        keypoints = {k: s * (R @ np.asarray(v)) for k, v in annotated.items()}
     return ScannedObject(
         decl.name, decl.folder, R, vertices, np.asarray(mesh.faces, dtype=np.int64), keypoints, np.asarray(samples), decl.mass * s**3, s,
-        decl.category, decl.visual, decl.collision,
+        decl.category, decl.visual, decl.collision, decl.symmetry,
     )
 
 
@@ -265,10 +317,18 @@ def _cached_declarations(path: str, base: str | None) -> dict[str, ObjectDeclara
     return load_declarations(path, base)
 
 
+def declarations_file(path: str | Path | None) -> Path:
+    """A declaration file: ``path``, a shipped one by name (``scanned``, ``real``), or by default
+    the shipped scanned mug and cups."""
+    if path is None:
+        return SCANNED_OBJECTS_FILE
+    return SHIPPED_DECLARATIONS.get(str(path), Path(path))
+
+
 def declared_objects(path: str | Path | None = None, base: str | Path | None = None, category: str | None = None) -> dict[str, ObjectDeclaration]:
-    """The declarations of ``path`` (default: the shipped scanned mug and cups, folders under
-    ``base``), only those of ``category`` when given."""
-    decls = _cached_declarations(str(path or SCANNED_OBJECTS_FILE), None if base is None else str(base))
+    """The declarations of ``path`` (:func:`declarations_file`; folders under ``base``), only
+    those of ``category`` when given."""
+    decls = _cached_declarations(str(declarations_file(path)), None if base is None else str(base))
     return {n: d for n, d in decls.items() if category is None or d.category == category}
 
 
@@ -287,6 +347,6 @@ def load_scanned(root: str | Path, name: str, scale: float = 1.0, objects_file: 
 
 
 __all__ = [
-    "KEYPOINT_RULES", "SCANNED_OBJECTS_FILE", "ObjectDeclaration", "ScannedObject", "axes_rotation", "declared_objects", "load_declarations",
+    "KEYPOINT_RULES", "REAL_OBJECTS_FILE", "declarations_file", "SCANNED_OBJECTS_FILE", "SHIPPED_DECLARATIONS", "VHACD", "cache_folder", "keypointnet_keypoints", "vhacd_parts", "ObjectDeclaration", "ScannedObject", "axes_rotation", "declared_objects", "load_declarations",
     "load_declared", "load_scanned", "mug_keypoints", "parse_axis",
 ]

@@ -78,6 +78,7 @@ class SimObject:
     mass: float
     surface: np.ndarray | None = None  # (M, 3) surface samples in the body frame (ground truth)
     support: tuple | None = None
+    symmetry: str | None = None  # a category axis about which a turn leaves the object the same (scoring)
 
     def pose(self, client) -> np.ndarray:
         return pose_from_pybullet(*client.getBasePositionAndOrientation(self.body))
@@ -159,40 +160,38 @@ class Scene:
         class_id = get_category(category).class_id
         parts, meta = _procedural_parts(str(root), class_id, model_id)
         folder = mesh_dir(root, class_id, model_id)
-        files = [str(folder / rel) for rel in meta["parts"]]
-        c = self.client
-        # PyBullet keeps at most 16 children per compound shape: bigger part lists become a base
-        # and rigidly fixed links of up to 16 parts each
-        chunks = [files[i : i + MAX_COMPOUND_PARTS] for i in range(0, len(files), MAX_COMPOUND_PARTS)]
-        shapes = [c.createCollisionShapeArray([pb.GEOM_MESH] * len(ch), fileNames=ch, meshScales=[[1, 1, 1]] * len(ch)) for ch in chunks]
-        visual = c.createVisualShape(pb.GEOM_MESH, fileName=str(folder / "mesh.obj"), rgbaColor=[0.3, 0.5, 0.8, 1])
-        volume = float(sum(abs(p.volume) for p in parts))
-        mass = max(0.02, density * volume)
-        share = mass / len(chunks)
-        pos, quat = pose_to_pybullet(pose)
-        n = len(chunks) - 1
-        body = c.createMultiBody(
-            share,
-            shapes[0],
-            visual,
-            basePosition=pos,
-            baseOrientation=quat,
-            linkMasses=[share] * n,
-            linkCollisionShapeIndices=shapes[1:],
-            linkVisualShapeIndices=[-1] * n,
-            linkPositions=[[0, 0, 0]] * n,
-            linkOrientations=[[0, 0, 0, 1]] * n,
-            linkInertialFramePositions=[[0, 0, 0]] * n,
-            linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
-            linkParentIndices=[0] * n,
-            linkJointTypes=[pb.JOINT_FIXED] * n,
-            linkJointAxis=[[0, 0, 1]] * n,
-        )
+        visual = self.client.createVisualShape(pb.GEOM_MESH, fileName=str(folder / "mesh.obj"), rgbaColor=[0.3, 0.5, 0.8, 1])
+        mass = max(0.02, density * float(sum(abs(p.volume) for p in parts)))
+        body, n = self._compound_body([str(folder / rel) for rel in meta["parts"]], visual, mass, pose)
         keypoints = {int(k): np.asarray(v, dtype=np.float64) for k, v in meta["keypoints"].items()}
         import trimesh
 
         surface = trimesh.sample.sample_surface(trimesh.util.concatenate(parts), 3000, seed=0)[0]
         return self._held_object(SimObject(body, keypoints, category, model_id, mass, np.asarray(surface, dtype=np.float64)), n)
+
+    def _compound_body(self, files: list[str], visual: int, mass: float, pose: np.ndarray, scale: float = 1.0, orientation=(0.0, 0.0, 0.0, 1.0)) -> tuple[int, int]:
+        """One rigid body whose collision shape is the compound of the convex hulls of
+        ``files`` (scaled by ``scale`` and turned by the quaternion ``orientation``), at
+        ``pose``; ``(body id, number of extra links)``. PyBullet keeps at most 16 children per
+        compound shape: longer lists become a base and rigidly fixed links of up to 16 parts."""
+        import pybullet as pb
+
+        c = self.client
+        chunks = [files[i : i + MAX_COMPOUND_PARTS] for i in range(0, len(files), MAX_COMPOUND_PARTS)]
+        shapes = [
+            c.createCollisionShapeArray([pb.GEOM_MESH] * len(ch), fileNames=ch, meshScales=[[scale] * 3] * len(ch), collisionFrameOrientations=[list(orientation)] * len(ch))
+            for ch in chunks
+        ]
+        share = mass / len(chunks)
+        pos, quat = pose_to_pybullet(pose)
+        n = len(chunks) - 1
+        body = c.createMultiBody(
+            share, shapes[0], visual, basePosition=pos, baseOrientation=quat, linkMasses=[share] * n, linkCollisionShapeIndices=shapes[1:],
+            linkVisualShapeIndices=[-1] * n, linkPositions=[[0, 0, 0]] * n, linkOrientations=[[0, 0, 0, 1]] * n,
+            linkInertialFramePositions=[[0, 0, 0]] * n, linkInertialFrameOrientations=[[0, 0, 0, 1]] * n, linkParentIndices=[0] * n,
+            linkJointTypes=[pb.JOINT_FIXED] * n, linkJointAxis=[[0, 0, 1]] * n,
+        )
+        return body, n
 
     def add_scanned_object(self, scanned, pose: np.ndarray) -> SimObject:
         """Build a scanned mesh (:class:`useek.sim.scanned.ScannedObject`) as one rigid body at
@@ -204,17 +203,15 @@ class Scene:
 
         c = self.client
         _, quat = pose_to_pybullet(make_transform(np.asarray(scanned.canonical_from_file)))
-        scale = [float(scanned.scale)] * 3
-        shape = c.createCollisionShape(pb.GEOM_MESH, fileName=str(scanned.collision_file), meshScale=scale, collisionFrameOrientation=quat)
         # the visual mesh from its arrays (already in the category frame): the scans' material
         # files name texture images that are not shipped, and PyBullet warns about each
         visual = c.createVisualShape(
             pb.GEOM_MESH, vertices=np.asarray(scanned.vertices).tolist(), indices=np.asarray(scanned.faces).reshape(-1).tolist(), rgbaColor=[0.85, 0.85, 0.8, 1]
         )
-        pos, base_quat = pose_to_pybullet(pose)
-        body = c.createMultiBody(scanned.mass, shape, visual, basePosition=pos, baseOrientation=base_quat)
-        obj = SimObject(body, dict(scanned.keypoints), scanned.category, scanned.name, scanned.mass, np.asarray(scanned.surface))
-        return self._held_object(obj, 0)
+        files = [str(f) for f in scanned.collision_files]
+        body, n = self._compound_body(files, visual, scanned.mass, pose, float(scanned.scale), quat)
+        obj = SimObject(body, dict(scanned.keypoints), scanned.category, scanned.name, scanned.mass, np.asarray(scanned.surface), symmetry=scanned.symmetry)
+        return self._held_object(obj, n)
 
     def _held_object(self, obj: SimObject, links: int) -> SimObject:
         """Give ``obj``'s base and ``links`` links the shared contact model, and hold it."""

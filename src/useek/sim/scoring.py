@@ -18,7 +18,19 @@ def ground_truth_frame(keypoints: dict[int, np.ndarray], surface: np.ndarray, ca
     return task_frame(frame_rule(category), keypoints, surface, EVAL_ORIGIN_FRACTION)
 
 
-def score_at_place_pose(finger_contacts: int, keypoints, surface: np.ndarray, target, task: TaskSpec, category: str, result) -> None:
+def symmetric_frame(achieved: np.ndarray, wanted: np.ndarray, axis: str) -> np.ndarray:
+    """``achieved`` turned about its own ``axis`` (x, y or z) to lie nearest ``wanted`` (the
+    object is the same after such a turn: a cup about its up axis)."""
+    from useek.geometry.transforms import axis_angle_to_matrix, make_transform
+
+    unit = np.eye(3)[{"x": 0, "y": 1, "z": 2}[axis]]
+    turns = [make_transform(axis_angle_to_matrix(unit, a)) for a in np.linspace(-np.pi, np.pi, 721)]
+    return min((achieved @ t for t in turns), key=lambda f: rotation_angle(wanted[:3, :3].T @ f[:3, :3]))
+
+
+def score_at_place_pose(
+    finger_contacts: int, keypoints, surface: np.ndarray, target, task: TaskSpec, category: str, result, symmetry: str | None = None
+) -> None:
     """The episode's outcome once the hand is at the place pose: "dropped on the way" when no
     finger touches the object any more (wherever it lies, it is not scored), else
     :func:`score_placement` of its ground-truth ``keypoints`` and ``surface`` against ``target``."""
@@ -26,14 +38,17 @@ def score_at_place_pose(finger_contacts: int, keypoints, surface: np.ndarray, ta
         result.overall_success = False
         result.failure = "dropped on the way"
         return
-    score_placement(keypoints, surface, target, task, category, result)
+    score_placement(keypoints, surface, target, task, category, result, symmetry)
 
 
-def score_placement(keypoints, surface: np.ndarray, target, task: TaskSpec, category: str, result) -> None:
+def score_placement(keypoints, surface: np.ndarray, target, task: TaskSpec, category: str, result, symmetry: str | None = None) -> None:
     """Overall success: the object's ground-truth frame (from its keypoints and surface) within
-    the task's tolerances of the target's (``target`` = its keypoints and surface)."""
+    the task's tolerances of the target's (``target`` = its keypoints and surface); for an object
+    with a ``symmetry`` axis, up to a turn about it (:func:`symmetric_frame`)."""
     achieved = ground_truth_frame(keypoints, surface, category)
     wanted = ground_truth_frame(*target, category)
+    if symmetry is not None:
+        achieved = symmetric_frame(achieved, wanted, symmetry)
     result.pos_err_m = float(np.linalg.norm(achieved[:3, 3] - wanted[:3, 3]))
     errs = rotation_errors(achieved, wanted)
     result.rot_err_rad = float(rotation_angle(wanted[:3, :3].T @ achieved[:3, :3]))
@@ -41,4 +56,4 @@ def score_placement(keypoints, surface: np.ndarray, target, task: TaskSpec, cate
     result.failure = None if result.overall_success else f"placed off target ({result.pos_err_m:.3f} m, {np.round(errs, 3).tolist()} rad)"
 
 
-__all__ = ["EVAL_ORIGIN_FRACTION", "ground_truth_frame", "score_at_place_pose", "score_placement"]
+__all__ = ["EVAL_ORIGIN_FRACTION", "ground_truth_frame", "score_at_place_pose", "score_placement", "symmetric_frame"]

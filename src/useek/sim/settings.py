@@ -84,9 +84,11 @@ class ClosedLoopSettings:
 
     Attributes:
         enabled: look and correct (False: the open-loop place of the commanded grasp).
-        cameras: ``task`` (the table-corner cameras) or ``hand`` (cameras aimed at the held
-            object, ``camera_distance`` from the centre the robot expects it at).
-        camera_distance: how far the hand cameras stand from that centre (m).
+        cameras: ``task`` (the table-corner cameras) or ``hand`` (cameras aimed at the centre the
+            robot expects the held object at).
+        camera_distance: the least distance of the hand cameras from that centre (m); they stand
+            farther from a larger object, so that all of it is in view (its radius, from the
+            cloud seen before the grasp, fills at most 80 % of half the field of view).
         tolerance_m, tolerance_rad: a look corrects the place only when the object's observed
             relation to the hand differs from the one the place assumes by more than this.
         pre_place_look: look once more at the pre-place pose, before the straight descent.
