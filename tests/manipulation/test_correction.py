@@ -10,8 +10,8 @@ from useek.manipulation.correction import InHandRelation, corrected_place, hand_
 
 def _setup(seed: int = 0):
     rng = np.random.default_rng(seed)
-    frame0 = random_transform(rng)  # the object's frame before the grasp
     pick = random_transform(rng)  # the executed grasp
+    frame0 = pick @ make_transform(random_transform(rng)[:3, :3], [0.02, 0.0, 0.03])  # the object's frame before the grasp, near the grasp
     target = random_transform(rng)
     # the object turns in the hand by a known rotation about the fingers' closing axis, through the grasp point
     slip = make_transform(axis_angle_to_matrix(np.array([0.0, 1.0, 0.0]), 0.4), [0.0, 0.01, 0.0])
@@ -43,3 +43,15 @@ def test_a_look_corrects_only_beyond_its_tolerance():
     assert not still.corrected and still.relation is moved.relation  # within the tolerance: the place stays
     always = look_again(moved.relation, lifted @ nudge @ true_relation, lifted, "pre-place", 0.0, 0.0)
     assert always.corrected and always.relation.source == "pre-place"
+
+
+def test_a_look_that_sees_an_impossible_slip_keeps_the_place():
+    """A frame flipped by a perception error (a half turn about the object's axis) is not a slip the
+    fingers allow: beyond the largest plausible slip, the look leaves the assumed relation."""
+    frame0, pick, target, lifted, true_relation = _setup(2)
+    grasped = InHandRelation.at_grasp(frame0, pick)
+    flipped = lifted @ true_relation @ make_transform(np.diag([-1.0, 1.0, -1.0]))
+    out = look_again(grasped, flipped, lifted, "lifted", 0.005, 0.03, grasped, 0.05, 1.0)
+    assert out.implausible and not out.corrected and out.relation is grasped
+    fine = look_again(grasped, lifted @ true_relation, lifted, "lifted", 0.005, 0.03, grasped, 0.05, 1.0)
+    assert fine.corrected and not fine.implausible  # the real 0.4 rad slip is within reach

@@ -65,15 +65,25 @@ class LookOutcome:
     moved_rad: float
     corrected: bool
     relation: InHandRelation
+    implausible: bool = False
 
 
-def look_again(assumed: InHandRelation, frame_now: np.ndarray, hand_now: np.ndarray, name: str, tolerance_m: float, tolerance_rad: float) -> LookOutcome:
+def look_again(
+    assumed: InHandRelation, frame_now: np.ndarray, hand_now: np.ndarray, name: str, tolerance_m: float, tolerance_rad: float,
+    grasped: InHandRelation | None = None, max_slip_m: float = np.inf, max_slip_rad: float = np.inf,
+) -> LookOutcome:
     """Compare the relation observed by the look ``name`` (object frame ``frame_now`` with the
     hand at ``hand_now``) with ``assumed``; the observed relation replaces it when the two
-    differ by more than ``tolerance_m`` or ``tolerance_rad`` (both 0: always)."""
+    differ by more than ``tolerance_m`` or ``tolerance_rad`` (both 0: always), unless it is
+    farther than ``max_slip_m`` or ``max_slip_rad`` from ``grasped`` (the relation at the grasp):
+    a slip the fingers could not have let happen is a perception error (``implausible``)."""
     seen = hand_T_frame(frame_now, hand_now)
     moved_m, moved_rad = pose_error(seen, assumed.hand_T_frame)
     corrected = moved_m > tolerance_m or moved_rad > tolerance_rad
+    if corrected and grasped is not None:
+        slip_m, slip_rad = pose_error(seen, grasped.hand_T_frame)
+        if slip_m > max_slip_m or slip_rad > max_slip_rad:
+            return LookOutcome(moved_m, moved_rad, False, assumed, implausible=True)
     return LookOutcome(moved_m, moved_rad, corrected, InHandRelation(seen, name) if corrected else assumed)
 
 

@@ -84,8 +84,11 @@ def _look(stage: PlaceStage, grasp: ChosenGrasp, relation: InHandRelation, name:
         record["error"] = str(exc)
         return relation
     stage.result.reperception_s += seconds
-    outcome = look_again(relation, frame, view.hand, name, loop.tolerance_m, loop.tolerance_rad)
+    grasped = InHandRelation.at_grasp(grasp.frame, grasp.pick)
+    outcome = look_again(relation, frame, view.hand, name, loop.tolerance_m, loop.tolerance_rad, grasped, loop.max_slip_m, loop.max_slip_rad)
     record.update(points=view.points, seconds=seconds, moved_m=outcome.moved_m, moved_rad=outcome.moved_rad, corrected=outcome.corrected)
+    if outcome.implausible:
+        record["implausible"] = True
     if loop.measure_occlusion and index == 0:
         _measure_occlusion(stage, grasp, view, frame, truth, expected, index)
     if stage.cfg.record_look is not None and index == 0:

@@ -185,7 +185,7 @@ def _looks(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     per_look: dict[str, Counter] = {}
     for r in looked:
         for look in r["looks"]:
-            kind = "failed" if "error" in look else ("corrected" if look.get("corrected") else "kept")
+            kind = "failed" if "error" in look else ("corrected" if look.get("corrected") else ("implausible" if look.get("implausible") else "kept"))
             per_look.setdefault(look["look"], Counter())[kind] += 1
     out["looks"] = {name: dict(sorted(c.items())) for name, c in per_look.items()}
     out["place_sources"] = dict(sorted(Counter(r.get("place_source") or "none" for r in records).items()))

@@ -91,6 +91,9 @@ class ClosedLoopSettings:
             cloud seen before the grasp, fills at most 80 % of half the field of view).
         tolerance_m, tolerance_rad: a look corrects the place only when the object's observed
             relation to the hand differs from the one the place assumes by more than this.
+        max_slip_m, max_slip_rad: a look that sees the object moved in the hand by more than this
+            since the grasp is taken for a perception error (the fingers still hold it) and
+            leaves the place as it was.
         pre_place_look: look once more at the pre-place pose, before the straight descent.
         margin: inflation of the robot's collision parts in the self-filter (m).
         measure_occlusion: a diagnostic of the first look (read by no method): the same view
@@ -103,6 +106,8 @@ class ClosedLoopSettings:
     camera_distance: float = 0.6
     tolerance_m: float = 0.005
     tolerance_rad: float = 0.03
+    max_slip_m: float = 0.05
+    max_slip_rad: float = 1.0
     pre_place_look: bool = True
     margin: float = 0.01
     measure_occlusion: bool = True
@@ -114,7 +119,7 @@ class ClosedLoopSettings:
         for name in ("camera_distance",):
             if not getattr(self, name) > 0:
                 raise ValueError(f"closed-loop setting {name} must be positive, got {getattr(self, name)}")
-        for name in ("tolerance_m", "tolerance_rad", "margin"):
+        for name in ("tolerance_m", "tolerance_rad", "margin", "max_slip_m", "max_slip_rad"):
             if getattr(self, name) < 0:
                 raise ValueError(f"closed-loop setting {name} must be >= 0, got {getattr(self, name)}")
 
