@@ -149,3 +149,18 @@ def test_benchmark_rows_per_loop_and_protocol():
         loop_variants(["half"], ["executed"])
     with pytest.raises(ValueError, match="protocols must be among"):
         loop_variants(["closed"], ["drop"])
+
+
+def test_the_headline_table_puts_the_loops_and_protocols_side_by_side():
+    from useek.sim.benchmark import headline_table, row_kind
+
+    assert row_kind("useek (scene, open loop)") == ("useek (scene)", "open loop")
+    assert row_kind("icp (teleport)") == ("icp", "teleport") and row_kind("oracle") == ("oracle", "")
+
+    def row(grasp, overall, looking=None):
+        return {"grasp_success": grasp, "overall_success": overall, "mean_reperception_s": looking}
+
+    results = {"categories": {"knife": {"useek": row(0.6, 0.4, 0.05), "useek (open loop)": row(0.6, 0.3), "useek (teleport)": row(0.6, 0.5)}}}
+    lines = headline_table(results)
+    assert lines[0].startswith("| category | method | paper grasp / overall | closed loop grasp / overall | open loop grasp / overall | teleport")
+    assert lines[2] == "| knife | useek | 0.93 / 0.85 | 0.60 / 0.40 | 0.60 / 0.30 | 0.60 / 0.50 | 0.050 |"

@@ -16,6 +16,10 @@
 # mass hangs: the centroid of the cloud points beyond the mean of `sign_away_beyond` along the
 # primary axis, measured from the primary axis line; or away from the side of the primary axis
 # line where the `sign_away_from` keypoints lie).
+# Options: half_turn_check (the frame or its half turn about the primary axis, whichever puts the
+# cloud nearer the demo cloud; useek.manipulation.frames.nearer_demo_turn) and roll_candidates
+# (a robot executing the frame's grasp also tries the grasp of the frame's half turn about the
+# primary axis, after the frame's own: the roll's sign is the rule's weak cue).
 
 airplane:
   # x along the wingtips (left -> right), z along nose -> tail, origin = grasp projected on z

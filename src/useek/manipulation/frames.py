@@ -90,6 +90,7 @@ class FrameRule:
     tolerance: float = 0.05
     fallback: AxisRule | None = None
     half_turn_check: bool = False
+    roll_candidates: bool = False
 
     def __post_init__(self) -> None:
         if self.primary.kind != "keypoints":
@@ -143,7 +144,7 @@ def parse_frame_rules(data: Mapping) -> dict[str, FrameRule]:
         ValueError: a malformed rule (the message names the category and the problem).
     """
     rules = {}
-    known = {"primary", "secondary", "fallback", "origin", "tolerance", "half_turn_check"}
+    known = {"primary", "secondary", "fallback", "origin", "tolerance", "half_turn_check", "roll_candidates"}
     for category, d in data.items():
         try:
             if isinstance(d, Mapping) and set(d) - known:
@@ -156,6 +157,7 @@ def parse_frame_rules(data: Mapping) -> dict[str, FrameRule]:
                 tolerance=float(d.get("tolerance", 0.05)),
                 fallback=_axis_rule(d["fallback"]) if "fallback" in d else None,
                 half_turn_check=_flag(d.get("half_turn_check", False), "half_turn_check"),
+                roll_candidates=_flag(d.get("roll_candidates", False), "roll_candidates"),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"frame rule of {category!r}: {exc}") from exc

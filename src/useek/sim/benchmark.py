@@ -28,8 +28,48 @@ def _mm_rad(summary: dict[str, Any], prefix: str) -> str:
     return "-" if metres is None else f"{1000 * metres:.1f} / {summary[f'{prefix}_rad']:.3f}"
 
 
+#: The row kinds of the headline table: a label's loop or protocol tag -> its column.
+ROW_KINDS = {"": "closed loop", "open loop": "open loop", "teleport": "teleport"}
+
+
+def row_kind(label: str) -> tuple[str, str]:
+    """``(method with its perception, row kind)`` of a results row label:
+    ``"useek (scene, open loop)"`` -> ``("useek (scene)", "open loop")``; ``"icp"`` -> ``("icp", "")``."""
+    method, _, tags = label.partition(" (")
+    parts = [t for t in tags.rstrip(")").split(", ") if t]
+    kind = next((t for t in parts if t in ROW_KINDS), "")
+    rest = [t for t in parts if t != kind]
+    return (f"{method} ({', '.join(rest)})" if rest else method), kind
+
+
+def headline_table(results: dict[str, Any]) -> list[str]:
+    """Markdown lines: per category and method (and perception), grasp / overall success of the
+    closed loop, the open loop and the teleport protocol side by side, the paper's beside them,
+    with the closed loop's re-perception time."""
+    present = sorted({row_kind(label)[1] for per in results["categories"].values() for label in per}, key=list(ROW_KINDS).index)
+    lines = [
+        "| category | method | paper grasp / overall | " + " | ".join(f"{ROW_KINDS[k]} grasp / overall" for k in present) + " | re-perception s / episode |",
+        "|---|---|---|" + "---|" * len(present) + "---|",
+    ]
+    for category, per_method in results["categories"].items():
+        groups: dict[str, dict[str, Any]] = {}
+        for label, summary in per_method.items():
+            name, kind = row_kind(label)
+            groups.setdefault(name, {})[kind] = summary
+        for name, rows in groups.items():
+            paper = PAPER_SUCCESS.get(name, {}).get(category)
+            cells = [f"{rows[k]['grasp_success']:.2f} / {rows[k]['overall_success']:.2f}" if k in rows else "-" for k in present]
+            looking = rows.get("", {}).get("mean_reperception_s")
+            lines.append(
+                f"| {category} | {name} | {'-' if paper is None else f'{paper[0]:.2f} / {paper[1]:.2f}'} | " + " | ".join(cells)
+                + f" | {'-' if looking is None else f'{looking:.3f}'} |"
+            )
+    return lines
+
+
 def manipulation_table(results: dict[str, Any]) -> str:
-    """Markdown of a benchmark's ``results.json`` contents."""
+    """Markdown of a benchmark's ``results.json`` contents: the headline table (closed loop, open
+    loop and teleport side by side), then every row in full."""
     lines = [
         "# Manipulation benchmark: grasp / overall success",
         "",
@@ -45,6 +85,10 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "Rows: the executed protocol with the closed loop (the headline: the held object is looked at again after the lift and",
         "at the pre-place pose, and the place corrected); `(open loop)`: the place from the commanded grasp; `(teleport)`: NDF's",
         "protocol, the lifted object put at the commanded place in the commanded grasp's relation and scored there.",
+        "",
+        *headline_table(results),
+        "",
+        "Every row in full:",
         "",
         "| category | method | grasp | overall | paper grasp / overall | mean position error (m) | mean rotation error (rad) | inference s / execution | re-perception s / episode | wall s / episode | planning s / episode | median slip in hand (mm / rad) | median offset of pick; place; executed place (mm / rad) | failures |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -225,4 +269,4 @@ def run_manipulation_benchmark(
     return results
 
 
-__all__ = ["LOOP_VARIANTS", "PAPER_SUCCESS", "loop_table", "loop_variants", "manipulation_table", "run_manipulation_benchmark"]
+__all__ = ["LOOP_VARIANTS", "PAPER_SUCCESS", "ROW_KINDS", "headline_table", "loop_table", "row_kind", "loop_variants", "manipulation_table", "run_manipulation_benchmark"]

@@ -3,6 +3,7 @@ executable candidate, then approach, close, release the support and lift."""
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,7 +62,8 @@ def grasp_candidates(pick: np.ndarray, settings: ExecutionSettings, rng: np.rand
 
 def choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.ndarray, target_truth, intended: dict[str, np.ndarray], result, rng) -> ChosenGrasp | None:
     """Transfer every demo; try each one's nominal grasp and half-turn twin, then their
-    perturbations; the first candidate that IK reaches (pre-grasp free of the table and the
+    perturbations, then (for a rule with ``roll_candidates``) the same candidates of the frame's
+    half turn about its primary axis; the first candidate that IK reaches (pre-grasp free of the table and the
     object), with a straight, continuous approach and a planned path to the pre-grasp, is used.
     None, with ``result.failure`` set, when there is none. ``intended``: the instance's
     ground-truth grasp per demo name, against which ``result.pick_offset_*`` is measured."""
@@ -70,7 +72,7 @@ def choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.n
 
     s = panda.settings
     reasons: list[str] = []
-    staged: list[list[tuple]] = [[], []]
+    staged: list[list[tuple]] = [[], [], []]
     for demo in demos:
         try:
             frame, seconds = demo.method.frame(cloud, obj.world_keypoints(scene.client))
@@ -83,11 +85,20 @@ def choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.n
         offset = grasp_offset(grasp_pose, intended[demo.name])
         if result.pick_offset_rad is None or offset[1] < result.pick_offset_rad:
             result.pick_offset_m, result.pick_offset_rad = offset
+        twin = copy.deepcopy(rng)  # the turned frame's candidates get the same perturbations, and leave the stream as it was
         for i, (label, pick) in enumerate(grasp_candidates(grasp_pose, s, rng)):
             staged[0 if i < 2 else 1].append((demo, label, pick, frame, target_frame))
+        roll = getattr(demo.method, "roll_axis", None)
+        if roll is not None:  # the frame's half turn about its axis: its grasp after every candidate of the frame's own
+            from useek.manipulation.frames import half_turn
+
+            turned = frame @ half_turn(roll)
+            turned_pick, _ = demo.method.pick(cloud, turned)
+            for label, pick in grasp_candidates(turned_pick, s, twin):
+                staged[2].append((demo, f"turned frame, {label}", pick, turned, target_frame))
     free_of_both = panda.collision_checker([scene.table, obj.body])
     free_approach = panda.collision_checker([scene.table], touching=[obj.body])
-    for demo, label, pick, frame, target_frame in staged[0] + staged[1]:
+    for demo, label, pick, frame, target_frame in staged[0] + staged[1] + staged[2]:
         try:
             q_pre = panda.inverse(approach_pose(pick, s.approach_distance), is_free=free_of_both, near=panda.joints())
             descent = panda.cartesian_path(q_pre, pick, is_free=free_approach)

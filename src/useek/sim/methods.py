@@ -108,6 +108,13 @@ class KeypointFrameMethod(FramePick):
         frame = self.imitation.object_frame(cloud, self._source(truth))
         return frame, time.perf_counter() - start
 
+    @property
+    def roll_axis(self) -> str | None:
+        """The frame axis about which a half turn is also a grasp candidate (the rule's
+        ``roll_candidates``: its primary axis), or None."""
+        rule = self.imitation.rule
+        return rule.primary.axis if rule.roll_candidates else None
+
     def keypoints(self, cloud: np.ndarray, truth: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
         """The semantic keypoints the frame is built from (the oracle's: ``truth``)."""
         return self._source(truth).semantic_keypoints(np.asarray(cloud, dtype=np.float64))

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from useek.geometry.transforms import invert_transform, make_transform, pose_error
-from useek.manipulation.correction import InHandRelation, look_again
+from useek.manipulation.correction import InHandRelation, hand_T_frame, look_again
 from useek.manipulation.imitation import GraspTransfer
 from useek.sim.grasping import ChosenGrasp, Lifted
 from useek.sim.scoring import score_at_place_pose, score_placement
@@ -92,13 +92,14 @@ def _look(stage: PlaceStage, grasp: ChosenGrasp, relation: InHandRelation, name:
     if loop.measure_occlusion and index == 0:
         _measure_occlusion(stage, grasp, view, frame, truth, expected, index)
     if stage.cfg.record_look is not None and index == 0:
-        _record_look(stage, grasp, view, outcome.relation if outcome.corrected else InHandRelation(outcome.relation.hand_T_frame, name))
+        _record_look(stage, grasp, view, InHandRelation(hand_T_frame(frame, view.hand), name))
     return outcome.relation
 
 
 def _record_look(stage: PlaceStage, grasp: ChosenGrasp, view, seen: InHandRelation) -> None:
     """Write the look for ``useek place`` (:func:`~useek.sim.observation.record_look`), with the
-    place this look's observed relation gives and, for the picked instance, the exact one."""
+    place this look's observed relation gives (what ``useek place`` computes from the same
+    frames, whatever the tolerances decided) and, for the picked instance, the exact one."""
     from useek.sim.observation import record_look
 
     body = stage.obj.pose(stage.client)
