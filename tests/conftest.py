@@ -26,19 +26,20 @@ def keypointnet_root() -> Path:
     return KEYPOINTNET_ROOT
 
 
+def _shared_folder(name: str, what: str) -> Path:
+    root = SHARED_DATA / name
+    if not root.is_dir():
+        pytest.skip(f"{what} not found at {root} (set USEEK_SHARED_DATA)")
+    return root
+
+
 @pytest.fixture(scope="session")
 def real_objects_root() -> Path:
     """The real object meshes (``../shared/data/real_objects``); skips when absent."""
-    root = SHARED_DATA / "real_objects"
-    if not root.is_dir():
-        pytest.skip(f"real objects not found at {root} (set USEEK_SHARED_DATA)")
-    return root
+    return _shared_folder("real_objects", "real objects")
 
 
 @pytest.fixture(scope="session")
 def scanned_objects_root() -> Path:
     """The real scanned objects (``../shared/data/scanned_objects``); skips when absent."""
-    root = SHARED_DATA / "scanned_objects"
-    if not root.is_dir():
-        pytest.skip(f"scanned objects not found at {root} (set USEEK_SHARED_DATA)")
-    return root
+    return _shared_folder("scanned_objects", "scanned objects")

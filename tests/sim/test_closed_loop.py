@@ -24,7 +24,7 @@ def guitars(tmp_path_factory):
     return root
 
 
-def _run_with_slip(root, out, closed: bool, monkeypatch):
+def _run_with_slip(root, out, closed: bool, monkeypatch, estimate: str = "detect"):
     """One oracle guitar episode whose object is turned in the hand by SLIP right after the lift."""
     from useek.sim import episode
     from useek.sim.runner import plan_episodes, run_episodes, with_loop
@@ -43,16 +43,22 @@ def _run_with_slip(root, out, closed: bool, monkeypatch):
 
     monkeypatch.setattr(episode, "place_and_score", slipped)
     configs = with_loop(plan_episodes("guitar", "oracle", root, 1, seed=0), closed=closed)
+    configs = [dataclasses.replace(c, execution=dataclasses.replace(c.execution, closed_loop=dataclasses.replace(c.execution.closed_loop, estimate=estimate))) for c in configs]
     run_episodes(configs, out, workers=1, progress=False)
     return json.loads((out / "episodes.jsonl").read_text().splitlines()[0])
 
 
-def test_a_slip_in_the_hand_is_corrected_and_fails_open_loop(guitars, tmp_path, monkeypatch):
-    closed = _run_with_slip(guitars, tmp_path / "closed", True, monkeypatch)
+@pytest.mark.parametrize("estimate", ["detect", "track"])
+def test_a_slip_in_the_hand_is_corrected_and_fails_open_loop(guitars, tmp_path, monkeypatch, estimate):
+    """Both estimates of the object in the hand see the slip: the oracle's own keypoints, and the
+    cloud seen before the grasp registered onto the in-hand cloud."""
+    closed = _run_with_slip(guitars, tmp_path / "closed", True, monkeypatch, estimate)
     assert closed["grasp_success"] and closed["overall_success"], closed
     first = closed["looks"][0]
     assert first["look"] == "lifted" and first["corrected"] and first["moved_rad"] == pytest.approx(SLIP, abs=0.05)
     assert closed["slip_carry_rad"] > 0.25 and closed["final_place_offset_rad"] < 0.05 and closed["place_source"] in ("lifted", "pre-place")
+    if estimate == "track":
+        return
     opened = _run_with_slip(guitars, tmp_path / "open", False, monkeypatch)  # negative control: the same episode, open loop
     assert opened["grasp_success"] and not opened["overall_success"] and opened["failure"].startswith("placed off target"), opened
     assert opened["looks"] == [] and opened["place_source"] == "grasp" and opened["rot_err_rad"] > 0.25
@@ -87,7 +93,7 @@ def test_the_teleport_protocol_scores_the_commanded_place(guitars):
             pick = frame @ make_transform(None, [0.0, 0.0, 0.05])
             grasp = ChosenGrasp("neck", "nominal", pick, frame, target_frame @ off, None, np.zeros(7), [], [])
             result = EpisodeResult(0, cfg.instance_model, grasp_success=True, protocol="teleport")
-            stage = PlaceStage(panda, scene, obj, cfg, task, _NoRecorder(), result, wanted, np.zeros((0, 3)), target, frame[:3, 3], 0.5, (0, 0, 3))
+            stage = PlaceStage(panda, scene, obj, cfg, task, _NoRecorder(), result, wanted, np.zeros((0, 3)), target, obj.world_surface(scene.client), (0, 0, 3))
             teleport_and_score(stage, grasp, Lifted(np.zeros(7), np.eye(4), initial))
             return result
 

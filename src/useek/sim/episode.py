@@ -237,11 +237,9 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     lifted = grasp_and_lift(panda, scene, obj, grasp, task.lift, task.success_lift, recorder, result)
     if lifted is None:
         return result
-    seen_points = np.asarray(cloud, dtype=np.float64)
-    centroid = seen_points.mean(axis=0)
     stage = PlaceStage(
         panda, scene, obj, cfg, task, recorder, result, (target_truth, target_surface), target_cloud,
-        poses.target if cfg.target_model == cfg.instance_model else None, centroid, float(np.linalg.norm(seen_points - centroid, axis=1).max()), (cfg.seed, cfg.episode, 3),
+        poses.target if cfg.target_model == cfg.instance_model else None, np.asarray(cloud, dtype=np.float64), (cfg.seed, cfg.episode, 3),
     )
     (teleport_and_score if cfg.protocol == "teleport" else place_and_score)(stage, grasp, lifted)
     return result

@@ -39,9 +39,9 @@ class PlaceStage:
         target_cloud: what the method saw of the target (for a recorded look).
         target_pose: the object's true target pose when the target is the picked instance (the
             exact-place diagnostics), else None.
-        centroid, radius: the centroid of the cloud the method saw before the grasp (world),
-            and its largest distance from it: where the hand cameras aim, carried by the hand,
-            and how far they stand.
+        cloud: the cloud the method saw before the grasp (world); its centroid and its largest
+            distance from it say where the hand cameras aim (carried by the hand) and how far
+            they stand; the ``track`` estimate registers it onto the in-hand cloud.
         seed: the sensing seed of the looks (one stream per look).
     """
 
@@ -55,13 +55,34 @@ class PlaceStage:
     target: tuple
     target_cloud: np.ndarray
     target_pose: np.ndarray | None
-    centroid: np.ndarray
-    radius: float
+    cloud: np.ndarray
     seed: tuple[int, ...]
 
     @property
     def client(self):
         return self.scene.client
+
+    @property
+    def centroid(self) -> np.ndarray:
+        return self.cloud.mean(axis=0)
+
+    @property
+    def radius(self) -> float:
+        return float(np.linalg.norm(self.cloud - self.centroid, axis=1).max())
+
+
+def _tracked_frame(stage: PlaceStage, grasp: ChosenGrasp, relation: InHandRelation, hand: np.ndarray, cloud: np.ndarray) -> tuple[np.ndarray, float]:
+    """The ``track`` estimate: the cloud seen before the grasp, moved as the assumed relation says
+    the object moved, registered onto the in-hand ``cloud``; ``(frame now, seconds)``."""
+    import time
+
+    from useek.geometry.icp import trimmed_icp
+
+    start = time.perf_counter()
+    motion = hand @ relation.hand_T_frame @ invert_transform(grasp.frame)  # the object then -> now, as assumed
+    predicted = stage.cloud @ motion[:3, :3].T + motion[:3, 3]
+    fit = trimmed_icp(predicted, cloud)
+    return fit.transform @ motion @ grasp.frame, time.perf_counter() - start
 
 
 def _look(stage: PlaceStage, grasp: ChosenGrasp, relation: InHandRelation, name: str, index: int) -> InHandRelation:
@@ -79,7 +100,10 @@ def _look(stage: PlaceStage, grasp: ChosenGrasp, relation: InHandRelation, name:
     truth = stage.obj.world_keypoints(stage.client)
     try:
         view = observe_held(stage.scene, stage.panda, stage.obj.body, stage.cfg, np.random.default_rng([*stage.seed, index]), expected, stage.radius)
-        frame, seconds = grasp.method.frame(view.cloud, truth)
+        if loop.estimate == "track":
+            frame, seconds = _tracked_frame(stage, grasp, relation, view.hand, view.cloud)
+        else:
+            frame, seconds = grasp.method.frame(view.cloud, truth)
     except ValueError as exc:  # SceneError, FrameError: nothing usable seen; the place stays as it was
         record["error"] = str(exc)
         return relation

@@ -75,6 +75,8 @@ UNTUNED_CONTACT = ContactSettings(finger_spinning_friction=0.2, friction_anchor=
 #: Which cameras look at the held object: the task's four table-corner cameras, or four cameras
 #: aimed at the object in the hand (as EDF re-observes the grasped object).
 IN_HAND_CAMERAS = ("task", "hand")
+#: How a look estimates the held object's frame (see ClosedLoopSettings.estimate).
+IN_HAND_ESTIMATES = ("detect", "track")
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,10 @@ class ClosedLoopSettings:
         enabled: look and correct (False: the open-loop place of the commanded grasp).
         cameras: ``task`` (the table-corner cameras) or ``hand`` (cameras aimed at the centre the
             robot expects the held object at).
+        estimate: how a look finds the object's frame in the hand: ``detect`` (the method's own
+            perception on the in-hand cloud) or ``track`` (the cloud seen before the grasp,
+            carried by the relation the place assumes, registered onto the in-hand cloud by
+            trimmed ICP: the frame found before the grasp, moved by the slip measured).
         camera_distance: the least distance of the hand cameras from that centre (m); they stand
             farther from a larger object, so that all of it is in view (its radius, from the
             cloud seen before the grasp, fills at most 80 % of half the field of view).
@@ -103,6 +109,7 @@ class ClosedLoopSettings:
 
     enabled: bool = True
     cameras: str = "hand"
+    estimate: str = "detect"
     camera_distance: float = 0.6
     tolerance_m: float = 0.005
     tolerance_rad: float = 0.03
@@ -116,6 +123,8 @@ class ClosedLoopSettings:
         check_fields(self)
         if self.cameras not in IN_HAND_CAMERAS:
             raise ValueError(f"closed-loop cameras must be one of {IN_HAND_CAMERAS}, got {self.cameras!r}")
+        if self.estimate not in IN_HAND_ESTIMATES:
+            raise ValueError(f"closed-loop estimate must be one of {IN_HAND_ESTIMATES}, got {self.estimate!r}")
         for name in ("camera_distance",):
             if not getattr(self, name) > 0:
                 raise ValueError(f"closed-loop setting {name} must be positive, got {getattr(self, name)}")
@@ -185,4 +194,4 @@ class ExecutionSettings:
                 raise ValueError(f"execution setting {name} must be positive, got {getattr(self, name)}")
 
 
-__all__ = ["ClosedLoopSettings", "ContactSettings", "ExecutionSettings", "IKSettings", "IN_HAND_CAMERAS", "OPEN_LOOP", "UNTUNED_CONTACT"]
+__all__ = ["ClosedLoopSettings", "ContactSettings", "ExecutionSettings", "IKSettings", "IN_HAND_CAMERAS", "IN_HAND_ESTIMATES", "OPEN_LOOP", "UNTUNED_CONTACT"]
