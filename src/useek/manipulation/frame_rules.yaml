@@ -46,10 +46,17 @@ knife:
   # right on 198 of 200 procedural test knives with annotated keypoints and 162 of 200 with the
   # shipped student's. The blade's mass below the handle's line (the earlier cue) was right on
   # 153 and 162: a narrow blade on a high spine hangs above the line.
+  # The heel sits a few millimetres to a centimetre or two off the axis, so a keypoint error of
+  # that size flips the roll (the shipped student's keypoints are 1-4 cm off on camera clouds):
+  # the grasp of the frame's half turn about the axis is tried when the frame's own is not
+  # executable (a lying knife's flipped grasp comes from under the table). On 40 feasible knife
+  # episodes this took USEEK from 0.40 to 0.60 overall (IK failures 15 -> 2) and left the oracle
+  # at 0.925 (docs/results/manipulation/knife_roll).
   primary: {axis: y, kind: keypoints, from: [1], to: [0]}
   secondary: {axis: z, kind: flat_side, near: [0, 3], radius: 0.08, sign_away_from: [3]}
   origin: {kind: grasp_on_axis}
   tolerance: 0.02
+  roll_candidates: true
 
 mug:
   # y along the body axis (bottom -> rim), z from the handle toward the body (handle at -z)

@@ -31,6 +31,14 @@ class DemoGrasp:
     place: tuple[np.ndarray, np.ndarray] | None = None  # (cloud, gripper) of the place demonstration
     keypoints: dict | None = None  # the demo object's annotated keypoints (world), which name a detector's channels
 
+    @property
+    def closing_offset(self) -> float | None:
+        """The demo grasp's offset from the middle of the part between its fingers
+        (:func:`useek.manipulation.refinement.closing_offset`)."""
+        from useek.manipulation.refinement import closing_offset
+
+        return closing_offset(self.cloud, self.gripper)
+
 
 _DEMO_CACHE: dict[tuple, list[DemoGrasp]] = {}
 

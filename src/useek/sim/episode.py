@@ -115,6 +115,8 @@ class EpisodeResult:
     # the smaller over its half-turn twin; of the demo whose angle is smallest (None: no frame)
     pick_offset_m: float | None = None
     pick_offset_rad: float | None = None
+    centring_shift_m: float | None = None  # how far centre_grasps moved the transferred grasp along its closing axis
+    pick_offset_local: list | None = None  # that pick in the ground-truth grasp's frame: x, y (closing), z (approach) m, rotation vector rad
     # the commanded place pose against the place that moves the object exactly from its initial
     # to its target pose with the executed pick: the method's place error before any slip (None:
     # no place computed, or a target instance other than the picked one)
@@ -230,7 +232,9 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     if cfg.observations is not None:
         surfaces = (obj.world_surface(scene.client), target_surface)
         save_observations(Path(cfg.observations), cfg, demos, (cloud, target_cloud), surfaces, (poses.initial, poses.target), intended)
-    grasp = choose_grasp(panda, scene, demos, obj, cloud, target_cloud, target_truth, intended, result, np.random.default_rng([cfg.seed, cfg.episode, 2]))
+    grasp = choose_grasp(
+        panda, scene, demos, obj, cloud, target_cloud, target_truth, intended, result, np.random.default_rng([cfg.seed, cfg.episode, 2]), task.centre_grasps
+    )
     if grasp is None:
         return result
     result.demo, result.candidate = grasp.demo, grasp.candidate

@@ -45,6 +45,19 @@ class Lifted:
     body_at_grasp: np.ndarray
 
 
+def local_offset(pick: np.ndarray, reference: np.ndarray) -> list[float]:
+    """``pick`` in the frame of ``reference`` (or of its half-turn twin, whichever is nearer in
+    angle): ``[x, y, z]`` of its origin (m; y is the closing axis, z the approach) then its
+    rotation vector (rad), a diagnostic of which way a transferred grasp is off."""
+    from scipy.spatial.transform import Rotation
+
+    from useek.geometry.transforms import invert_transform, rotation_angle
+
+    nearer = min((reference, reference @ HALF_TURN_Z), key=lambda r: rotation_angle(r[:3, :3].T @ pick[:3, :3]))
+    rel = invert_transform(nearer) @ pick
+    return [*rel[:3, 3].tolist(), *Rotation.from_matrix(rel[:3, :3]).as_rotvec().tolist()]
+
+
 def grasp_candidates(pick: np.ndarray, settings: ExecutionSettings, rng: np.random.Generator) -> list[tuple[str, np.ndarray]]:
     """The transferred grasp, its half-turn twin, then ``settings.grasp_perturbations`` seeded
     variations of them: shifted along the closing (y) and approach (z) axes by up to
@@ -60,13 +73,17 @@ def grasp_candidates(pick: np.ndarray, settings: ExecutionSettings, rng: np.rand
     return out
 
 
-def choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.ndarray, target_truth, intended: dict[str, np.ndarray], result, rng) -> ChosenGrasp | None:
+def choose_grasp(
+    panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.ndarray, target_truth, intended: dict[str, np.ndarray], result, rng, centre: bool = False
+) -> ChosenGrasp | None:
     """Transfer every demo; try each one's nominal grasp and half-turn twin, then their
     perturbations, then (for a rule with ``roll_candidates``) the same candidates of the frame's
     half turn about its primary axis; the first candidate that IK reaches (pre-grasp free of the table and the
     object), with a straight, continuous approach and a planned path to the pre-grasp, is used.
     None, with ``result.failure`` set, when there is none. ``intended``: the instance's
-    ground-truth grasp per demo name, against which ``result.pick_offset_*`` is measured."""
+    ground-truth grasp per demo name, against which ``result.pick_offset_*`` is measured.
+    ``centre`` (with ``ExecutionSettings.centre_grasps``): re-centre each transferred grasp
+    between the fingers as the demo's was."""
     from useek.sim.panda import IKError
     from useek.sim.planner import PlanningError
 
@@ -82,9 +99,16 @@ def choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.n
             reasons.append(f"{demo.name}: no frame ({exc})")
             continue
         result.inference_s = max(result.inference_s, seconds + seconds2 + seconds3)
+        centring = centre and s.centre_grasps
+        if centring:
+            from useek.manipulation.refinement import recentred_grasp
+
+            grasp_pose, shift = recentred_grasp(grasp_pose, cloud, demo.closing_offset)
+            result.centring_shift_m = shift
         offset = grasp_offset(grasp_pose, intended[demo.name])
         if result.pick_offset_rad is None or offset[1] < result.pick_offset_rad:
             result.pick_offset_m, result.pick_offset_rad = offset
+            result.pick_offset_local = local_offset(grasp_pose, intended[demo.name])
         twin = copy.deepcopy(rng)  # the turned frame's candidates get the same perturbations, and leave the stream as it was
         for i, (label, pick) in enumerate(grasp_candidates(grasp_pose, s, rng)):
             staged[0 if i < 2 else 1].append((demo, label, pick, frame, target_frame))
@@ -94,6 +118,8 @@ def choose_grasp(panda, scene, demos, obj, cloud: np.ndarray, target_cloud: np.n
 
             turned = frame @ half_turn(roll)
             turned_pick, _ = demo.method.pick(cloud, turned)
+            if centring:
+                turned_pick = recentred_grasp(turned_pick, cloud, demo.closing_offset)[0]
             for label, pick in grasp_candidates(turned_pick, s, twin):
                 staged[2].append((demo, f"turned frame, {label}", pick, turned, target_frame))
     free_of_both = panda.collision_checker([scene.table, obj.body])
@@ -149,4 +175,4 @@ def grasp_and_lift(panda, scene, obj, grasp: ChosenGrasp, lift: float, success_l
     return Lifted(path[-1], in_hand, body_at_grasp)
 
 
-__all__ = ["ChosenGrasp", "Lifted", "choose_grasp", "grasp_and_lift", "grasp_candidates"]
+__all__ = ["ChosenGrasp", "Lifted", "choose_grasp", "grasp_and_lift", "grasp_candidates", "local_offset"]

@@ -113,8 +113,8 @@ class ClosedLoopSettings:
     camera_distance: float = 0.6
     tolerance_m: float = 0.005
     tolerance_rad: float = 0.03
-    max_slip_m: float = 0.05
-    max_slip_rad: float = 1.0
+    max_slip_m: float = 0.1
+    max_slip_rad: float = 2.0
     pre_place_look: bool = True
     margin: float = 0.01
     measure_occlusion: bool = True
@@ -159,6 +159,9 @@ class ExecutionSettings:
             half-turn twin) tried when neither is executable.
         perturbation_shift, perturbation_angle: their largest shift along the closing and the
             approach axes (m), and turn about the approach axis (rad).
+        centre_grasps: on tasks that ask for it (``TaskSpec.centre_grasps``), shift each
+            transferred grasp along its closing axis so that it sits between the fingers as the
+            demo's did (:mod:`useek.manipulation.refinement`).
         contact: the finger and object contact model.
         ik, planner: inverse-kinematics and motion-planning settings.
         closed_loop: looking at the held object again and correcting the place.
@@ -178,6 +181,7 @@ class ExecutionSettings:
     grasp_perturbations: int = 4
     perturbation_shift: float = 0.005
     perturbation_angle: float = 0.087
+    centre_grasps: bool = True
     contact: ContactSettings = field(default_factory=ContactSettings)
     ik: IKSettings = field(default_factory=IKSettings)
     planner: PlannerSettings = field(default_factory=PlannerSettings)

@@ -63,6 +63,10 @@ class TaskSpec:
             as a grasp success.
         position_tolerance, angle_tolerance: overall success (metres; radians per rotational
             degree of freedom).
+        centre_grasps: re-centre transferred grasps between the fingers as the demo's was
+            (:mod:`useek.manipulation.refinement`): for a grasp on a bar-like part (a neck, a
+            fuselage, a mug's body), not one next to a wider part that the fingers' slab would
+            also see (a knife's handle by the blade).
     """
 
     category: str
@@ -82,6 +86,7 @@ class TaskSpec:
     success_lift: float = 0.10
     position_tolerance: float = 0.05
     angle_tolerance: float = 0.2
+    centre_grasps: bool = False
 
     def __post_init__(self) -> None:
         if self.initial not in POSE_KINDS:
@@ -178,7 +183,7 @@ def parse_task(category: str, d: Any, source: str = "task") -> TaskSpec:
     where = f"{source}: {category}"
     if not isinstance(d, dict):
         raise ValueError(f"{where}: expected a mapping, got {d!r}")
-    known = {"grasps", "initial", *_ROTATION_FIELDS, *_VECTOR_FIELDS, *_SCALAR_FIELDS}
+    known = {"grasps", "initial", "centre_grasps", *_ROTATION_FIELDS, *_VECTOR_FIELDS, *_SCALAR_FIELDS}
     unknown = set(d) - known
     if unknown:
         raise ValueError(f"{where}: unknown keys {sorted(unknown)}; known: {', '.join(sorted(known))}")
@@ -192,6 +197,10 @@ def parse_task(category: str, d: Any, source: str = "task") -> TaskSpec:
             fields[k] = _numbers([d[k]], 1, f"{where}.{k}")[0]
     if "initial" in d:
         fields["initial"] = str(d["initial"])
+    if "centre_grasps" in d:
+        if not isinstance(d["centre_grasps"], bool):
+            raise ValueError(f"{where}.centre_grasps: expected true or false, got {d['centre_grasps']!r}")
+        fields["centre_grasps"] = d["centre_grasps"]
     try:
         return TaskSpec(category, tuple(_grasp(g, f"{where}.grasps[{i}]") for i, g in enumerate(grasps)), **fields)
     except ValueError as exc:
