@@ -119,5 +119,5 @@ def test_shared_options_are_declared_once():
             hints = typing.get_type_hints(fn, include_extras=True)
             for param in inspect.signature(fn).parameters:
                 uses.update({a: [*uses[a], fn.__name__] for a in aliases if hints.get(param) == getattr(common, a)})
-    assert len(uses["Threads"]) + len(uses["ThreadsPerProcess"]) == 14  # ndf overfit / evaluate, grasp, sim scene-keypoints added
+    assert len(uses["Threads"]) + len(uses["ThreadsPerProcess"]) == 15  # ndf overfit / evaluate, grasp, place, sim scene-keypoints added
     assert len(uses["DepthNoise"]) == len(uses["Dropout"]) == 4

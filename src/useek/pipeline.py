@@ -197,15 +197,12 @@ def kept_channels(teacher_dir: Path, data: Path, category: str | Category, k: in
 def objects_stage(s: PipelineSettings, console: Console) -> None:
     """With ``s.objects``: write its objects as a KeypointNet-format root at ``s.data``
     (:func:`useek.data.objects_folder.build_objects_root`), or reuse the one written there from the
-    same folder with the same settings."""
-    from useek.data.objects_folder import OBJECTS_META, build_objects_root, read_objects_meta
+    same files (a content fingerprint: names, sizes, hashes) with the same settings."""
+    from useek.data.objects_folder import build_objects_root, objects_root_is_current
 
-    meta_path = Path(s.data) / OBJECTS_META
-    if meta_path.is_file():
-        meta = read_objects_meta(s.data)
-        if (meta["source"], meta["align"], meta["n_points"], meta["seed"]) == (str(s.objects), s.align, s.student_points, s.seed):
-            console.print(f"[green]objects: written earlier from {s.objects}, reusing {s.data}")
-            return
+    if objects_root_is_current(s.data, s.objects, s.student_points, s.align, s.seed, s.keypoints):
+        console.print(f"[green]objects: written earlier from the same files of {s.objects}, reusing {s.data}")
+        return
     console.print(f"[bold]objects[/] {s.objects} -> {s.data}")
     root = build_objects_root(s.objects, s.category, s.data, s.student_points, s.align, s.seed, keypoints=s.keypoints, progress=s.progress)
     console.print(f"  {sum(len(v) for v in root.splits.values())} objects: " + ", ".join(f"{k} {len(v)}" for k, v in root.splits.items()))

@@ -125,3 +125,23 @@ def test_objects_folder_trains_end_to_end_and_is_scored_label_free(meshes, tmp_p
     assert all(np.isfinite(rows[m]["consistency"]).all() and len(rows[m]["consistency"]) == 8 for m in rows)
     again = run_pipeline(s, Console(quiet=True))  # every stage reused, same numbers
     assert again["label_free"] == summary["label_free"]
+
+
+def test_an_objects_root_is_reused_only_for_the_same_files_and_settings(meshes, tmp_path, forget_name):
+    """Reuse is decided by the files' content, not the folder's path: adding, changing or
+    removing an object makes the root stale; other settings do too."""
+    from useek.data.objects_folder import objects_root_is_current
+
+    folder = tmp_path / "objects"
+    shutil.copytree(meshes, folder)
+    build_objects_root(folder, NAME, tmp_path / "root", n_points=256, progress=False)
+    assert objects_root_is_current(tmp_path / "root", folder, 256, "none", 0)
+    assert not objects_root_is_current(tmp_path / "root", folder, 512, "none", 0)
+    assert not objects_root_is_current(tmp_path / "root", folder, 256, "pca", 0)
+    extra = sorted(folder.iterdir())[0]
+    shutil.copy(extra, folder / "added.obj")
+    assert not objects_root_is_current(tmp_path / "root", folder, 256, "none", 0)  # a file added under the same path
+    (folder / "added.obj").unlink()
+    assert objects_root_is_current(tmp_path / "root", folder, 256, "none", 0)
+    extra.write_bytes(extra.read_bytes() + b"\n# changed\n")
+    assert not objects_root_is_current(tmp_path / "root", folder, 256, "none", 0)

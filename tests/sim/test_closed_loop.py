@@ -170,3 +170,15 @@ def test_the_headline_table_puts_the_loops_and_protocols_side_by_side():
     lines = headline_table(results)
     assert lines[0].startswith("| category | method | paper grasp / overall | closed loop grasp / overall | open loop grasp / overall | teleport")
     assert lines[2] == "| knife | useek | 0.93 / 0.85 | 0.60 / 0.40 | 0.60 / 0.30 | 0.60 / 0.50 | 0.050 |"
+
+
+def test_the_committed_manipulation_table_is_what_its_results_render():
+    """docs/results/manipulation/table.md is rendered from results.json beside it (a number
+    changed in the table alone, or in the README's copy, fails here or in test_docs)."""
+    from pathlib import Path
+
+    from useek.sim.benchmark import manipulation_table
+
+    folder = Path(__file__).resolve().parents[2] / "docs" / "results" / "manipulation"
+    results = json.loads((folder / "results.json").read_text())
+    assert manipulation_table(results) == (folder / "table.md").read_text(), "run `useek sim table docs/results/manipulation/results.json`"

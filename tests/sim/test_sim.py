@@ -600,3 +600,28 @@ def test_the_demo_cache_key_tells_task_files_and_object_sets_apart():
     }
     for name, value in differ.items():
         assert demo_cache_key(dataclasses.replace(base, **{name: value})) != demo_cache_key(base), name
+
+
+def test_every_config_field_but_the_episodes_own_is_in_the_demo_key():
+    """The key is derived from the config's fields: changing any field outside the episode's own
+    (instance, target, poses, outputs, scoring) changes it, a field added later included."""
+    from useek.sim.cameras import CameraSettings
+    from useek.sim.demos import EPISODE_OWN_FIELDS
+    from useek.sim.episode import EpisodeConfig, demo_cache_key
+    from useek.sim.settings import ExecutionSettings
+
+    base = EpisodeConfig("knife", "useek", "data", "demo", "a", "a", 0)
+    others = {
+        str: "other", int: 5, float: 0.7, bool: True, CameraSettings: CameraSettings(depth_noise=0.001),
+        ExecutionSettings: dataclasses.replace(ExecutionSettings(), joint_step=0.03),
+    }
+    for f in dataclasses.fields(EpisodeConfig):
+        value = getattr(base, f.name)
+        changed = {"perception": "scene", "protocol": "teleport", "ndf_settings": (1.0, 2.0, 3.0), "spare_models": ("z",), "model": "m"}.get(f.name)
+        if changed is None:
+            changed = others.get(type(value), "other")
+        moved = dataclasses.replace(base, **{f.name: changed})
+        if f.name in EPISODE_OWN_FIELDS:
+            assert demo_cache_key(moved) == demo_cache_key(base), f.name
+        else:
+            assert demo_cache_key(moved) != demo_cache_key(base), f.name

@@ -1,5 +1,5 @@
 """``python -m useek.cli``."""
 
-from useek.cli import app
+from useek.cli import main
 
-app()
+main()

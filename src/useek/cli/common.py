@@ -18,6 +18,15 @@ app = typer.Typer(
     rich_markup_mode="markdown",
 )
 console = Console()
+
+
+@app.callback()
+def _root(
+    debug: bool = typer.Option(False, "--debug", help="On a failure, show the traceback instead of one line naming the problem (exit code 2)."),
+) -> None:
+    """useek: unsupervised SE(3)-equivariant 3D keypoints for one-shot manipulation."""
+
+
 benchmark_app = typer.Typer(help="Long measurements that train what is missing, evaluate and write a report.", no_args_is_help=True)
 app.add_typer(benchmark_app, name="benchmark")
 sim_app = typer.Typer(help="One-shot pick-and-place in PyBullet (headless).", no_args_is_help=True)
@@ -119,18 +128,42 @@ def _ndf_settings(text: str | None) -> tuple[float, ...] | None:
     return values
 
 
+def output_path_problem(path: Path) -> str | None:
+    """Why a file cannot be written at ``path`` (it is a folder, or a part of its folder path is
+    a file), or None."""
+    if path.is_dir():
+        return f"{path} is a folder, not a file"
+    for parent in path.parents:
+        if parent.exists():
+            return None if parent.is_dir() else f"{parent} is a file, so {path} cannot be written"
+    return None
+
+
+def _check_outputs(**paths: Optional[Path]) -> None:
+    """Refuse (one line, exit 2) before any work when an output file cannot be written; keyword
+    names are the options (``html=...`` for ``--html``)."""
+    for option, path in paths.items():
+        problem = None if path is None else output_path_problem(Path(path))
+        if problem:
+            _fail(f"--{option.replace('_', '-')}: {problem}")
+
+
 def _emit_json(text: str, out: Optional[Path], done: str) -> None:
-    """Print a JSON document, or write it to ``out`` (its folder created) and say ``done``."""
+    """Print a JSON document, or write it atomically to ``out`` (its folder created) and say ``done``."""
     if out is None:
         console.print_json(text)
         return
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text + "\n")
+    from useek.io import atomic_write_text
+
+    atomic_write_text(out, text + "\n")
     console.print(f"{done} -> {out}")
 
 
 def _fail(message: str) -> None:
-    console.print(f"[bold red]error:[/] {message}")
+    """Print one line ``error: <message>`` (the message verbatim, brackets included) and exit with code 2."""
+    from rich.markup import escape
+
+    console.print(f"[bold red]error:[/] {escape(message)}", soft_wrap=True)
     raise typer.Exit(code=2)
 
 

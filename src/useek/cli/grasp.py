@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from useek.cli.common import Threads, _emit_json, _fail, _threads, app
+from useek.cli.common import Threads, _check_outputs, _emit_json, _fail, _threads, app
 
 
 def _floats(text: Optional[str], count: int, name: str) -> Optional[tuple[float, ...]]:
@@ -45,6 +45,7 @@ def grasp(
     from useek.perception.segmentation import SceneSettings
 
     _threads(threads)
+    _check_outputs(out=out, html=html)
     point = _floats(near, 3, "--near")
     try:
         settings = SceneSettings(_floats(box_min, 3, "--box-min"), _floats(box_max, 3, "--box-max"), select="nearest" if point else "largest", near=point)
@@ -85,6 +86,7 @@ def place(
     from useek.perception.segmentation import SceneSettings
 
     _threads(threads)
+    _check_outputs(out=out, html=html)
     point = _floats(target_near, 3, "--target-near")
     try:
         target_settings = SceneSettings(select="nearest" if point else "largest", near=point)

@@ -29,6 +29,7 @@ from useek.cli.common import (
     ThreadsPerProcess,
     Workers,
     _csv,
+    _check_outputs,
     _emit_json,
     _fail,
     _train,
@@ -236,6 +237,7 @@ def detect(
     from useek.detector import Detector
 
     _threads(threads)
+    _check_outputs(out=out, png=png, html=html)
     try:
         points = read_cloud(cloud)
         detector = Detector.load(model, nms_radius=nms_radius)

@@ -234,10 +234,11 @@ def sim_record(
     distractors: int = typer.Option(2, min=0, help="Other categories' test shapes standing on the table around the object."),
     data: ProceduralMeshes = Path("data/procedural"),
     seed: SimSeed = 0,
-    depth_scale: float = typer.Option(1e-4, min=1e-6, help="Metres per unit of the 16-bit depth PNGs."),
+    depth_scale: float = typer.Option(1e-4, help="Metres per unit of the 16-bit depth PNGs (at most 0.001: 1 mm; at least the far plane / 65535)."),
     masks: bool = typer.Option(True, help="Also write the object's mask per camera (ground truth for comparisons; `useek grasp` uses masks it finds)."),
     depth_noise: DepthNoise = 0.0,
     dropout: Dropout = 0.0,
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a recording already in OUT (its scenes and demo are removed first)."),
 ) -> None:
     """Record simulated scenes as depth frames (the format `useek grasp` reads): four 320x240
     corner cameras, the object in the task's random initial pose, distractors on the table; plus
@@ -246,7 +247,7 @@ def sim_record(
     from useek.sim.scene_keypoints import record_scenes
 
     try:
-        folders = record_scenes(category, data, out, scenes, distractors, seed, CameraSettings(depth_noise=depth_noise, dropout=dropout), depth_scale, masks)
+        folders = record_scenes(category, data, out, scenes, distractors, seed, CameraSettings(depth_noise=depth_noise, dropout=dropout), depth_scale, masks, overwrite=overwrite)
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     console.print(f"{len(folders)} scenes and the demo -> {out}")
@@ -274,3 +275,24 @@ def sim_scene_keypoints(
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     typer.echo(keypoints_table(results))
+
+
+@sim_app.command("table")
+def sim_table(
+    results: Path = typer.Argument(..., help="A results.json written by `useek sim benchmark`."),
+    check: bool = typer.Option(False, "--check", help="Do not write: exit 2 when table.md beside it differs from what results.json renders."),
+) -> None:
+    """Render table.md beside a benchmark's results.json again (after the report's format
+    changed), or check that it is what results.json renders."""
+    from useek.io import atomic_write_text, read_json
+    from useek.sim.benchmark import manipulation_table
+
+    text = manipulation_table(read_json(results))
+    target = results.parent / "table.md"
+    if check:
+        if not target.is_file() or target.read_text() != text:
+            _fail(f"{target} is not what {results} renders: run `useek sim table {results}`")
+        console.print(f"{target} matches {results}")
+        return
+    atomic_write_text(target, text)
+    console.print(f"{target} rendered from {results}")

@@ -94,7 +94,13 @@ def read_object(path: str | Path, n_points: int = 2048, seed: int = 0) -> np.nda
         raise ObjectsFolderError(f"{path}: non-finite coordinates")
     if len(points) < MIN_POINTS:
         raise ObjectsFolderError(f"{path}: {len(points)} points, fewer than {MIN_POINTS}")
-    return points[resample_cloud(points, n_points)]
+    spread = float(np.ptp(points, axis=0).max())
+    if not spread > 1e-9 * max(1.0, float(np.abs(points).max())):
+        raise ObjectsFolderError(f"{path}: all its points coincide (the object has no size)")
+    try:
+        return points[resample_cloud(points, n_points)]
+    except ValueError as exc:
+        raise ObjectsFolderError(f"{path}: {exc}") from None
 
 
 def pca_alignment(points: np.ndarray) -> np.ndarray:
@@ -178,8 +184,11 @@ def build_objects_root(
                 raise
             result.skipped[str(path.relative_to(folder))] = str(exc)
             continue
-        R = pca_alignment(points) if align == "pca" else np.eye(3)
-        normed, norm = normalize_bounding_box((points - points.mean(axis=0)) @ R.T)
+        try:
+            R = pca_alignment(points) if align == "pca" else np.eye(3)
+            normed, norm = normalize_bounding_box((points - points.mean(axis=0)) @ R.T)
+        except ValueError as exc:
+            raise ObjectsFolderError(f"{path}: {exc}") from None
         model_id = f"obj{len(shapes):05d}"
         shapes.append(KeypointShape(class_id, model_id, normed.astype(np.float32), empty, empty, np.zeros((0, 3), np.float32)))
         result.objects[model_id] = {
@@ -198,7 +207,8 @@ def build_objects_root(
     register_category(Category(name, class_id, (), teacher_keypoints=keypoints or LABEL_FREE_KEYPOINTS))
     write_keypointnet(out, name, shapes, {k: [shapes[j] for j in v] for k, v in parts.items()})
     meta = {
-        "name": name, "class_id": class_id, "source": str(folder), "align": align, "n_points": n_points, "seed": seed,
+        "name": name, "class_id": class_id, "source": str(folder), "fingerprint": folder_fingerprint(folder), "align": align, "n_points": n_points, "seed": seed,
+        "keypoints": keypoints,
         "objects": result.objects, "splits": result.splits, "skipped": result.skipped,
         "frame": "model_id cloud = ((source points - centre) @ rotation.T) / scale",
     }
@@ -206,6 +216,31 @@ def build_objects_root(
 
     atomic_write_json(out / OBJECTS_META, meta)
     return result
+
+
+def folder_fingerprint(folder: str | Path) -> str:
+    """A content fingerprint of the object files of ``folder``: their relative names, sizes and
+    SHA-256 hashes, in name order (a file added, removed, renamed or changed changes it)."""
+    folder = Path(folder)
+    digest = hashlib.sha256()
+    for path in sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in OBJECT_EXTENSIONS):
+        digest.update(f"{path.relative_to(folder).as_posix()}\0{path.stat().st_size}\0{hashlib.sha256(path.read_bytes()).hexdigest()}\n".encode())
+    return digest.hexdigest()
+
+
+def objects_root_is_current(root: str | Path, folder: str | Path, n_points: int, align: str, seed: int, keypoints: int | None = None) -> bool:
+    """Whether ``root`` holds the objects root :func:`build_objects_root` would write from
+    ``folder`` with these settings: the same content fingerprint (not the same folder path) and
+    settings."""
+    path = Path(root) / OBJECTS_META
+    if not path.is_file():
+        return False
+    try:
+        meta = read_objects_meta(root)
+    except ObjectsFolderError:
+        return False
+    wanted = {"fingerprint": folder_fingerprint(folder), "align": align, "n_points": n_points, "seed": seed, "keypoints": keypoints}
+    return all(meta.get(k) == v for k, v in wanted.items())
 
 
 def object_to_source(meta: dict, model_id: str, points: np.ndarray) -> np.ndarray:
@@ -225,5 +260,5 @@ def read_objects_meta(root: str | Path) -> dict:
 
 __all__ = [
     "ALIGNMENTS", "OBJECT_EXTENSIONS", "OBJECTS_META", "ObjectsFolderError", "ObjectsRoot", "build_objects_root", "category_class_id",
-    "object_to_source", "pca_alignment", "read_object", "read_objects_meta",
+    "folder_fingerprint", "object_to_source", "objects_root_is_current", "pca_alignment", "read_object", "read_objects_meta",
 ]

@@ -34,36 +34,64 @@ class GraspDemo:
     keypoints: dict[int, np.ndarray]
 
 
-def load_demo(path: str | Path, settings: SceneSettings | None = None) -> GraspDemo:
+def _point(value: object, where: str) -> np.ndarray:
+    """Three finite numbers (a JSON list) as a point, or a ValueError naming ``where``."""
+    ok = isinstance(value, list) and len(value) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    if not ok or not np.isfinite(np.asarray(value, dtype=np.float64)).all():
+        raise ValueError(f"{where}: expected [x, y, z] (three finite numbers), got {value!r}")
+    return np.asarray(value, dtype=np.float64)
+
+
+def _demo_keypoints(value: object, path: Path) -> dict[int, np.ndarray]:
+    if not isinstance(value, dict) or not value:
+        raise ValueError(f"{path}: keypoints: expected an object semantic id -> [x, y, z], got {type(value).__name__}")
+    out = {}
+    for key, xyz in value.items():
+        if not str(key).lstrip("-").isdigit():
+            raise ValueError(f"{path}: keypoints: key {key!r} is not a semantic id (an integer, e.g. \"0\")")
+        out[int(key)] = _point(xyz, f"{path}: keypoints[{key!r}]")
+    return out
+
+
+def load_demo(path: str | Path, settings: SceneSettings | None = None, use_masks: bool = True) -> GraspDemo:
     """Read a demo file (see the module docstring); a ``frames`` demo is cut by the scene path
-    with ``settings`` (its ``near`` point replaces the settings' selection).
+    with ``settings`` and ``use_masks`` as the scene is (its ``near`` point, when given,
+    replaces the settings' selection; without one the settings' own selection applies).
 
     Raises:
-        ValueError: unreadable file, a missing key, or a demo cloud that cannot be cut.
+        FileNotFoundError: the demo file, or the frames or cloud it names, is missing.
+        ValueError: unreadable JSON, a missing or malformed field (named), or a demo cloud that
+            cannot be cut.
     """
     from dataclasses import replace
 
     from useek.data.cloud_io import read_cloud
     from useek.geometry.validation import as_transform
+    from useek.io import read_json
     from useek.perception.frames import read_frames
 
     path = Path(path)
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a readable demo file ({exc})") from exc
+    meta = read_json(path, expect=dict)
     missing = [k for k in ("gripper_pose", "keypoints") if k not in meta]
     if missing or not ("frames" in meta or "cloud" in meta):
         raise ValueError(f"{path}: a demo needs gripper_pose, keypoints and frames or cloud; missing {missing or ['frames or cloud']}")
+    for key in ("frames", "cloud"):
+        if key in meta and not (isinstance(meta[key], str) and meta[key]):
+            raise ValueError(f"{path}: {key}: expected a path (a string), got {meta[key]!r}")
+    where = f"{path}: gripper_pose"
+    try:
+        gripper = as_transform(meta["gripper_pose"], name=where)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(str(exc) if str(exc).startswith(where) else f"{where}: expected a rigid 4x4 matrix of numbers ({exc})") from None
+    keypoints = _demo_keypoints(meta["keypoints"], path)
     if "cloud" in meta:
         cloud = np.asarray(read_cloud(path.parent / meta["cloud"]), dtype=np.float64)
     else:
         s = settings or SceneSettings()
         if meta.get("near") is not None:
-            s = replace(s, select="nearest", near=tuple(float(v) for v in meta["near"]))
-        cloud = scene_to_cloud(read_frames(path.parent / meta["frames"]), s).points.astype(np.float64)
-    keypoints = {int(k): np.asarray(v, dtype=np.float64) for k, v in dict(meta["keypoints"]).items()}
-    return GraspDemo(cloud, as_transform(meta["gripper_pose"], name=f"{path}: gripper_pose"), keypoints)
+            s = replace(s, select="nearest", near=tuple(_point(meta["near"], f"{path}: near").tolist()))
+        cloud = scene_to_cloud(read_frames(path.parent / meta["frames"]), s, use_masks=use_masks).points.astype(np.float64)
+    return GraspDemo(cloud, gripper, keypoints)
 
 
 @dataclass
@@ -143,7 +171,7 @@ def grasp_from_frames(
 
     seconds: dict[str, float] = {}
     start = time.perf_counter()
-    the_demo = demo if isinstance(demo, GraspDemo) else load_demo(demo, settings)
+    the_demo = demo if isinstance(demo, GraspDemo) else load_demo(demo, settings, use_masks)
     transfer = prepare_transfer(model, rule, the_demo, n_points)
     seconds["load"] = time.perf_counter() - start
 

@@ -113,7 +113,7 @@ def place_from_frames(
     model_of_robot = panda_model() if robot is None else (robot if isinstance(robot, RobotModel) else load_urdf(robot))
     link = hand_link or GRASP_LINK
     state = joint_state if isinstance(joint_state, JointState) else read_joint_state(joint_state, model_of_robot)
-    the_demo = demo if isinstance(demo, GraspDemo) else load_demo(demo, target_settings)
+    the_demo = demo if isinstance(demo, GraspDemo) else load_demo(demo, target_settings, use_masks)
     transfer = prepare_transfer(model, rule, the_demo, n_points)
     seconds["load"] = time.perf_counter() - start
 

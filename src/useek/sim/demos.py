@@ -43,16 +43,21 @@ class DemoGrasp:
 _DEMO_CACHE: dict[tuple, list[DemoGrasp]] = {}
 
 
+#: The fields of an episode's config that are the episode's own (its instance, target, poses,
+#: outputs and scoring): every other field, a new one included, is part of the demo's cache key.
+EPISODE_OWN_FIELDS = frozenset(
+    {"instance_model", "target_model", "episode", "record", "observations", "record_look", "all_poses", "max_pose_draws", "spare_models", "protocol"}
+)
+
+
 def demo_cache_key(cfg) -> tuple:
     """What the demo of an episode (an :class:`~useek.sim.episode.EpisodeConfig`) depends on:
-    everything but the episode's own instance, target, poses and outputs. The task and
-    frame-rule files, the declared objects and the execution settings are in it, so that
-    episodes run in one process with another task file or object set never reuse a demo made
-    for the first."""
-    return (
-        cfg.category, cfg.method, cfg.data_root, cfg.demo_model, cfg.demo_declared, cfg.model, cfg.camera, cfg.n_points, cfg.ndf_settings, cfg.seed,
-        cfg.perception, cfg.tasks_file, cfg.rules_file, cfg.scanned_root, cfg.scanned_scale, cfg.objects_file, cfg.execution,
-    )
+    every field of the config but :data:`EPISODE_OWN_FIELDS`, so that episodes run in one process
+    with another task file, object set, model or setting never reuse a demo made for the first,
+    and a field added later is in the key unless it is declared the episode's own."""
+    from dataclasses import fields
+
+    return tuple((f.name, getattr(cfg, f.name)) for f in fields(cfg) if f.name not in EPISODE_OWN_FIELDS)
 
 
 def demo_grasps(scene, task: TaskSpec, cfg) -> list[DemoGrasp]:
@@ -88,4 +93,4 @@ def _observe_demo(scene, cfg, rotation: np.ndarray, position_for_lift, view: int
     return cloud, truth
 
 
-__all__ = ["DEMO_POSITION", "DemoGrasp", "demo_cache_key", "demo_grasps"]
+__all__ = ["DEMO_POSITION", "EPISODE_OWN_FIELDS", "DemoGrasp", "demo_cache_key", "demo_grasps"]

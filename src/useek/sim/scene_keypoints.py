@@ -28,15 +28,57 @@ from useek.sim.recording import WORKSPACE_MAX, WORKSPACE_MIN, footprint, place_d
 THRESHOLD_FACTOR = 0.1
 
 
+#: The coarsest depth unit a recording may use (m): coarser, and the depth images quantise the
+#: workspace into steps that move points by more than the sensor model's own precision.
+COARSEST_DEPTH_SCALE = 0.001
+
+
+def check_recording_folder(out: Path, overwrite: bool) -> list[Path]:
+    """Whether ``out`` can take a recording: refused when it is a file, or when it already holds
+    a recording (``scene_*`` or ``demo``) and ``overwrite`` is not set. Returns the old scene
+    and demo folders (with ``overwrite``: to remove before writing, so that no stale scene is
+    read with the new ones).
+
+    Raises:
+        ValueError: ``out`` (or a folder above it) is a file, or it holds a recording and
+            ``overwrite`` is False.
+    """
+    out = Path(out)
+    for folder in (out, *out.parents):
+        if folder.exists() and not folder.is_dir():
+            raise ValueError(f"{folder} is a file: a recording needs a folder")
+    old = (sorted(out.glob("scene_*")) + ([out / "demo"] if (out / "demo").exists() else [])) if out.is_dir() else []
+    if old and not overwrite:
+        raise ValueError(f"{out} already holds a recording ({len(old)} scene and demo folders): choose another folder, or --overwrite to replace it")
+    return old
+
+
+def check_depth_scale(depth_scale: float, far: float) -> None:
+    """A 16-bit depth unit that neither quantises coarser than :data:`COARSEST_DEPTH_SCALE` nor
+    clips depths short of the cameras' far plane ``far`` (m).
+
+    Raises:
+        ValueError: the unit is outside that range (the message gives it).
+    """
+    finest = far / 65535.0
+    if not (np.isfinite(depth_scale) and finest <= depth_scale <= COARSEST_DEPTH_SCALE):
+        raise ValueError(
+            f"depth scale {depth_scale} m per unit is outside {finest:.2e} .. {COARSEST_DEPTH_SCALE}: coarser than 1 mm quantises the workspace, "
+            f"finer than {finest:.2e} clips depths beyond the cameras' far plane ({far} m) in a 16-bit image"
+        )
+
+
 def record_scenes(
     category: str, data_root: Path, out: Path, scenes: int, distractors: int = 2, seed: int = 0,
-    camera: CameraSettings | None = None, depth_scale: float = 1e-4, masks: bool = True, rgb: bool = True,
+    camera: CameraSettings | None = None, depth_scale: float = 1e-4, masks: bool = True, rgb: bool = True, overwrite: bool = False,
 ) -> list[Path]:
     """Write ``out/scene_XXXX`` (one per test instance, cycled) and ``out/demo``; returns the
     scene folders. Distractors are drawn from the other procedural categories under ``data_root``.
+    A folder that holds a recording is refused unless ``overwrite`` (:func:`check_recording_folder`).
 
     Raises:
-        ValueError: no task for the category, no test shapes, or no other category for distractors.
+        ValueError: no task for the category, no test shapes, no other category for distractors,
+            a depth scale out of range (:func:`check_depth_scale`) or a used or unusable folder.
     """
     from useek.data.categories import get_category
     from useek.data.keypointnet import load_category
@@ -46,6 +88,11 @@ def record_scenes(
     from useek.sim.scene import Scene, lift_for, procedural_vertices
     from useek.sim.tasks import TASKS, demo_gripper_pose, task_spec
 
+    import shutil
+
+    cam = camera or CameraSettings()
+    check_depth_scale(depth_scale, cam.far)
+    stale = check_recording_folder(out, overwrite)
     task = task_spec(category)
     root, out = Path(data_root), Path(out)
     eval_ids = [int(i) for i in get_category(category).eval_semantic_ids]
@@ -57,7 +104,8 @@ def record_scenes(
     if distractors and not others:
         raise ValueError(f"{root} holds no other category to draw distractors from")
     rng = np.random.default_rng(seed)
-    cam = camera or CameraSettings()
+    for folder in stale:  # every check passed: the old recording goes, the new one is written
+        shutil.rmtree(folder) if folder.is_dir() else folder.unlink()
     folders = []
     with Scene(seed) as scene:
         V = procedural_vertices(root, category, demos[0])

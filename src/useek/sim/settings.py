@@ -15,6 +15,18 @@ from useek.checks import check_fields
 from useek.sim.planner import PlannerSettings
 
 
+def _positive(settings, kind: str, names) -> None:
+    for name in names:
+        if not getattr(settings, name) > 0:
+            raise ValueError(f"{kind} setting {name} must be positive, got {getattr(settings, name)}")
+
+
+def _at_least_zero(settings, kind: str, names) -> None:
+    for name in names:
+        if getattr(settings, name) < 0:
+            raise ValueError(f"{kind} setting {name} must be >= 0, got {getattr(settings, name)}")
+
+
 @dataclass(frozen=True)
 class IKSettings:
     """Inverse-kinematics tolerances and restarts.
@@ -36,6 +48,7 @@ class IKSettings:
 
     def __post_init__(self) -> None:
         check_fields(self)
+        _positive(self, "IK", ("position_tolerance", "angle_tolerance", "restarts", "iterations"))
 
 
 @dataclass(frozen=True)
@@ -64,6 +77,8 @@ class ContactSettings:
 
     def __post_init__(self) -> None:
         check_fields(self)
+        _positive(self, "contact", ("finger_force",))
+        _at_least_zero(self, "contact", [f.name for f in fields(self) if "friction" in f.name and f.name != "friction_anchor"])
 
 
 #: The contact model of the benchmark before it was tuned (kept for the slip comparison): a
@@ -125,12 +140,8 @@ class ClosedLoopSettings:
             raise ValueError(f"closed-loop cameras must be one of {IN_HAND_CAMERAS}, got {self.cameras!r}")
         if self.estimate not in IN_HAND_ESTIMATES:
             raise ValueError(f"closed-loop estimate must be one of {IN_HAND_ESTIMATES}, got {self.estimate!r}")
-        for name in ("camera_distance",):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"closed-loop setting {name} must be positive, got {getattr(self, name)}")
-        for name in ("tolerance_m", "tolerance_rad", "margin", "max_slip_m", "max_slip_rad"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"closed-loop setting {name} must be >= 0, got {getattr(self, name)}")
+        _positive(self, "closed-loop", ("camera_distance",))
+        _at_least_zero(self, "closed-loop", ("tolerance_m", "tolerance_rad", "margin", "max_slip_m", "max_slip_rad"))
 
 
 #: The open loop: the place computed once, from the commanded grasp (the benchmark before the loop).
@@ -189,13 +200,9 @@ class ExecutionSettings:
 
     def __post_init__(self) -> None:
         check_fields(self)
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, (int, float)) and not isinstance(value, bool) and value < 0:
-                raise ValueError(f"execution setting {f.name} must be >= 0, got {value}")
-        for name in ("cartesian_step", "cartesian_angle_step", "max_joint_step"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"execution setting {name} must be positive, got {getattr(self, name)}")
+        numbers = [f.name for f in fields(self) if isinstance(getattr(self, f.name), (int, float)) and not isinstance(getattr(self, f.name), bool)]
+        _at_least_zero(self, "execution", numbers)
+        _positive(self, "execution", ("cartesian_step", "cartesian_angle_step", "max_joint_step", "joint_step", "arm_force", "steps_per_waypoint", "carry_steps_per_waypoint"))
 
 
 __all__ = ["ClosedLoopSettings", "ContactSettings", "ExecutionSettings", "IKSettings", "IN_HAND_CAMERAS", "IN_HAND_ESTIMATES", "OPEN_LOOP", "UNTUNED_CONTACT"]
