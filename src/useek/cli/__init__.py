@@ -11,7 +11,7 @@ import sys
 from collections.abc import Sequence
 
 from useek.cli import benchmarks, grasp, keypoints, sim  # noqa: F401  (importing registers the commands)
-from useek.cli.common import app, console
+from useek.cli.common import app, console, printable
 
 #: The exit code of a command whose input was refused (as for a usage error).
 INPUT_ERROR = 2
@@ -27,7 +27,7 @@ def describe_error(exc: BaseException) -> str:
         text = str(exc).strip("'\"") if isinstance(exc, KeyError) else str(exc)
     else:
         text = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-    return " ".join(text.split())
+    return printable(" ".join(text.split()))
 
 
 def main(argv: Sequence[str] | None = None) -> None:

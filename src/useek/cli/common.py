@@ -163,8 +163,14 @@ def _fail(message: str) -> None:
     """Print one line ``error: <message>`` (the message verbatim, brackets included) and exit with code 2."""
     from rich.markup import escape
 
-    console.print(f"[bold red]error:[/] {escape(message)}", soft_wrap=True)
+    console.print(f"[bold red]error:[/] {escape(printable(message))}", soft_wrap=True)
     raise typer.Exit(code=2)
+
+
+def printable(text: str) -> str:
+    """``text`` with what a terminal cannot encode (lone surrogates from a malformed file's
+    strings) written as escapes."""
+    return str(text).encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 def _widths(text: str, option: str) -> tuple[int, ...]:

@@ -42,7 +42,10 @@ def as_transform(matrix: object, name: str = "transform", atol: float = 1e-4) ->
         ValueError: not 4x4, not finite, bottom row not (0, 0, 0, 1), or the rotation block is not
             orthonormal with determinant +1 (within ``atol``).
     """
-    arr = np.asarray(matrix, dtype=np.float64)
+    try:
+        arr = np.asarray(matrix, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:  # ragged lists, strings, objects
+        raise ValueError(f"{name}: expected a 4x4 matrix of numbers ({exc})") from None
     if arr.shape != (4, 4):
         raise ValueError(f"{name}: expected a 4x4 matrix, got shape {tuple(arr.shape)}")
     if not np.isfinite(arr).all():

@@ -113,21 +113,42 @@ class FrameRule:
         return "flat_side" in (self.secondary.kind, self.fallback.kind if self.fallback else None)
 
 
-def _axis_rule(d: Mapping) -> AxisRule:
+def _id_list(value: object, key: str) -> tuple[int, ...]:
+    """A list of semantic ids (integers; a single integer is one id), or a ValueError naming ``key``."""
+    items = [value] if isinstance(value, int) and not isinstance(value, bool) else value
+    if not isinstance(items, (list, tuple)) or not all(isinstance(v, int) and not isinstance(v, bool) for v in items):
+        raise ValueError(f"{key}: expected a list of semantic ids (integers), got {value!r}")
+    return tuple(int(v) for v in items)
+
+
+def _number(value: object, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise ValueError(f"{key}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _mapping(value: object, key: str) -> Mapping:
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{key}: expected a mapping, got {value!r}")
+    return value
+
+
+def _axis_rule(d: object, key: str = "axis") -> AxisRule:
+    d = _mapping(d, key)
     known = {"axis", "kind", "from", "to", "near", "radius", "sign_toward", "sign_away_beyond", "sign_away_from"}
     extra = set(d) - known
     if extra:
-        raise ValueError(f"unknown axis rule keys {sorted(extra)}")
+        raise ValueError(f"{key}: unknown axis rule keys {sorted(extra, key=str)}")
     return AxisRule(
         axis=str(d.get("axis")),
         kind=str(d.get("kind", "keypoints")),
-        start=tuple(int(v) for v in d.get("from", ())),
-        end=tuple(int(v) for v in d.get("to", ())),
-        near=tuple(int(v) for v in d.get("near", ())),
-        radius=float(d.get("radius", 0.08)),
-        sign_toward=tuple(int(v) for v in d.get("sign_toward", ())),
-        sign_away_beyond=tuple(int(v) for v in d.get("sign_away_beyond", ())),
-        sign_away_from=tuple(int(v) for v in d.get("sign_away_from", ())),
+        start=_id_list(d.get("from", ()), f"{key}.from"),
+        end=_id_list(d.get("to", ()), f"{key}.to"),
+        near=_id_list(d.get("near", ()), f"{key}.near"),
+        radius=_number(d.get("radius", 0.08), f"{key}.radius"),
+        sign_toward=_id_list(d.get("sign_toward", ()), f"{key}.sign_toward"),
+        sign_away_beyond=_id_list(d.get("sign_away_beyond", ()), f"{key}.sign_away_beyond"),
+        sign_away_from=_id_list(d.get("sign_away_from", ()), f"{key}.sign_away_from"),
     )
 
 
@@ -145,17 +166,19 @@ def parse_frame_rules(data: Mapping) -> dict[str, FrameRule]:
     """
     rules = {}
     known = {"primary", "secondary", "fallback", "origin", "tolerance", "half_turn_check", "roll_candidates"}
-    for category, d in data.items():
+    for category, d in _mapping(data, "frame rules").items():
         try:
-            if isinstance(d, Mapping) and set(d) - known:
-                raise ValueError(f"unknown keys {sorted(set(d) - known)}; known: {', '.join(sorted(known))}")
+            d = _mapping(d, "the rule")
+            if set(d) - known:
+                raise ValueError(f"unknown keys {sorted(set(d) - known, key=str)}; known: {', '.join(sorted(known))}")
+            origin = _mapping(d["origin"], "origin")
             rules[category] = FrameRule(
-                category=category,
-                primary=_axis_rule(d["primary"]),
-                secondary=_axis_rule(d["secondary"]),
-                origin=OriginRule(str(d["origin"]["kind"]), tuple(int(v) for v in d["origin"].get("ids", ()))),
-                tolerance=float(d.get("tolerance", 0.05)),
-                fallback=_axis_rule(d["fallback"]) if "fallback" in d else None,
+                category=str(category),
+                primary=_axis_rule(d["primary"], "primary"),
+                secondary=_axis_rule(d["secondary"], "secondary"),
+                origin=OriginRule(str(origin["kind"]), _id_list(origin.get("ids", ()), "origin.ids")),
+                tolerance=_number(d.get("tolerance", 0.05), "tolerance"),
+                fallback=_axis_rule(d["fallback"], "fallback") if "fallback" in d else None,
                 half_turn_check=_flag(d.get("half_turn_check", False), "half_turn_check"),
                 roll_candidates=_flag(d.get("roll_candidates", False), "roll_candidates"),
             )

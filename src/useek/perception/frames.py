@@ -146,6 +146,20 @@ def _read_png(path: Path, what: str) -> np.ndarray:
     return array
 
 
+def _camera_json(path: Path) -> object:
+    """The parsed JSON of a camera file (the checked reader of :mod:`useek.io`).
+
+    Raises:
+        FramesError: missing, not UTF-8 or not JSON (with the line and column).
+    """
+    from useek.io import read_json
+
+    try:
+        return read_json(path, expect=None)
+    except (OSError, ValueError) as exc:
+        raise FramesError(f"{path}: not a readable JSON file ({exc})") from None
+
+
 def read_frame(json_path: str | Path) -> CameraFrame:
     """One camera's frame from its JSON file (images named in it, relative to its folder).
 
@@ -154,10 +168,7 @@ def read_frame(json_path: str | Path) -> CameraFrame:
             depth scale that is not positive, a ``world_T_camera`` that is not rigid.
     """
     path = Path(json_path)
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise FramesError(f"{path}: not a readable JSON file ({exc})") from exc
+    meta = _camera_json(path)
     if not isinstance(meta, dict):
         raise FramesError(f"{path}: a camera file must hold a JSON object")
     for key in ("intrinsics", "world_T_camera", "depth", "depth_scale"):
@@ -167,6 +178,9 @@ def read_frame(json_path: str | Path) -> CameraFrame:
     scale = meta["depth_scale"]
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (np.isfinite(scale) and scale > 0):
         raise FramesError(f"{path}: depth_scale must be a positive number of metres per unit, got {scale!r}")
+    for key in ("depth", "rgb", "mask"):
+        if meta.get(key) is not None and not isinstance(meta[key], str):
+            raise FramesError(f"{path}: {key} must name an image file (a string), got {meta[key]!r}")
     raw = _read_png(path.parent / str(meta["depth"]), "depth")
     if raw.ndim != 2:
         raise FramesError(f"{path.parent / meta['depth']}: a depth PNG must have one channel")
@@ -195,10 +209,7 @@ def read_frames(folder: str | Path) -> list[CameraFrame]:
         raise FramesError(f"{root}: no such scene folder")
     cameras = []
     for path in sorted(root.glob("*.json")):
-        try:
-            meta = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise FramesError(f"{path}: not a readable JSON file ({exc})") from exc
+        meta = _camera_json(path)
         if isinstance(meta, dict) and "intrinsics" in meta:
             cameras.append(read_frame(path))
     if not cameras:
