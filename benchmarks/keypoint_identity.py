@@ -8,9 +8,9 @@ keypoint indices and xyz, the raw logits, and the networks' neighbour indices
 teacher's ``PointNet2`` ``compute_indices`` for the default config).
 
     # 1. reference, from the code before the change (e.g. a checkout of main):
-    PYTHONPATH=/path/to/main/src python benchmarks/keypoint_identity.py save /tmp/kp_reference.npz
+    PYTHONPATH=OTHER_CHECKOUT/src python benchmarks/keypoint_identity.py save kp_reference.npz
     # 2. after the change, on the same clouds (read back from the file):
-    PYTHONPATH=src python benchmarks/keypoint_identity.py check /tmp/kp_reference.npz
+    PYTHONPATH=src python benchmarks/keypoint_identity.py check kp_reference.npz
 
 Clouds: the first ``--per-model`` shapes of the test split, from ``--procedural`` (airplane,
 guitar, knife, mug; 2048-point PCDs), generated procedurally for chair (seeds 0, 1, ...: there
@@ -31,8 +31,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-PROCEDURAL = Path("/work/data/procedural")
-KEYPOINTNET = Path("/work/shared/data/keypointnet")
+PROCEDURAL = Path("data/procedural")  # relative to the repository, as every command takes it
+KEYPOINTNET = Path("../shared/data/keypointnet")
 
 
 def _test_ids(root: Path, class_id: str) -> list[str]:

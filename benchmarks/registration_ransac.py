@@ -21,7 +21,7 @@ call is made twice and the two transforms compared (``np.array_equal``); a hash 
 transforms lets two runs be compared too.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/registration_ransac.py \\
-        --data /work/data/procedural --categories airplane knife --count 20 --seeds 0 1 2 [--out report.json]
+        --data data/procedural --categories airplane knife --count 20 --seeds 0 1 2 [--out report.json]
 
 (generate a root with ``useek generate --category airplane --count 60 --out DIR --seed 0`` if
 there is none). Timings depend on the machine and whatever else runs on it: compare only numbers

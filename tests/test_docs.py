@@ -272,3 +272,14 @@ def test_committed_file_reads_a_file_as_committed_and_refuses_a_missing_one():
     assert expected and committed_file(head, "pyproject.toml") == expected
     with pytest.raises(subprocess.CalledProcessError):
         committed_file(head, "no/such/file.txt")
+
+
+def test_no_machine_path_in_the_code_benchmarks_or_model_cards():
+    """Commands and defaults name paths relative to the repository or the data root, never one
+    machine's absolute folders (provenance.py documents the rewriting of such paths)."""
+    import re
+
+    pattern = re.compile(r"(?<![\w.])/(work|root|home/\w+|tmp|mnt|Users)/")
+    files = [*ROOT.glob("benchmarks/*.py"), *ROOT.glob("src/useek/**/*.py"), *ROOT.glob("src/useek/models_zoo/**/*.md"), *ROOT.glob("src/useek/**/*.yaml")]
+    hits = [f"{f.relative_to(ROOT)}:{i}" for f in files if f.name != "provenance.py" for i, line in enumerate(f.read_text().splitlines(), 1) if pattern.search(line)]
+    assert len(files) > 100 and hits == []

@@ -17,7 +17,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DataFormatError", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "print_or_write", "read_json", "read_text", "read_yaml_mapping"]
+__all__ = [
+    "DataFormatError", "atomic_write_bytes", "atomic_write_json", "atomic_write_text", "category_path", "labelled_path", "print_or_write", "read_json",
+    "read_text", "read_yaml_mapping", "unique_pairs",
+]
 
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)

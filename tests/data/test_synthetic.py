@@ -213,15 +213,6 @@ def test_part_builders_are_convex_and_closed():
         P.hull([(0, 0, 0), (1, 0, 0), (0, 1, 0), (1, 1, 0)])
 
 
-def _write_keypointnet_available() -> bool:
-    try:
-        from useek.data.keypointnet_writer import write_keypointnet  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-@pytest.mark.skipif(not _write_keypointnet_available(), reason="useek.data.keypointnet_writer.write_keypointnet is not there yet")
 def test_generate_dataset_writes_keypointnet_and_meshes(tmp_path):
     from useek.data.keypointnet import load_category, read_split
     from useek.data.synthetic.dataset import generate_dataset, load_procedural_parts, shape_seed

@@ -80,6 +80,19 @@ def test_refuses_an_empty_crop_and_a_scene_of_only_the_table():
         scene_to_cloud([_table_only_frame()], SceneSettings(box_min=(-2, -2, -0.1), box_max=(2, 2, 1)))
 
 
+def test_points_in_the_plane_band_and_below_the_plane_are_not_the_object():
+    """The table (within the band) and whatever lies below it (away from the cameras: depth
+    noise, a shelf under a glass top) go; only the box above the table is left."""
+    depth = np.full((48, 64), 1.0)
+    depth[5:15, 5:20] = 0.9  # a box top 10 cm above the table
+    depth[30:42, 40:60] = 1.03  # a patch 3 cm below the table's plane
+    depth[20:22, 30:33] = 1.002  # the table's band (2 mm off the plane)
+    coarse = SceneSettings(box_min=(-2, -2, -0.1), box_max=(2, 2, 1), voxel=0.02, cluster_distance=0.03)  # pixels 1.5 cm apart
+    cloud = scene_to_cloud([CameraFrame("top", depth, SMALL, DOWN)], coarse)
+    assert cloud.plane is not None and len(cloud.cluster_sizes) == 1
+    assert cloud.points.shape[0] == 150 and np.allclose(cloud.points[:, 2], 0.1, atol=1e-6)
+
+
 def test_a_mask_is_used_instead_of_segmenting():
     frame = _table_only_frame()
     frame.mask = np.zeros((48, 64), dtype=bool)
@@ -181,9 +194,15 @@ def test_recorded_scene_with_a_distractor_gives_a_grasp(scene_data, tmp_path):
     assert set(payload["scene"]["counts"]) == {"fused", "cropped", "off_plane", "clustered", "object"}
     assert np.linalg.norm(np.asarray(payload["pick_pose"])[:3, 3] - truth["near"]) < 0.2
     assert html.stat().st_size > 10_000
-    # the masks, when used, give the same object
+    # the masks, when used, give the same object and the same pick: the cut found the object, not the table
     res = runner.invoke(app, [*args, "--out", str(tmp_path / "masked.json")])
-    assert res.exit_code == 0 and json.loads((tmp_path / "masked.json").read_text())["scene"]["used_masks"]
+    masked = json.loads((tmp_path / "masked.json").read_text())
+    assert res.exit_code == 0 and masked["scene"]["used_masks"]
+    position = np.linalg.norm(np.asarray(payload["pick_pose"])[:3, 3] - np.asarray(masked["pick_pose"])[:3, 3])
+    # the pick's position only: with --no-masks the demo is cut without masks too, and a demo cloud a
+    # few points different can name the student's two symmetric wingtip channels the other way round
+    assert position < 0.03, position
+    assert abs(payload["scene"]["counts"]["object"] - masked["scene"]["counts"]["object"]) <= 0.1 * masked["scene"]["counts"]["object"]
     res = runner.invoke(app, [*args, "--no-masks", "--box-min", "5,5,5", "--box-max", "6,6,6"])
     assert res.exit_code == 2 and "holds none" in res.output
 
@@ -192,9 +211,11 @@ def test_episode_with_scene_perception(scene_data, tmp_path):
     from useek.sim.episode import run_episode
     from useek.sim.runner import plan_episodes
 
-    (cfg,) = plan_episodes("airplane", "oracle", scene_data, 1, seed=0, perception="scene")
+    (cfg,) = plan_episodes("airplane", "useek", scene_data, 1, seed=0, perception="scene")
     result = run_episode(cfg)
-    assert result.failure is None or not result.failure.startswith("error"), result.failure
+    assert result.failure is None or not result.failure.startswith(("error", "perception")), result.failure
+    # the student saw the object, not the table: its transferred grasp is near the ground-truth one
+    assert result.pick_offset_m is not None and result.pick_offset_m < 0.04 and result.pick_offset_rad < 0.3, (result.pick_offset_m, result.pick_offset_rad)
     with pytest.raises(ValueError, match="perception must be one of"):
         plan_episodes("airplane", "oracle", scene_data, 1, perception="mask")
 

@@ -34,6 +34,8 @@ def test_ompl_planner_goes_around_a_wall_through_its_gap():
     assert 0 < result.seconds < settings.time_limit + settings.simplify_time + 0.5
     again = plan_path([0.1, 0.1], [0.9, 0.1], _wall_world, [0, 0], [1, 1], settings).path
     assert len(again) == len(path) and all(np.array_equal(a, b) for a, b in zip(again, path))  # seeded: repeatable
+    others = [plan_path([0.1, 0.1], [0.9, 0.1], _wall_world, [0, 0], [1, 1], PlannerSettings(time_limit=2.0, resolution=0.01, seed=k)).path for k in (4, 5, 6)]
+    assert any(len(o) != len(path) or not all(np.array_equal(a, b) for a, b in zip(o, path)) for o in others)  # and the seed is the one used
     dense = densify(path, 0.02)
     assert all(np.abs(b - a).max() <= 0.02 + 1e-12 for a, b in zip(dense[:-1], dense[1:]))
 
