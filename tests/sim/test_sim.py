@@ -598,7 +598,7 @@ def test_the_demo_cache_key_tells_task_files_and_object_sets_apart():
         assert demo_cache_key(other) == demo_cache_key(base)
     differ = {
         "tasks_file": "tasks.yaml", "rules_file": "rules.yaml", "scanned_root": "scans", "scanned_scale": 0.5, "objects_file": "objects.yaml",
-        "method": "icp", "seed": 1, "n_points": 1024, "execution": dataclasses.replace(ExecutionSettings(), grasp_perturbations=ExecutionSettings().grasp_perturbations + 1),
+        "method": "icp", "seed": 1, "n_points": 1024, "model": "other-student", "perception": "scene", "execution": dataclasses.replace(ExecutionSettings(), grasp_perturbations=ExecutionSettings().grasp_perturbations + 1),
     }
     for name, value in differ.items():
         assert demo_cache_key(dataclasses.replace(base, **{name: value})) != demo_cache_key(base), name
@@ -612,6 +612,8 @@ def test_every_config_field_but_the_episodes_own_is_in_the_demo_key():
     from useek.sim.episode import EpisodeConfig, demo_cache_key
     from useek.sim.settings import ExecutionSettings
 
+    # what may vary between episodes sharing one demo, pinned: a field moved out of the key must be argued for here
+    assert EPISODE_OWN_FIELDS == {"instance_model", "target_model", "episode", "record", "observations", "record_look", "all_poses", "max_pose_draws", "spare_models", "protocol"}
     base = EpisodeConfig("knife", "useek", "data", "demo", "a", "a", 0)
     others = {
         str: "other", int: 5, float: 0.7, bool: True, CameraSettings: CameraSettings(depth_noise=0.001),
