@@ -16,7 +16,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 ABSOLUTE_PATH = re.compile(r"(?<![\w:/.~-])/[\w.@+-]+(?:/[\w.@+-]+)*/?")
 
 #: Packages whose versions a report records (those absent are skipped).
-TRACKED_PACKAGES = ("numpy", "scipy", "torch", "open3d-cpu", "pybullet", "ompl", "trimesh")
+TRACKED_PACKAGES = ("numpy", "scipy", "torch", "open3d-cpu", "pybullet", "ompl", "trimesh", "manifold3d")  # manifold3d: the procedural shapes' union meshes
 
 
 def code_version() -> str:
