@@ -28,19 +28,10 @@ TOLERANCE = 0.3
 
 def training_data_fingerprint(data_root: Path, category: str, n_points: int = 2048) -> str:
     """The fingerprint the labels of a training run record for ``data_root``'s train and
-    validation clouds (:func:`useek.training.labels.make_labels`: model ids and resampled points)."""
-    import numpy as np
+    validation clouds (:func:`useek.training.labels.labels_data_fingerprint`)."""
+    from useek.training.labels import labels_data_fingerprint
 
-    from useek.data.keypointnet import load_category
-    from useek.geometry.sampling import resample_cloud
-    from useek.training.checkpoints import array_fingerprint
-
-    ids, points = [], []
-    for split in ("train", "val"):
-        for shape in load_category(data_root, category, split=split, semantic_ids=None).shapes:
-            ids.append(shape.model_id)
-            points.append(shape.points[resample_cloud(shape.points, n_points)].astype(np.float32))
-    return array_fingerprint("|".join(ids), np.stack(points))
+    return labels_data_fingerprint(data_root, category, n_points)
 
 
 def check_model(name: str, data_root: Path, limit: int | None = None) -> dict[str, Any]:

@@ -135,13 +135,17 @@ def labels_stage(
     progress: bool = True,
 ) -> Path:
     """Make the pseudo-labels, or reuse those in ``labels_dir`` when they were made from this
-    teacher with the same channels, expansion, threshold and cloud size."""
-    from useek.training.labels import LABELS_META, file_fingerprint, make_labels, read_json
+    teacher (its weights' fingerprint), from the same data (the clouds' fingerprint, not the
+    folder's path) and with the same channels, expansion, threshold and cloud size."""
+    from useek.training.labels import LABELS_META, file_fingerprint, labels_data_fingerprint, make_labels, read_json
 
     if (labels_dir / LABELS_META).is_file():
         saved = read_json(labels_dir / LABELS_META, "label description")["settings"]
         same = (
             saved.get("teacher_fingerprint") == file_fingerprint(teacher_dir / "model.safetensors")
+            and saved.get("n_points") == n_points
+            and bool(saved.get("category"))
+            and saved.get("data_fingerprint") == labels_data_fingerprint(data, saved["category"], n_points)
             and (channels is None or saved.get("channels") == channels)
             and saved.get("expansion") == expansion
             and saved.get("threshold") == threshold

@@ -300,3 +300,30 @@ def test_teacher_logs_validation_keypoint_metrics_every_epoch(trained):
     assert summary["seconds"] == pytest.approx(sum(r["seconds"] for r in hist))
     png = plot_training_curves({"tiny": trained["runs"] / "teacher"}, ["val_miou_kept", "separation", "val_loss"], trained["runs"] / "curves.png")
     assert png.stat().st_size > 1000
+
+
+def test_labels_are_remade_when_the_data_changes_under_the_same_path(trained, tmp_path):
+    """The labels stage reuses labels made from the same teacher and the same clouds: the same
+    folder path holding other clouds is other data."""
+    import shutil
+
+    from rich.console import Console
+
+    from useek.data.synthetic.dataset import generate_dataset
+    from useek.pipeline import labels_stage
+    from useek.training.labels import LABELS_META, labels_data_fingerprint
+
+    teacher = trained["runs"] / "teacher"
+    data = tmp_path / "data"
+    generate_dataset("airplane", 30, data, seed=5, n_points=N_POINTS, workers=1, progress=False)
+    quiet = Console(quiet=True)
+    labels = labels_stage(teacher, data, tmp_path / "labels", None, 1.2, 0.1, N_POINTS, quiet, progress=False)
+    first = json.loads((labels / LABELS_META).read_text())["settings"]["data_fingerprint"]
+    stamp = (labels / LABELS_META).stat().st_mtime_ns
+    labels_stage(teacher, data, labels, None, 1.2, 0.1, N_POINTS, quiet, progress=False)
+    assert (labels / LABELS_META).stat().st_mtime_ns == stamp  # the same data: reused
+    shutil.rmtree(data)
+    generate_dataset("airplane", 30, data, seed=6, n_points=N_POINTS, workers=1, progress=False)  # other airplanes, same folder
+    assert labels_data_fingerprint(data, "airplane", N_POINTS) != first
+    labels_stage(teacher, data, labels, None, 1.2, 0.1, N_POINTS, quiet, progress=False)
+    assert json.loads((labels / LABELS_META).read_text())["settings"]["data_fingerprint"] == labels_data_fingerprint(data, "airplane", N_POINTS)

@@ -154,6 +154,24 @@ def file_fingerprint(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
+def labels_data_fingerprint(data_root: Path, category: str, n_points: int = 2048) -> str:
+    """The fingerprint :func:`make_labels` records for ``data_root``'s train and validation
+    clouds of ``category`` (model ids and the clouds resampled to ``n_points``): the identity of
+    the data labels are made from, whatever folder holds it."""
+    from useek.data.keypointnet import load_category
+    from useek.geometry.sampling import resample_cloud
+    from useek.training.checkpoints import array_fingerprint
+
+    ids, points = [], []
+    for split in ("train", "val"):
+        for shape in load_category(Path(data_root), category, split=split, semantic_ids=None).shapes:
+            ids.append(shape.model_id)
+            points.append(shape.points[resample_cloud(shape.points, n_points)].astype(np.float32))
+    if not ids:
+        raise ValueError(f"no train/val shapes of {category!r} under {data_root}")
+    return array_fingerprint("|".join(ids), np.stack(points))
+
+
 def make_labels(
     teacher_run: Path,
     data_root: Path,
