@@ -172,11 +172,21 @@ def test_cloud_files_read_or_name_the_problem(folder, kind, payload):
     assert points.ndim == 2 and points.shape[1] == 3
 
 
+def _objects(folder: Path, cloud: Path) -> Path:
+    """A folder holding the fuzzed file as its one object (fewer than the splits need)."""
+    objects = folder / "objects"
+    objects.mkdir(exist_ok=True)
+    for old in objects.iterdir():
+        old.unlink()
+    (objects / cloud.name).write_bytes(cloud.read_bytes())
+    return objects
+
+
 CLI_CASES = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 
 @CLI_CASES
-@given(content=st.one_of(VALUES, st.binary(max_size=64)), command=st.sampled_from(["detect", "place", "sim-record", "sim-evaluate"]),
+@given(content=st.one_of(VALUES, st.binary(max_size=64)), command=st.sampled_from(["detect", "place", "grasp", "pipeline-objects", "sim-record", "sim-evaluate"]),
        kind=st.sampled_from([".npy", ".ply", ".xyz"]))
 def test_commands_exit_2_with_one_line_on_bad_files(folder, capsys, content, command, kind):
     """Bad input files and values through the real command line: exit code 2 and one line (each
@@ -194,6 +204,8 @@ def test_commands_exit_2_with_one_line_on_bad_files(folder, capsys, content, com
     argv = {
         "detect": ["detect", str(cloud), "--model", "knife"],
         "place": ["place", str(folder), "--joints", str(bad), "--model", "knife", "--rule", "knife", "--demo", str(bad), "--target", str(bad)],
+        "grasp": ["grasp", str(folder / "no_frames"), "--model", "knife", "--rule", "knife", "--demo", str(bad)],
+        "pipeline-objects": ["pipeline", "--objects", str(_objects(folder, cloud)), "--name", "fuzzed", "--out", str(folder / "run")],
         "sim-record": ["sim", "record", str(bad), "--category", "knife", "--data", str(folder / "nodata")],
         "sim-evaluate": ["sim", "evaluate", "--category", "knife", "--method", "no-such-method", "--out", str(folder / "eval"), "--tasks", str(bad), "--episodes", "1"],
     }[command]
