@@ -182,3 +182,24 @@ def test_the_committed_manipulation_table_is_what_its_results_render():
     folder = Path(__file__).resolve().parents[2] / "docs" / "results" / "manipulation"
     results = json.loads((folder / "results.json").read_text())
     assert manipulation_table(results) == (folder / "table.md").read_text(), "run `useek sim table docs/results/manipulation/results.json`"
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda s: s.ExecutionSettings(joint_step=0), "joint_step must be positive"),
+        (lambda s: s.IKSettings(restarts=-3), "restarts must be positive"),
+        (lambda s: s.ContactSettings(finger_force=-60), "finger_force must be positive"),
+        (lambda s: s.ContactSettings(finger_lateral_friction=-1), "finger_lateral_friction must be >= 0"),
+        (lambda s: s.ClosedLoopSettings(cameras="ceiling"), "cameras must be one of"),
+        (lambda s: s.ClosedLoopSettings(estimate="guess"), "estimate must be one of"),
+        (lambda s: s.ClosedLoopSettings(max_slip_rad=-1), "max_slip_rad must be >= 0"),
+    ],
+)
+def test_settings_refuse_values_that_would_fail_later(make, message):
+    """Every settings object validates its fields when made (a zero joint step used to be
+    accepted and raise an OverflowError mid-episode)."""
+    from useek.sim import settings
+
+    with pytest.raises(ValueError, match=message):
+        make(settings)
