@@ -283,3 +283,28 @@ def test_no_machine_path_in_the_code_benchmarks_or_model_cards():
     files = [*ROOT.glob("benchmarks/*.py"), *ROOT.glob("src/useek/**/*.py"), *ROOT.glob("src/useek/models_zoo/**/*.md"), *ROOT.glob("src/useek/**/*.yaml")]
     hits = [f"{f.relative_to(ROOT)}:{i}" for f in files if f.name != "provenance.py" for i, line in enumerate(f.read_text().splitlines(), 1) if pattern.search(line)]
     assert len(files) > 100 and hits == []
+
+
+def test_rewritten_reports_do_not_make_the_code_dirty(tmp_path):
+    """A benchmark rewrites its committed report while it runs: that must not mark the code that
+    runs it as dirty, but a changed source file must."""
+    import subprocess
+
+    from useek.provenance import code_version
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    (tmp_path / "docs" / "results").mkdir(parents=True)
+    (tmp_path / "src").mkdir()
+    (tmp_path / "docs" / "results" / "r.json").write_text("{}")
+    (tmp_path / "src" / "a.py").write_text("x = 1\n")
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-qm", "first")
+    clean = code_version(tmp_path)
+    assert clean and not clean.endswith("-dirty") and clean != "unknown"
+    (tmp_path / "docs" / "results" / "r.json").write_text('{"a": 1}')
+    assert code_version(tmp_path) == clean
+    (tmp_path / "src" / "a.py").write_text("x = 2\n")
+    assert code_version(tmp_path) == clean + "-dirty"

@@ -19,11 +19,22 @@ ABSOLUTE_PATH = re.compile(r"(?<![\w:/.~-])/[\w.@+-]+(?:/[\w.@+-]+)*/?")
 TRACKED_PACKAGES = ("numpy", "scipy", "torch", "open3d-cpu", "pybullet", "ompl", "trimesh", "manifold3d")  # manifold3d: the procedural shapes' union meshes
 
 
-def code_version() -> str:
-    """``git describe --always --dirty`` of the source tree, or ``unknown`` outside a checkout."""
+#: Paths whose changes do not make the code dirty: the reports that the code writes.
+OUTPUT_PATHS = ("docs/results",)
+
+
+def code_version(root: Path = REPO_ROOT) -> str:
+    """The commit of the checkout at ``root`` (``git describe --always``), with ``-dirty`` when a tracked
+    file outside :data:`OUTPUT_PATHS` differs from it; ``unknown`` outside a checkout. Reports being
+    rewritten by a run do not make the run's own code dirty."""
     try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True, timeout=10, cwd=Path(__file__).parent)
-        return out.stdout.strip() or "unknown"
+        described = subprocess.run(["git", "describe", "--always"], capture_output=True, text=True, timeout=10, cwd=root)
+        commit = described.stdout.strip()
+        if not commit:
+            return "unknown"
+        excludes = [f":(exclude){p}" for p in OUTPUT_PATHS]
+        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *excludes], capture_output=True, text=True, timeout=10, cwd=root)
+        return f"{commit}-dirty" if status.stdout.strip() else commit
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 
@@ -91,4 +102,4 @@ def script_provenance(argv: Sequence[str], interpreter: str = "python") -> dict[
     return {"command": portable_command([interpreter, *argv]), **provenance()}
 
 
-__all__ = ["ABSOLUTE_PATH", "REPO_ROOT", "TRACKED_PACKAGES", "code_version", "package_versions", "portable_command", "portable_path", "portable_text", "provenance", "recorded_path", "script_provenance"]
+__all__ = ["ABSOLUTE_PATH", "OUTPUT_PATHS", "REPO_ROOT", "TRACKED_PACKAGES", "code_version", "package_versions", "portable_command", "portable_path", "portable_text", "provenance", "recorded_path", "script_provenance"]
