@@ -121,3 +121,17 @@ def test_shared_options_are_declared_once():
                 uses.update({a: [*uses[a], fn.__name__] for a in aliases if hints.get(param) == getattr(common, a)})
     assert len(uses["Threads"]) + len(uses["ThreadsPerProcess"]) == 15  # ndf overfit / evaluate, grasp, place, sim scene-keypoints added
     assert len(uses["DepthNoise"]) == len(uses["Dropout"]) == 4
+
+
+def test_version_prints_the_installed_version_and_exits_0(capsys):
+    from importlib.metadata import version
+
+    from useek.cli import main
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0, result.output
+    assert result.output.strip() == f"useek {version('useek')}"
+    with pytest.raises(SystemExit) as exit_info:  # the console script's path, through the error boundary
+        main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"useek {version('useek')}"

@@ -20,9 +20,29 @@ app = typer.Typer(
 console = Console()
 
 
+def package_version() -> str:
+    """The installed ``useek`` distribution's version, else ``useek.__version__`` (a source tree
+    on ``sys.path`` that was never installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("useek")
+    except PackageNotFoundError:
+        import useek
+
+        return useek.__version__
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        console.print(f"useek {package_version()}", highlight=False)
+        raise typer.Exit()
+
+
 @app.callback()
 def _root(
     debug: bool = typer.Option(False, "--debug", help="On a failure, show the traceback instead of one line naming the problem (exit code 2)."),
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True, help="Print the installed version and exit."),
 ) -> None:
     """useek: unsupervised SE(3)-equivariant 3D keypoints for one-shot manipulation."""
 
