@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 THREADS ?= 2
 
-.PHONY: setup demo test test-fast benchmark clean
+.PHONY: setup demo test test-fast docs benchmark clean
 
 setup:
 	@bash scripts/setup.sh
@@ -17,5 +17,8 @@ test: setup
 test-fast: setup
 	OMP_NUM_THREADS=1 $(PY) -m pytest -m "not slow"
 
+docs: setup
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict
+
 clean:
-	rm -rf outputs .pytest_cache
+	rm -rf outputs .pytest_cache site

@@ -1,6 +1,7 @@
-"""README result tables are copies of their reports: this script writes them, a test checks them.
+"""Result tables in README.md and in the docs pages are copies of their reports: this script
+writes them, a test checks them.
 
-A block in README.md between
+A block in README.md (or in any page under docs/) between
 
     <!-- results: docs/results/some/table.md -->
     ...
@@ -11,9 +12,10 @@ holds the first markdown table of that report, verbatim. A block opened by
     <!-- results: docs/results/some/table.md section="noise" -->
 
 holds the first table under the report's heading ``## noise`` (or ``## noise (...)``, a
-heading whose title is followed by a bracketed note). ``python scripts/readme_tables.py``
-rewrites every such block from its report (running it again changes nothing); ``--check``
-exits 1 (naming the blocks) when one differs, which is what ``tests/test_docs.py`` runs.
+heading whose title is followed by a bracketed note). Report paths are relative to the
+repository root, in every page. ``python scripts/readme_tables.py`` rewrites every such block
+of every page from its report (running it again changes nothing); ``--check`` exits 1 (naming
+the page and the blocks) when one differs, which is what ``tests/test_docs.py`` runs.
 """
 
 from __future__ import annotations
@@ -80,19 +82,27 @@ def stale_blocks(readme: str, root: Path = ROOT) -> list[str]:
     return [_name(m) for m in BLOCK.finditer(readme) if m.group("body") != _table_of(m, root)]
 
 
+def pages_with_blocks(root: Path = ROOT) -> list[Path]:
+    """README.md and every markdown page under ``docs/`` that holds a results block."""
+    candidates = [root / "README.md", *sorted((root / "docs").rglob("*.md"))]
+    return [p for p in candidates if p.is_file() and BLOCK.search(p.read_text())]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="only report stale blocks (exit 1 if any)")
-    parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    parser.add_argument("--page", type=Path, action="append", help="only this page (default: README.md and every docs page with a block)")
     args = parser.parse_args()
-    text = args.readme.read_text()
-    if args.check:
-        stale = stale_blocks(text)
-        for path in stale:
-            print(f"README table from {path} differs from the report", file=sys.stderr)
-        return 1 if stale else 0
-    args.readme.write_text(render(text))
-    return 0
+    stale_any = False
+    for page in args.page or pages_with_blocks():
+        text = page.read_text()
+        if args.check:
+            for path in stale_blocks(text):
+                stale_any = True
+                print(f"{page.relative_to(ROOT) if page.is_relative_to(ROOT) else page}: the table from {path} differs from the report", file=sys.stderr)
+        else:
+            page.write_text(render(text))
+    return 1 if stale_any else 0
 
 
 if __name__ == "__main__":

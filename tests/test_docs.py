@@ -1,4 +1,5 @@
-"""The README's result tables are verbatim copies of the committed reports they cite."""
+"""The README's and the docs pages' result tables are verbatim copies of the committed reports
+they cite; the README stays short."""
 
 from __future__ import annotations
 
@@ -20,6 +21,28 @@ def test_readme_result_tables_match_their_reports():
     readme = (ROOT / "README.md").read_text()
     assert tables.BLOCK.search(readme), "README.md has no results block"
     assert tables.stale_blocks(readme) == [], "run `python scripts/readme_tables.py` after regenerating a report"
+
+
+def test_docs_pages_result_tables_match_their_reports():
+    tables = _tables_module()
+    pages = tables.pages_with_blocks()
+    assert ROOT / "README.md" in pages and len(pages) > 3, "the findings pages hold their tables as results blocks"
+    stale = {p.relative_to(ROOT).as_posix(): tables.stale_blocks(p.read_text()) for p in pages}
+    assert {p: s for p, s in stale.items() if s} == {}, "run `python scripts/readme_tables.py` after regenerating a report"
+
+
+def test_the_readme_is_short():
+    """At most 200 lines, and no line of prose over 400 characters (tables and code are not prose)."""
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 200, f"README.md has {len(lines)} lines: move findings to docs/findings/"
+    in_code = False
+    long_prose = []
+    for number, line in enumerate(lines, 1):
+        if line.startswith("```"):
+            in_code = not in_code
+        elif not in_code and not line.startswith("|") and len(line) > 400:
+            long_prose.append(number)
+    assert long_prose == [], f"prose lines over 400 characters: {long_prose}"
 
 
 def test_the_checker_sees_a_changed_number(tmp_path):
@@ -62,13 +85,20 @@ def test_a_block_can_copy_the_table_of_one_section(tmp_path):
 
 
 def test_every_readme_block_fails_the_check_when_a_cell_changes():
-    """Negative control on the real README: change one number in each results block, and the
-    checker names exactly that block."""
+    """Negative control on the real README and pages: change one number in each results block,
+    and the checker names exactly that block."""
     tables = _tables_module()
     readme = (ROOT / "README.md").read_text()
+    assert {tables._name(m) for m in tables.BLOCK.finditer(readme)} >= {"docs/results/manipulation/table.md", "docs/results/keypoints/table.md"}
+    robustness = (ROOT / "docs" / "findings" / "robustness.md").read_text()
+    assert "docs/results/robustness/table.md (table)" in {tables._name(m) for m in tables.BLOCK.finditer(robustness)}
+    for page in tables.pages_with_blocks():
+        _each_block_fails_when_changed(tables, page.read_text())
+
+
+def _each_block_fails_when_changed(tables, readme: str) -> None:
     blocks = list(tables.BLOCK.finditer(readme))
     names = [tables._name(m) for m in blocks]
-    assert {"docs/results/manipulation/table.md", "docs/results/keypoints/table.md", "docs/results/robustness/table.md (table)"} <= set(names)
     for m, name in zip(blocks, names):
         body = m.group("body")
         last_row = body.splitlines()[-1]

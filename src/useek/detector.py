@@ -85,7 +85,20 @@ def resolve_model(name_or_path: str | Path) -> Path:
 
 
 class Detector:
-    """A trained student with its detection rule; see the module docstring."""
+    """A trained student with its detection rule; see the module docstring.
+
+    Example: keypoints are input points, so they move exactly with the cloud.
+        >>> import numpy as np
+        >>> from useek.geometry import apply_transform, random_transform
+        >>> detector = Detector.load("airplane")
+        >>> cloud = np.random.default_rng(0).normal(size=(1024, 3)) * [1.0, 0.2, 0.6]
+        >>> keypoints = detector.detect(cloud)
+        >>> keypoints.xyz.shape
+        (5, 3)
+        >>> T = random_transform(seed=1)
+        >>> np.allclose(detector.detect(apply_transform(T, cloud)).xyz, apply_transform(T, keypoints.xyz))
+        True
+    """
 
     def __init__(
         self, model: torch.nn.Module, config: dict[str, Any], source: Path, nms_radius: float = DEFAULT_NMS_RADIUS, cleaning: Cleaning | None = None

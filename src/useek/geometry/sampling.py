@@ -149,6 +149,12 @@ def farthest_point_sampling(points: np.ndarray, k: int) -> np.ndarray:
     Uses the compiled ``fpsample`` package when it is installed (about 3x faster) and the numpy
     loop otherwise; both apply the same rule from the same start.
 
+    Example:
+        >>> import numpy as np
+        >>> line = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [0.9, 0, 0], [1.0, 0, 0]])
+        >>> sorted(farthest_point_sampling(line, 3).tolist())  # both ends, then the farthest from them
+        [0, 2, 4]
+
     Raises:
         ValueError: invalid cloud or ``k`` not in ``1..N``.
     """

@@ -96,7 +96,17 @@ def invert_transform(transform: np.ndarray) -> np.ndarray:
 
 
 def apply_transform(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 rigid transform to an (N, 3) cloud; returns float64 (N, 3)."""
+    """Apply a 4x4 rigid transform to an (N, 3) cloud; returns float64 (N, 3).
+
+    Example:
+        >>> import numpy as np
+        >>> quarter_turn = axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.pi / 2)
+        >>> T = make_transform(quarter_turn, [1.0, 0.0, 0.0])
+        >>> apply_transform(T, [[1.0, 0.0, 0.0]]).round(6)
+        array([[1., 1., 0.]])
+        >>> np.allclose(apply_transform(invert_transform(T), apply_transform(T, [[0.3, -2.0, 5.0]])), [[0.3, -2.0, 5.0]])
+        True
+    """
     T = as_transform(transform)
     P = as_cloud(points, min_points=0) if np.asarray(points).size == 0 else as_cloud(points)
     return P @ T[:3, :3].T + T[:3, 3]

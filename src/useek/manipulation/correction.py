@@ -33,7 +33,20 @@ def hand_T_frame(frame: np.ndarray, hand: np.ndarray) -> np.ndarray:
 
 def corrected_place(target_frame: np.ndarray, frame_now: np.ndarray, hand_now: np.ndarray) -> np.ndarray:
     """The hand pose that moves the held object, whose frame is ``frame_now`` while the hand is
-    at ``hand_now``, so that its frame becomes ``target_frame`` (all world poses)."""
+    at ``hand_now``, so that its frame becomes ``target_frame`` (all world poses).
+
+    Example: the object slipped 2 cm along the fingers; the corrected place puts it on target.
+        >>> import numpy as np
+        >>> from useek.geometry import make_transform
+        >>> hand_now = make_transform(translation=[0.5, 0.0, 0.4])
+        >>> frame_now = make_transform(translation=[0.52, 0.0, 0.4])     # seen in the hand
+        >>> target = make_transform(translation=[0.3, 0.3, 0.1])
+        >>> place = corrected_place(target, frame_now, hand_now)
+        >>> place[:3, 3].round(3)
+        array([0.28, 0.3 , 0.1 ])
+        >>> np.allclose(place @ hand_T_frame(frame_now, hand_now), target)  # the object's frame lands on the target
+        True
+    """
     return GraspTransfer.place(target_frame, frame_now, hand_now)
 
 

@@ -380,7 +380,19 @@ def task_frame(
 ) -> np.ndarray:
     """The 4x4 task frame of one object from its semantic keypoints (and cloud, where the rule
     reads it). ``origin_fraction`` is required for ``grasp_on_axis`` origins (see
-    :func:`fit_origin`)."""
+    :func:`fit_origin`).
+
+    Example: an airplane's frame, z from the nose (id 0) to the tail (id 2), x from the left
+    wingtip (id 3) to the right one (id 5), its origin a quarter of the way down the fuselage.
+        >>> import numpy as np
+        >>> keypoints = {0: np.array([0.0, 0.0, 1.0]), 2: np.array([0.0, 0.0, -1.0]), 3: np.array([-1.0, 0.0, 0.0]), 5: np.array([1.0, 0.0, 0.0])}
+        >>> frame = task_frame(frame_rule("airplane"), keypoints, origin_fraction=0.25)
+        >>> frame.round(3)
+        array([[ 1. ,  0. ,  0. ,  0. ],
+               [ 0. , -1. ,  0. ,  0. ],
+               [ 0. ,  0. , -1. ,  0.5],
+               [ 0. ,  0. ,  0. ,  1. ]])
+    """
     R = frame_rotation(rule, keypoints, points)
     if rule.origin.kind == "grasp_on_axis":
         if origin_fraction is None:

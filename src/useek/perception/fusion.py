@@ -12,7 +12,18 @@ from useek.perception.frames import CameraFrame, Intrinsics
 
 def unproject_depth(depth: np.ndarray, intrinsics: Intrinsics, world_T_camera: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """World points (M, 3) float64 of the pixels with depth > 0 (and in ``mask`` when given),
-    with their flat pixel indices (M,) ``v * width + u``."""
+    with their flat pixel indices (M,) ``v * width + u``.
+
+    Example: a 2x2 camera at the origin looking along +z; one pixel has no depth.
+        >>> import numpy as np
+        >>> from useek.perception import Intrinsics
+        >>> depth = np.array([[1.0, 2.0], [0.0, 1.0]])
+        >>> points, pixels = unproject_depth(depth, Intrinsics(fx=1, fy=1, cx=0, cy=0, width=2, height=2), np.eye(4))
+        >>> pixels.tolist()
+        [0, 1, 3]
+        >>> points.tolist()
+        [[0.0, 0.0, 1.0], [2.0, 0.0, 2.0], [1.0, 1.0, 1.0]]
+    """
     valid = np.asarray(depth) > 0
     if mask is not None:
         valid &= np.asarray(mask, dtype=bool)

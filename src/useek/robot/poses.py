@@ -7,7 +7,15 @@ import numpy as np
 
 
 def ros_pose(pose: np.ndarray, frame_id: str) -> dict[str, object]:
-    """``{"frame_id", "position": [x, y, z], "orientation_xyzw": [x, y, z, w]}`` of a 4x4 pose."""
+    """``{"frame_id", "position": [x, y, z], "orientation_xyzw": [x, y, z, w]}`` of a 4x4 pose.
+
+    Example:
+        >>> import numpy as np
+        >>> pose = np.eye(4)
+        >>> pose[:3, 3] = [0.5, 0.0, 0.25]
+        >>> ros_pose(pose, "world")
+        {'frame_id': 'world', 'position': [0.5, 0.0, 0.25], 'orientation_xyzw': [0.0, 0.0, 0.0, 1.0]}
+    """
     from scipy.spatial.transform import Rotation
 
     from useek.geometry.validation import as_transform

@@ -187,7 +187,8 @@ def make_labels(
         teacher_run: a teacher run folder.
         data_root: the KeypointNet-format root the teacher was trained on.
         channels: teacher channels to keep, in order (default: all).
-        expansion, threshold: see :func:`keypoint_masks`.
+        expansion: see :func:`keypoint_masks`.
+        threshold: see :func:`keypoint_masks`.
         n_points: size of the student's input clouds (deterministic FPS from the stored clouds;
             the teacher runs on its own FPS subset of those points, so its weights are spread
             onto them with zeros elsewhere).
