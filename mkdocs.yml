@@ -80,5 +80,6 @@ nav:
           - Robot: reference/api/robot.md
           - Simulation: reference/api/sim.md
           - Training and pipeline: reference/api/training.md
+          - Executors (local, Ray): reference/api/executors.md
   - Development: development.md
   - Changelog: changelog.md

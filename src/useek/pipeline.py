@@ -53,9 +53,19 @@ class PipelineSettings:
     align: str = "none"
     teacher_lr: float = 1e-3
     student_lr: float = 1e-3
+    executor: str = "local"  # where the teacher seeds train (useek.executors): local or ray
+    seed_workers: int = 1  # teacher seeds trained at once (each with the process's own threads)
+    ray_address: str | None = None
+    seed_threads: int = 1  # torch threads of each teacher seed's job
 
     def __post_init__(self) -> None:
         check_fields(self)
+        from useek.executors import EXECUTORS
+
+        if self.executor not in EXECUTORS:
+            raise ValueError(f"executor must be one of {', '.join(EXECUTORS)}, got {self.executor!r}")
+        if self.seed_workers < 1 or self.seed_threads < 1:
+            raise ValueError(f"seed_workers and seed_threads must be positive, got {self.seed_workers} and {self.seed_threads}")
 
     def fit_config(self, stage: str, epochs: int | None = None) -> FitConfig:
         """The optimisation settings of the ``"teacher"`` or ``"student"`` stage; ``epochs``
@@ -159,23 +169,53 @@ def labels_stage(
     return labels_dir
 
 
+def _teacher_seed_job(data: Path, category: str, run: Path, k: int, size: str, n_points: int, fit_cfg: FitConfig, name: str) -> str:
+    """One teacher seed as an independent job (:mod:`useek.executors`): its run folder. A fresh
+    worker process learns a category read from ``data``'s annotations here."""
+    resolve_category(category, data)
+    train_teacher_stage(data, category, run, k, size, n_points, "none", fit_cfg, Console(), name)
+    return str(run)
+
+
 def teacher_candidates_stage(s: PipelineSettings, k: int, console: Console) -> Path:
     """Train the teacher seeds of :mod:`useek.training.teacher_selection` (``OUT/teacher`` with
     ``s.seed``, ``OUT/teacher_seed<N>`` for the others; finished ones are reused), choose one,
-    write ``OUT/teacher_selection.json``; returns the chosen run folder."""
-    from useek.training.teacher_selection import SELECTION_FILE, TeacherCandidate, choose_teacher, seeds_to_train
+    write ``OUT/teacher_selection.json``; returns the chosen run folder. The seeds wanted at a
+    time (all of them at first, then one more per collapse) are independent jobs on
+    ``s.executor`` with ``s.seed_workers`` workers; each seed's training is seeded by the seed
+    alone, so the choice does not depend on the backend."""
+    from useek.executors import Job, make_executor, run_job
+    from useek.training.teacher_selection import SELECTION_FILE, TeacherCandidate, choose_teacher, seeds_wanted
 
     out = Path(s.out)
     candidates: list[TeacherCandidate] = []
-    while (seed := seeds_to_train(s.seed, s.teacher_seeds, s.teacher_restarts, candidates)) is not None:
-        run = out / ("teacher" if seed == s.seed else f"teacher_seed{seed}")
-        fit_cfg = replace(s.fit_config("teacher"), seed=seed)
-        name = "teacher" if seed == s.seed else f"teacher (seed {seed})"
-        train_teacher_stage(s.data, s.category, run, k, s.teacher_size, s.teacher_points, "none", fit_cfg, console, name)
-        candidates.append(TeacherCandidate.from_run(seed, run))
-        c = candidates[-1]
-        if c.collapsed:
-            console.print(f"[yellow]{name}: two channels collapsed onto one part (separation {c.separation:.3f}); another seed follows")
+
+    def run_of(seed: int) -> Path:
+        return out / ("teacher" if seed == s.seed else f"teacher_seed{seed}")
+
+    def name_of(seed: int) -> str:
+        return "teacher" if seed == s.seed else f"teacher (seed {seed})"
+
+    with make_executor(s.executor, s.seed_workers, s.ray_address) as pool:
+        while batch := seeds_wanted(s.seed, s.teacher_seeds, s.teacher_restarts, candidates):
+            jobs = [
+                Job(f"teacher seed {seed}", _teacher_seed_job, (s.data, s.category, run_of(seed), k, s.teacher_size, s.teacher_points,
+                    replace(s.fit_config("teacher"), seed=seed), name_of(seed)), threads=s.seed_threads)
+                for seed in batch
+            ]
+            if s.executor == "local" and s.seed_workers == 1:  # in this process, one after another: errors propagate as they are
+                for job in jobs:
+                    run_job(job.function, job.args, job.threads)
+            else:
+                outcomes = pool.map(jobs)
+                failed = [f"{job.key}: {outcomes[job.key].error}" for job in jobs if not outcomes[job.key].ok]
+                if failed:
+                    raise RuntimeError("teacher seeds failed: " + "; ".join(failed))
+            for seed in batch:
+                candidates.append(TeacherCandidate.from_run(seed, run_of(seed)))
+                c = candidates[-1]
+                if c.collapsed:
+                    console.print(f"[yellow]{name_of(seed)}: two channels collapsed onto one part (separation {c.separation:.3f}); another seed follows")
     if len(candidates) == 1:
         return out / "teacher"
     chosen = choose_teacher(candidates)

@@ -155,6 +155,33 @@ def test_teacher_with_more_channels_than_ids_and_two_seeds(unknown_root, tmp_pat
     assert (out / "student.stale" / "model.safetensors").read_bytes() == before
 
 
+@pytest.mark.parametrize("executor", ["local", "ray"])
+def test_teacher_seeds_as_parallel_jobs_give_the_same_choice_and_weights(unknown_root, tmp_path, forget_new_category, executor):
+    """Two teacher seeds trained at once, on two local processes or on a local Ray, choose the
+    same seed and write the same weights, tensor for tensor, as one after another in this process
+    (the files' bytes may differ: safetensors writes its metadata keys in no fixed order)."""
+    from rich.console import Console
+    from safetensors.numpy import load_file
+
+    from useek.pipeline import PipelineSettings, teacher_candidates_stage
+    from useek.training.teacher_selection import SELECTION_FILE
+
+    if executor == "ray":
+        pytest.importorskip("ray")
+    resolve_category(NEW_NAME, unknown_root)
+    base = dict(data=unknown_root, category=NEW_NAME, teacher_epochs=1, teacher_points=256, teacher_batch=4, teacher_seeds=2, max_steps=2, progress=False)
+    found = {}
+    for label, extra in (("sequential", {}), ("parallel", {"seed_workers": 2, "executor": executor})):
+        out = tmp_path / label
+        chosen = teacher_candidates_stage(PipelineSettings(out=out, **base, **extra), 8, Console(quiet=True))
+        weights = {
+            p.name: {k: v.tobytes() for k, v in load_file(p / "model.safetensors").items()} for p in sorted(out.iterdir()) if (p / "model.safetensors").is_file()
+        }
+        found[label] = (chosen.name, json.loads((out / SELECTION_FILE).read_text()), weights)
+    assert set(found["parallel"][2]) >= {"teacher", "teacher_seed1"}  # and the seeds that collapses earned
+    assert found["parallel"] == found["sequential"]
+
+
 def json_cloud(root):
     from useek.data.keypointnet import load_category
 

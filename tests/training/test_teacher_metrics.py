@@ -106,6 +106,13 @@ def test_teacher_choice_rejects_collapses_and_keeps_the_best_validation_channels
     assert seeds_to_train(10, 2, 2, [ok_low, collapsed_high]) == 12
     three_collapses = [collapsed_high] * 4
     assert seeds_to_train(10, 2, 2, three_collapses) is None
+    # all at once: the seeds to train before a result is needed (independent jobs)
+    from useek.training.teacher_selection import seeds_wanted
+
+    assert seeds_wanted(10, 3, 2, []) == [10, 11, 12]
+    assert seeds_wanted(10, 2, 2, [ok_low, collapsed_high]) == [12]
+    assert seeds_wanted(10, 2, 2, [collapsed_high, collapsed_high]) == [12, 13]
+    assert seeds_wanted(10, 2, 2, three_collapses) == []
     with pytest.raises(ValueError, match="no teacher candidates"):
         choose_teacher([])
     with pytest.raises(ValueError, match="seeds >= 1"):

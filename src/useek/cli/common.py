@@ -107,7 +107,10 @@ TeacherEpochs = Annotated[int, typer.Option(min=1, help="Teacher epochs.")]
 Threads = Annotated[int, typer.Option(min=1, help="Torch threads.")]
 ThreadsPerProcess = Annotated[int, typer.Option(min=1, help="Torch threads per process.")]
 TimeLimit = Annotated[float, typer.Option(help="Seconds an episode may run before it is recorded as a timeout.")]
-Workers = Annotated[int, typer.Option(min=1, help="Worker processes.")]
+Workers = Annotated[int, typer.Option(min=1, help="Worker processes (with --executor ray and no --ray-address: the CPUs of the local Ray).")]
+ExecutorKind = Annotated[str, typer.Option("--executor", help="Where the episodes run: local (this machine's processes) or ray (pip install 'useek[ray]').")]
+RayAddress = Annotated[Optional[str], typer.Option("--ray-address", help="With --executor ray: the cluster's address (e.g. ray://head:10001, or auto); default: a local Ray started for the run.")]
+ResumeEpisodes = Annotated[bool, typer.Option("--resume", help="Keep the episodes --out already holds for the same settings and run only the rest.")]
 
 
 def _threads(threads: int) -> None:

@@ -310,6 +310,9 @@ def pipeline(
     seed: int = typer.Option(0, help="Seed of every stage."),
     threads: Threads = 2,
     max_steps: MaxSteps = None,
+    seed_workers: int = typer.Option(1, min=1, help="Teacher seeds trained at once, each as an independent job with --threads threads (1: one after another, in this process)."),
+    executor: str = typer.Option("local", "--executor", help="Where the teacher seeds train: local (this machine's processes) or ray (pip install 'useek[ray]')."),
+    ray_address: Optional[str] = typer.Option(None, "--ray-address", help="With --executor ray: the cluster's address (default: a local Ray started for the run)."),
 ) -> None:
     """Teacher -> pseudo-labels -> student -> SE(3) evaluation in one go; re-running resumes
     an interrupted stage and skips finished ones."""
@@ -327,7 +330,8 @@ def pipeline(
     settings = PipelineSettings(
         objects=objects, align=align, data=data, category=category, out=out, seed=seed, keypoints=keypoints, eval_ids=_parse_channels(eval_ids), channels=_parse_channels(channels),
         teacher_epochs=teacher_epochs, teacher_seeds=teacher_seeds, student_epochs=student_epochs, student_loss=loss, max_steps=max_steps,
-        teacher_batch=teacher_batch, student_batch=student_batch,
+        teacher_batch=teacher_batch, student_batch=student_batch, executor=executor, seed_workers=seed_workers, ray_address=ray_address,
+        seed_threads=threads,
     )
     try:
         run_pipeline(settings, console)

@@ -11,6 +11,9 @@ import typer
 from useek.cli.common import (
     AllPoses,
     DepthNoise,
+    ExecutorKind,
+    RayAddress,
+    ResumeEpisodes,
     InHandCameras,
     Dropout,
     NdfRuns,
@@ -46,6 +49,9 @@ def sim_evaluate(
     ),
     seed: SimSeed = 0,
     workers: Workers = 2,
+    executor: ExecutorKind = "local",
+    ray_address: RayAddress = None,
+    resume: ResumeEpisodes = False,
     model: Optional[str] = typer.Option(None, help="--method useek: student name or run folder (default: the shipped one); an NDF --method (ndf, ndf-object, ndf-place-demo): the NDF run folder."),
     time_limit: TimeLimit = 60.0,
     depth_noise: DepthNoise = 0.0,
@@ -123,7 +129,10 @@ def sim_evaluate(
         configs = with_loop(configs, not open_loop, protocol, in_hand_cameras)
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
-    summary = run_episodes(configs, out, workers=workers, time_limit=time_limit, provenance={"command": _command_line(), **provenance()})
+    from useek.executors import make_executor
+
+    with make_executor(executor, workers, ray_address) as pool:
+        summary = run_episodes(configs, out, time_limit=time_limit, provenance={"command": _command_line(), **provenance()}, executor=pool, resume=resume)
     console.print_json(json.dumps({k: v for k, v in summary.items() if k != "packages"}))
 
 
@@ -180,6 +189,9 @@ def sim_benchmark(
     data: ProceduralMeshes = Path("data/procedural"),
     seed: SimSeed = 0,
     workers: Workers = 2,
+    executor: ExecutorKind = "local",
+    ray_address: RayAddress = None,
+    resume: ResumeEpisodes = False,
     time_limit: TimeLimit = 60.0,
     depth_noise: DepthNoise = 0.0,
     dropout: Dropout = 0.0,
@@ -210,6 +222,12 @@ def sim_benchmark(
         unknown = [m for m in chosen if m not in METHODS]
         if unknown:
             raise ValueError(f"unknown methods {unknown}; known: {', '.join(METHODS)}")
+        from useek.executors import make_executor
+
+        pool = make_executor(executor, workers, ray_address)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    with pool:
         run_manipulation_benchmark(
             cats, chosen, data, out, episodes, seed, workers, time_limit, command=_command_line(),
             camera=CameraSettings(depth_noise=depth_noise, dropout=dropout),
@@ -220,9 +238,9 @@ def sim_benchmark(
             loops=_csv(loop),
             protocols=_csv(protocol),
             in_hand_cameras=in_hand_cameras,
+            executor=pool,
+            resume=resume,
         )
-    except (ValueError, FileNotFoundError) as exc:
-        _fail(str(exc))
     console.print((out / "table.md").read_text())
 
 

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from useek.executors import Executor
 from useek.sim.cameras import CameraSettings
 from useek.sim.methods import needs_ndf_run
 from useek.sim.runner import plan_episodes, run_episodes, with_method
@@ -211,6 +212,8 @@ def run_manipulation_benchmark(
     loops: Sequence[str] = ("closed",),
     protocols: Sequence[str] = ("executed",),
     in_hand_cameras: str = "hand",
+    executor: Executor | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Run every method on the same episodes of every category; write ``results.json`` and
     ``table.md`` into ``out`` (per-run episode files under ``out/<category>/<method>/``). The
@@ -219,7 +222,9 @@ def run_manipulation_benchmark(
     :func:`loop_variants`; a ``scene`` run is reported as ``<method> (scene)`` and written under
     ``out/<category>/<method>-scene/``, an open-loop one as ``<method> (open loop)`` under
     ``<method>-open-loop/``, a teleport one as ``<method> (teleport)`` under ``<method>-teleport/``;
-    the looks of the closed loop are taken by ``in_hand_cameras``."""
+    the looks of the closed loop are taken by ``in_hand_cameras``. Episodes run on ``executor``
+    (default: ``workers`` local processes); with ``resume``, each run keeps the episodes its folder
+    already holds for the same settings (:func:`useek.sim.runner.run_episodes`)."""
     from useek.sim.recording import PERCEPTIONS
     from useek.sim.runner import with_loop
 
@@ -243,6 +248,7 @@ def run_manipulation_benchmark(
         "loops": list(loops),
         "protocols": list(protocols),
         "in_hand_cameras": in_hand_cameras,
+        "executor": "local" if executor is None else executor.name,
         "categories": {},
     }
     start = time.perf_counter()
@@ -259,7 +265,7 @@ def run_manipulation_benchmark(
                 scene = perception == "scene"
                 for label, folder, closed, protocol in variants:
                     runs = with_loop([replace(c, perception=perception) for c in configs], closed, protocol, in_hand_cameras)
-                    summary = run_episodes(runs, out / category / f"{method}{'-scene' if scene else ''}{folder}", workers, time_limit, progress=True)
+                    summary = run_episodes(runs, out / category / f"{method}{'-scene' if scene else ''}{folder}", workers, time_limit, progress=True, executor=executor, resume=resume)
                     tags = ", ".join(t for t in ("scene" if scene else "", label) if t)
                     results["categories"][category][f"{method} ({tags})" if tags else method] = summary
     results["wall_s"] = time.perf_counter() - start

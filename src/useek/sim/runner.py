@@ -8,19 +8,17 @@ object per episode) and a ``summary.json`` closes the run.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import time
 from collections import Counter
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from useek.executors import Executor
 from useek.sim.cameras import CameraSettings
 from useek.sim.episode import EpisodeConfig, EpisodeResult, run_episode
 
@@ -56,22 +54,32 @@ def guarded_episode(cfg: EpisodeConfig, time_limit: float) -> dict[str, Any]:
     return EpisodeResult(cfg.episode, cfg.instance_model, failure=failure, wall_s=time.perf_counter() - start).to_dict()
 
 
-def _init_worker() -> None:
-    os.environ["OMP_NUM_THREADS"] = "1"
-    try:
-        import torch
+def episode_key(cfg: EpisodeConfig) -> str:
+    """The identity of an episode: a digest of its whole config (the episode index, its instance,
+    poses, method, model and every setting), so that a resumed run reuses only records of the
+    same episode under the same settings."""
+    import hashlib
+    from dataclasses import asdict
 
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover
-        pass
+    text = json.dumps(asdict(cfg), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _isolated(cfg: EpisodeConfig, time_limit: float) -> dict[str, Any]:
-    try:
-        with ProcessPoolExecutor(1, initializer=_init_worker) as pool:
-            return pool.submit(guarded_episode, cfg, time_limit).result()
-    except BrokenProcessPool:
-        return EpisodeResult(cfg.episode, cfg.instance_model, failure="error: the episode killed its worker process").to_dict()
+def finished_records(path: Path, configs: Sequence[EpisodeConfig]) -> dict[int, dict[str, Any]]:
+    """The records of ``path`` (an ``episodes.jsonl``) whose ``episode_key`` is that of one of
+    ``configs``, by episode; a line cut off by a kill, or a record of other settings, is skipped."""
+    wanted = {episode_key(c): c.episode for c in configs}
+    out: dict[int, dict[str, Any]] = {}
+    if not Path(path).is_file():
+        return out
+    for line in Path(path).read_text().splitlines():
+        try:
+            record = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(record, dict) and wanted.get(record.get("episode_key")) == record.get("episode"):
+            out[record["episode"]] = record
+    return out
 
 
 def plan_episodes(
@@ -226,46 +234,53 @@ def _filter_slip_and_offset(records: Sequence[dict[str, Any]]) -> dict[str, Any]
 
 def run_episodes(
     configs: Sequence[EpisodeConfig], out: Path, workers: int = 2, time_limit: float = 60.0, progress: bool = True,
-    provenance: dict[str, Any] | None = None,
+    provenance: dict[str, Any] | None = None, executor: Executor | None = None, resume: bool = False,
 ) -> dict[str, Any]:
-    """Run ``configs`` on ``workers`` processes (1: in this process), write
-    ``out/episodes.jsonl`` and ``out/summary.json``; returns the summary. ``provenance`` (the
-    command and code version, for a run that is a report of its own) opens the summary."""
+    """Run ``configs`` on ``executor`` (default: ``workers`` local processes; 1: in this
+    process), write ``out/episodes.jsonl`` and ``out/summary.json``; returns the summary.
+    ``provenance`` (the command and code version, for a run that is a report of its own) opens
+    the summary. With ``resume``, the episodes that ``out/episodes.jsonl`` already holds for the
+    same configs (:func:`episode_key`) are kept and not run again. Records are written as they
+    come and sorted by episode at the end, so the file does not depend on the backend or the
+    order of completion."""
+    from useek.executors import Job, LocalExecutor
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    records: list[dict[str, Any]] = []
+    kept = finished_records(out / "episodes.jsonl", configs) if resume else {}
+    todo = [c for c in configs if c.episode not in kept]
+    keys = {c.episode: episode_key(c) for c in configs}
+    records: list[dict[str, Any]] = list(kept.values())
     start = time.perf_counter()
+    pool = executor or LocalExecutor(max(1, workers))
+    by_key = {f"episode {c.episode}": c for c in todo}
     with open(out / "episodes.jsonl", "w") as sink:
+        for record in records:
+            sink.write(json.dumps(record) + "\n")
 
-        def keep(record: dict[str, Any]) -> None:
+        def keep(outcome) -> None:
+            cfg = by_key[outcome.key]
+            if outcome.ok:
+                record = outcome.value
+            else:
+                failure = "error: the episode killed its worker process" if "killed its worker" in outcome.error else f"error: {outcome.error}"
+                record = EpisodeResult(cfg.episode, cfg.instance_model, failure=failure).to_dict()
+            record = {**record, "episode_key": keys[cfg.episode], **({"attempts": outcome.attempts} if outcome.attempts > 1 else {})}
             records.append(record)
             sink.write(json.dumps(record) + "\n")
             sink.flush()
             if progress:
-                done = len(records)
                 ok = sum(r["overall_success"] for r in records)
-                print(f"\r{done}/{len(configs)} episodes, {ok} successful", end="", flush=True)
+                print(f"\r{len(records)}/{len(configs)} episodes, {ok} successful", end="", flush=True)
 
-        if workers <= 1:
-            for cfg in configs:
-                keep(guarded_episode(cfg, time_limit))
-        else:
-            pending = list(configs)
-            try:
-                with ProcessPoolExecutor(workers, initializer=_init_worker) as pool:
-                    futures = {pool.submit(guarded_episode, cfg, time_limit): cfg for cfg in pending}
-                    for fut in as_completed(futures):
-                        keep(fut.result())
-            except BrokenProcessPool:
-                # a worker died (a native crash): rerun the unfinished episodes one process each,
-                # so the one that kills its process is identified and the others complete
-                done = {r["episode"] for r in records}
-                for cfg in [c for c in pending if c.episode not in done]:
-                    keep(_isolated(cfg, time_limit))
+        pool.run([Job(key, guarded_episode, (cfg, time_limit)) for key, cfg in by_key.items()], keep)
         if progress:
             print()
     records.sort(key=lambda r: r["episode"])
-    summary = {**(provenance or {}), **summarize(records), "run_wall_s": time.perf_counter() - start, "workers": workers}
+    (out / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    summary = {**(provenance or {}), **summarize(records), "run_wall_s": time.perf_counter() - start, "workers": pool.workers, "executor": pool.name}
+    if kept:
+        summary["resumed_episodes"] = len(kept)
     if configs:
         c = configs[0]
         summary.update({"category": c.category, "method": c.method, "seed": c.seed, "demo_model": c.demo_model})
@@ -288,4 +303,4 @@ def with_loop(configs: Sequence[EpisodeConfig], closed: bool = True, protocol: s
     return out
 
 
-__all__ = ["EpisodeTimeout", "guarded_episode", "plan_episodes", "run_episodes", "summarize", "with_loop", "with_method"]
+__all__ = ["EpisodeTimeout", "episode_key", "finished_records", "guarded_episode", "plan_episodes", "run_episodes", "summarize", "with_loop", "with_method"]

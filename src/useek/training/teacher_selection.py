@@ -74,6 +74,15 @@ def seeds_to_train(base_seed: int, seeds: int, restarts: int, trained: list[Teac
     return base_seed + len(trained) if len(trained) < wanted else None
 
 
+def seeds_wanted(base_seed: int, seeds: int, restarts: int, trained: list[TeacherCandidate]) -> list[int]:
+    """Every seed to train now, in order (empty when done): the ones :func:`seeds_to_train` would
+    give one at a time before it needs a result it does not have yet. They are independent
+    jobs: ``seeds`` of them at first, then one more per collapse among the trained."""
+    seeds_to_train(base_seed, seeds, restarts, trained)  # validates the counts
+    wanted = seeds + min(restarts, sum(c.collapsed for c in trained))
+    return [base_seed + i for i in range(len(trained), wanted)]
+
+
 def chosen_teacher_run(pipeline_out: Path) -> Path:
     """The teacher run a pipeline folder kept: the one ``teacher_selection.json`` names, or
     ``teacher/`` when a single seed was trained (no selection file)."""
@@ -99,4 +108,4 @@ def teacher_seed_runs(pipeline_out: Path) -> list[Path]:
     return [out / c["run"] for c in read_json(out / SELECTION_FILE)["candidates"]]
 
 
-__all__ = ["SELECTION_FILE", "TeacherCandidate", "choose_teacher", "chosen_teacher_run", "seeds_to_train", "teacher_seed_runs"]
+__all__ = ["SELECTION_FILE", "TeacherCandidate", "choose_teacher", "chosen_teacher_run", "seeds_to_train", "seeds_wanted", "teacher_seed_runs"]
