@@ -81,5 +81,6 @@ nav:
           - Simulation: reference/api/sim.md
           - Training and pipeline: reference/api/training.md
           - Executors (local, Ray): reference/api/executors.md
+          - Views (Rerun): reference/api/views.md
   - Development: development.md
   - Changelog: changelog.md

@@ -193,7 +193,7 @@ def test_recorded_scene_with_a_distractor_gives_a_grasp(scene_data, tmp_path):
     as_transform(payload["pick_pose"])
     assert set(payload["scene"]["counts"]) == {"fused", "cropped", "off_plane", "clustered", "object"}
     assert np.linalg.norm(np.asarray(payload["pick_pose"])[:3, 3] - truth["near"]) < 0.2
-    assert html.stat().st_size > 10_000
+    assert 10_000 < html.stat().st_size < 1_000_000  # thinned clouds, plotly.js from its CDN
     # the masks, when used, give the same object and the same pick: the cut found the object, not the table
     res = runner.invoke(app, [*args, "--out", str(tmp_path / "masked.json")])
     masked = json.loads((tmp_path / "masked.json").read_text())

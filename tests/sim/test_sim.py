@@ -190,7 +190,10 @@ def test_oracle_episode_picks_and_places(sim_data, tmp_path):
 
     configs = plan_episodes("airplane", "oracle", sim_data, 3, seed=0)
     configs[0] = dataclasses.replace(configs[0], record=str(tmp_path / "episode_0.gif"))
-    configs[1] = dataclasses.replace(configs[1], record=str(tmp_path / "episode_1.png"))
+    import importlib.util
+
+    rerun = importlib.util.find_spec("rerun") is not None
+    configs[1] = dataclasses.replace(configs[1], record=str(tmp_path / "episode_1.png"), rerun=str(tmp_path / "episode_1.rrd") if rerun else None)
     configs[2] = dataclasses.replace(configs[2], observations=str(tmp_path / "observations" / "episode_2.npz"))
     summary = run_episodes(configs, tmp_path, workers=1, progress=False)
     records = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
@@ -205,6 +208,13 @@ def test_oracle_episode_picks_and_places(sim_data, tmp_path):
     with Image.open(tmp_path / "episode_0.gif") as gif:  # an animation of the whole episode
         assert gif.n_frames > 20 and gif.size == (320, 240)
     assert (tmp_path / "episode_1.png").stat().st_size > 10_000
+    if rerun:  # the Rerun recording: the hand's path over simulated time, and each stage's name
+        from rerun.chunk import RrdReader
+
+        chunks = list(RrdReader(tmp_path / "episode_1.rrd").stream())
+        assert {"/world/hand", "/world/hand_path", "/stage"} <= {c.entity_path for c in chunks}
+        stages = [t for c in chunks if c.entity_path == "/stage" for t in c.to_record_batch().column("TextDocument:text").to_pylist()]
+        assert len(stages) >= 4 and any("lift" in str(s) for s in stages), stages
     _check_saved_observations(tmp_path / "observations" / "episode_2.npz", records[2])
 
 

@@ -110,6 +110,7 @@ TimeLimit = Annotated[float, typer.Option(help="Seconds an episode may run befor
 Workers = Annotated[int, typer.Option(min=1, help="Worker processes (with --executor ray and no --ray-address: the CPUs of the local Ray).")]
 ExecutorKind = Annotated[str, typer.Option("--executor", help="Where the episodes run: local (this machine's processes) or ray (pip install 'useek[ray]').")]
 RayAddress = Annotated[Optional[str], typer.Option("--ray-address", help="With --executor ray: the cluster's address (e.g. ray://head:10001, or auto); default: a local Ray started for the run.")]
+RerunFile = Annotated[Optional[Path], typer.Option("--rerun", help="Also write a Rerun recording (.rrd; pip install rerun-sdk): clouds, keypoints by channel, frames, grasp poses.")]
 ResumeEpisodes = Annotated[bool, typer.Option("--resume", help="Keep the episodes --out already holds for the same settings and run only the rest.")]
 
 

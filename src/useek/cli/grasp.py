@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Optional
 
 import typer
 
-from useek.cli.common import Threads, _check_outputs, _emit_json, _fail, _threads, app
+from useek.cli.common import RerunFile, Threads, _check_outputs, _emit_json, _fail, _threads, app
 
 
 def _floats(text: Optional[str], count: int, name: str) -> Optional[tuple[float, ...]]:
@@ -23,9 +23,24 @@ def _floats(text: Optional[str], count: int, name: str) -> Optional[tuple[float,
     return values
 
 
+Topics = Annotated[Optional[str], typer.Option(help="ROS 2 bag: comma-separated depth Image topics, one per camera (default: every Image topic).")]
+InfoTopics = Annotated[Optional[str], typer.Option(help="ROS 2 bag: their CameraInfo topics, in order (default: each topic's namespace + camera_info).")]
+Stamp = Annotated[Optional[float], typer.Option(help="ROS 2 bag: take each topic's message nearest this time (s since the epoch; default: the first).")]
+BagDepthScale = Annotated[float, typer.Option(help="ROS 2 bag: metres per unit of a 16UC1 depth image (REP 118: 0.001).")]
+WorldFrame = Annotated[str, typer.Option(help="ROS 2 bag: the TF frame that is the world.")]
+HtmlOffline = Annotated[bool, typer.Option("--html-offline", help="Embed plotly.js in the --html view (about 3.5 MB more; default: loaded from its CDN, a file under 1 MB).")]
+
+
+def _bag_selection(topics: Optional[str], info_topics: Optional[str], stamp: Optional[float], depth_scale: float, world_frame: str):
+    from useek.perception.ros2_bag import BagSelection
+
+    split = lambda text: None if text is None else tuple(t.strip() for t in text.split(",") if t.strip())  # noqa: E731
+    return BagSelection(split(topics), split(info_topics), None if stamp is None else int(round(stamp * 1e9)), depth_scale, world_frame)
+
+
 @app.command()
 def grasp(
-    frames: Path = typer.Argument(..., help="Scene folder of recorded frames (per camera: NAME.json, 16-bit depth PNG; see the README)."),
+    frames: Path = typer.Argument(..., help="Scene: a folder of recorded frames (per camera: NAME.json, 16-bit depth PNG), or a ROS 2 bag (its folder or .mcap / .db3 file)."),
     model: str = typer.Option(..., help="Shipped model name (see `useek models`) or student run folder."),
     rule: str = typer.Option(..., help="Task-frame rule (a category of useek/manipulation/frame_rules.yaml)."),
     demo: Path = typer.Option(..., help="Demo file (JSON: gripper_pose, keypoints, frames or cloud; `useek sim record` writes demo/demo.json)."),
@@ -35,6 +50,13 @@ def grasp(
     box_min: str = typer.Option("0.15,-0.6,-0.1", help="Workspace box corner X,Y,Z (world, m)."),
     box_max: str = typer.Option("1.0,0.6,1.2", help="Workspace box corner X,Y,Z (world, m)."),
     masks: bool = typer.Option(True, help="Use the cameras' object masks where every camera has one (then nothing is segmented)."),
+    topics: Topics = None,
+    info_topics: InfoTopics = None,
+    stamp: Stamp = None,
+    bag_depth_scale: BagDepthScale = 0.001,
+    world_frame: WorldFrame = "world",
+    html_offline: HtmlOffline = False,
+    rerun: RerunFile = None,
     threads: Threads = 1,
 ) -> None:
     """Depth frames -> object cloud (workspace crop, RANSAC support plane, clusters) -> keypoints
@@ -45,22 +67,27 @@ def grasp(
     from useek.perception.segmentation import SceneSettings
 
     _threads(threads)
-    _check_outputs(out=out, html=html)
+    _check_outputs(out=out, html=html, rerun=rerun)
     point = _floats(near, 3, "--near")
     try:
         settings = SceneSettings(_floats(box_min, 3, "--box-min"), _floats(box_max, 3, "--box-max"), select="nearest" if point else "largest", near=point)
-        result = grasp_from_frames(frames, model, rule, demo, settings, use_masks=masks)
+        bag = _bag_selection(topics, info_topics, stamp, bag_depth_scale, world_frame)
+        result = grasp_from_frames(frames, model, rule, demo, settings, use_masks=masks, bag=bag)
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     text = json.dumps({**result.to_dict(), "frames": str(frames), "model": model, "rule": rule}, indent=1)
     _emit_json(text, out, "pick pose")
     if html is not None:
-        grasp_html(result, html, title=f"{frames.name}: {rule} grasp")
+        grasp_html(result, html, title=f"{frames.name}: {rule} grasp", offline=html_offline)
+    if rerun is not None:
+        from useek.rerun_views import log_grasp
+
+        log_grasp(rerun, result)
 
 
 @app.command()
 def place(
-    frames: Path = typer.Argument(..., help="Folder of recorded frames of the object held in the hand (format of `useek grasp`)."),
+    frames: Path = typer.Argument(..., help="Recorded frames of the object held in the hand: a frames folder or a ROS 2 bag (as `useek grasp` reads)."),
     joints: Path = typer.Option(..., help="Joint state file (JSON: joints by name or in URDF order, optional base pose) at which the frames were taken."),
     model: str = typer.Option(..., help="Shipped model name (see `useek models`) or student run folder."),
     rule: str = typer.Option(..., help="Task-frame rule (a category of useek/manipulation/frame_rules.yaml)."),
@@ -73,6 +100,13 @@ def place(
     html: Optional[Path] = typer.Option(None, help="Also write an interactive view: held object, keypoints, frames, target, gripper now and at the place."),
     target_near: Optional[str] = typer.Option(None, help="X,Y,Z: a target frames folder's cluster nearest this world point (default: the largest)."),
     masks: bool = typer.Option(True, help="Use the cameras' object masks where every camera has one."),
+    topics: Topics = None,
+    info_topics: InfoTopics = None,
+    stamp: Stamp = None,
+    bag_depth_scale: BagDepthScale = 0.001,
+    world_frame: WorldFrame = "world",
+    html_offline: HtmlOffline = False,
+    rerun: RerunFile = None,
     threads: Threads = 1,
 ) -> None:
     """The closed-loop place from frames of the object in the hand: robot self-filter (URDF
@@ -86,17 +120,21 @@ def place(
     from useek.perception.segmentation import SceneSettings
 
     _threads(threads)
-    _check_outputs(out=out, html=html)
+    _check_outputs(out=out, html=html, rerun=rerun)
     point = _floats(target_near, 3, "--target-near")
     try:
         target_settings = SceneSettings(select="nearest" if point else "largest", near=point)
         result = place_from_frames(
             frames, joints, model, rule, demo, target, robot=urdf, hand_link=hand_link, in_hand=InHandSettings(margin=margin), target_settings=target_settings,
-            use_masks=masks,
+            use_masks=masks, bag=_bag_selection(topics, info_topics, stamp, bag_depth_scale, world_frame),
         )
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     text = json.dumps({**result.to_dict(), "frames": str(frames), "model": model, "rule": rule}, indent=1)
     _emit_json(text, out, "place pose")
     if html is not None:
-        place_html(result, html, title=f"{frames.name}: {rule} place")
+        place_html(result, html, title=f"{frames.name}: {rule} place", offline=html_offline)
+    if rerun is not None:
+        from useek.rerun_views import log_place
+
+        log_place(rerun, result)

@@ -11,6 +11,7 @@ import typer
 from rich.table import Table
 
 from useek.cli.common import (
+    RerunFile,
     DataCategory,
     EvalIds,
     Categories,
@@ -228,6 +229,7 @@ def detect(
     out: Optional[Path] = typer.Option(None, help="Write keypoints JSON here (default: print it)."),
     png: Optional[Path] = typer.Option(None, help="Also write a picture of the keypoints on the cloud."),
     html: Optional[Path] = typer.Option(None, help="Also write an interactive 3D view (plotly)."),
+    rerun: RerunFile = None,
     nms_radius: float = typer.Option(0.15, help="Suppression radius in the unit-sphere frame."),
     threads: Threads = 1,
 ) -> None:
@@ -237,7 +239,7 @@ def detect(
     from useek.detector import Detector
 
     _threads(threads)
-    _check_outputs(out=out, png=png, html=html)
+    _check_outputs(out=out, png=png, html=html, rerun=rerun)
     try:
         points = read_cloud(cloud)
         detector = Detector.load(model, nms_radius=nms_radius)
@@ -255,6 +257,10 @@ def detect(
         from useek.visualization import keypoints_html
 
         keypoints_html(points, kp.xyz, html, title=f"{cloud.name}: {detector.category} keypoints")
+    if rerun is not None:
+        from useek.rerun_views import log_detection
+
+        log_detection(rerun, points, kp.xyz)
 
 
 @app.command("models")

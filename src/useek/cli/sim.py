@@ -52,6 +52,7 @@ def sim_evaluate(
     executor: ExecutorKind = "local",
     ray_address: RayAddress = None,
     resume: ResumeEpisodes = False,
+    rerun: Optional[Path] = typer.Option(None, "--rerun", help="Write the first episode as a Rerun recording (.rrd; pip install rerun-sdk): the hand's path over time and each stage's name."),
     model: Optional[str] = typer.Option(None, help="--method useek: student name or run folder (default: the shipped one); an NDF --method (ndf, ndf-object, ndf-place-demo): the NDF run folder."),
     time_limit: TimeLimit = 60.0,
     depth_noise: DepthNoise = 0.0,
@@ -124,6 +125,10 @@ def sim_evaluate(
         configs = [replace(c, record=str(out / f"episode_{c.episode:04d}.{record_as}")) if c.episode < record else c for c in configs]
         configs = [replace(c, observations=str(out / "observations" / f"episode_{c.episode:04d}.npz")) if c.episode < save_observations else c for c in configs]
         configs = [replace(c, record_look=str(out / "looks" / f"episode_{c.episode:04d}")) if c.episode < record_looks else c for c in configs]
+        if rerun is not None:
+            if rerun.suffix != ".rrd":
+                raise ValueError(f"--rerun {rerun}: a Rerun recording is a .rrd file")
+            configs = [replace(c, rerun=str(rerun.resolve())) if i == 0 else c for i, c in enumerate(configs)]
         files = {"tasks_file": None if tasks is None else str(tasks.resolve()), "rules_file": None if rules is None else str(rules.resolve())}
         configs = [replace(c, all_poses=all_poses, **files) for c in configs]
         configs = with_loop(configs, not open_loop, protocol, in_hand_cameras)
@@ -257,6 +262,7 @@ def sim_record(
     depth_noise: DepthNoise = 0.0,
     dropout: Dropout = 0.0,
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a recording already in OUT (its scenes and demo are removed first)."),
+    format: str = typer.Option("frames", "--format", help="Comma-separated: frames (a frames folder per scene) and/or ros2-bag (a ROS 2 bag, MCAP, in scene_XXXX/ros2_bag: 16UC1 depth in units of --depth-scale, TF, CameraInfo)."),
 ) -> None:
     """Record simulated scenes as depth frames (the format `useek grasp` reads): four 320x240
     corner cameras, the object in the task's random initial pose, distractors on the table; plus
@@ -265,7 +271,10 @@ def sim_record(
     from useek.sim.scene_keypoints import record_scenes
 
     try:
-        folders = record_scenes(category, data, out, scenes, distractors, seed, CameraSettings(depth_noise=depth_noise, dropout=dropout), depth_scale, masks, overwrite=overwrite)
+        folders = record_scenes(
+            category, data, out, scenes, distractors, seed, CameraSettings(depth_noise=depth_noise, dropout=dropout), depth_scale, masks, overwrite=overwrite,
+            formats=tuple(f.strip() for f in format.split(",") if f.strip()),
+        )
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     console.print(f"{len(folders)} scenes and the demo -> {out}")

@@ -217,6 +217,14 @@ def read_frames(folder: str | Path) -> list[CameraFrame]:
     return cameras
 
 
+def depth_units(depth: np.ndarray, depth_scale: float) -> np.ndarray:
+    """Metric depth as 16-bit units of ``depth_scale`` metres (rounded; beyond ``65535 *
+    depth_scale``, or no measurement: 0)."""
+    units = np.rint(np.asarray(depth, dtype=np.float64) / depth_scale)
+    units[(units > 65535) | (np.asarray(depth) <= 0)] = 0
+    return units.astype(np.uint16)
+
+
 def write_frames(folder: str | Path, frames: list[CameraFrame], depth_scale: float = 1e-4) -> list[Path]:
     """Write ``frames`` in the documented format; depth is rounded to ``depth_scale`` units
     (depths beyond ``65535 * depth_scale`` are written as 0, no measurement). Returns the JSON paths."""
@@ -228,9 +236,7 @@ def write_frames(folder: str | Path, frames: list[CameraFrame], depth_scale: flo
     root.mkdir(parents=True, exist_ok=True)
     out = []
     for f in frames:
-        units = np.rint(f.depth / depth_scale)
-        units[(units > 65535) | (f.depth <= 0)] = 0
-        Image.fromarray(units.astype(np.uint16)).save(root / f"{f.name}_depth.png")
+        Image.fromarray(depth_units(f.depth, depth_scale)).save(root / f"{f.name}_depth.png")
         meta: dict[str, object] = {
             "intrinsics": f.intrinsics.to_dict(),
             "world_T_camera": f.world_T_camera.tolist(),
@@ -249,4 +255,4 @@ def write_frames(folder: str | Path, frames: list[CameraFrame], depth_scale: flo
     return out
 
 
-__all__ = ["CameraFrame", "FramesError", "Intrinsics", "RIGID_TOLERANCE", "check_rigid", "read_frame", "read_frames", "write_frames"]
+__all__ = ["CameraFrame", "FramesError", "Intrinsics", "RIGID_TOLERANCE", "check_rigid", "depth_units", "read_frame", "read_frames", "write_frames"]

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from useek.perception.ros2_bag import BagSelection, is_ros2_bag
 from useek.perception.segmentation import SceneCloud, SceneSettings, scene_to_cloud
 
 
@@ -40,6 +41,12 @@ def _point(value: object, where: str) -> np.ndarray:
     if not ok or not np.isfinite(np.asarray(value, dtype=np.float64)).all():
         raise ValueError(f"{where}: expected [x, y, z] (three finite numbers), got {value!r}")
     return np.asarray(value, dtype=np.float64)
+
+
+def _positive(value: object, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{where}: expected a positive number, got {value!r}")
+    return float(value)
 
 
 def _demo_keypoints(value: object, path: Path) -> dict[int, np.ndarray]:
@@ -68,7 +75,7 @@ def load_demo(path: str | Path, settings: SceneSettings | None = None, use_masks
     from useek.data.cloud_io import read_cloud
     from useek.geometry.validation import as_transform
     from useek.io import read_json
-    from useek.perception.frames import read_frames
+    from useek.perception.sources import read_scene
 
     path = Path(path)
     meta = read_json(path, expect=dict)
@@ -90,7 +97,11 @@ def load_demo(path: str | Path, settings: SceneSettings | None = None, use_masks
         s = settings or SceneSettings()
         if meta.get("near") is not None:
             s = replace(s, select="nearest", near=tuple(_point(meta["near"], f"{path}: near").tolist()))
-        cloud = scene_to_cloud(read_frames(path.parent / meta["frames"]), s, use_masks=use_masks).points.astype(np.float64)
+        frames = path.parent / meta["frames"]
+        bag = None
+        if "bag_depth_scale" in meta and is_ros2_bag(frames):  # the scale a recording wrote its bag's 16UC1 depth in
+            bag = BagSelection(depth_scale=_positive(meta["bag_depth_scale"], f"{path}: bag_depth_scale"))
+        cloud = scene_to_cloud(read_scene(frames, bag), s, use_masks=use_masks).points.astype(np.float64)
     return GraspDemo(cloud, gripper, keypoints)
 
 
@@ -156,10 +167,11 @@ def prepare_transfer(model: str, rule: str, demo: GraspDemo, n_points: int = 204
 
 def grasp_from_frames(
     frames_dir: str | Path, model: str, rule: str, demo: str | Path | GraspDemo, settings: SceneSettings | None = None,
-    use_masks: bool = True, n_points: int = 2048, approach_distance: float = 0.10,
+    use_masks: bool = True, n_points: int = 2048, approach_distance: float = 0.10, bag: BagSelection | None = None,
 ) -> GraspResult:
-    """Frames folder -> object cloud (:func:`scene_to_cloud`) -> keypoints (``model``) -> task
-    frame (frame rule ``rule``) -> the ``demo`` grasp transferred to the object.
+    """Frames (a frames folder, or a ROS 2 bag read with ``bag``: :func:`~useek.perception.sources.read_scene`)
+    -> object cloud (:func:`scene_to_cloud`) -> keypoints (``model``) -> task frame (frame rule
+    ``rule``) -> the ``demo`` grasp transferred to the object.
 
     Raises:
         ValueError: bad frames (:class:`~useek.perception.frames.FramesError`), a scene with no
@@ -167,7 +179,7 @@ def grasp_from_frames(
             or a frame that cannot be built from the keypoints.
     """
     from useek.manipulation.imitation import approach_pose
-    from useek.perception.frames import read_frames
+    from useek.perception.sources import read_scene
 
     seconds: dict[str, float] = {}
     start = time.perf_counter()
@@ -176,7 +188,10 @@ def grasp_from_frames(
     seconds["load"] = time.perf_counter() - start
 
     t = time.perf_counter()
-    scene = scene_to_cloud(read_frames(frames_dir), settings, use_masks=use_masks)
+    frames = read_scene(frames_dir, bag)
+    seconds["read_frames"] = time.perf_counter() - t
+    t = time.perf_counter()
+    scene = scene_to_cloud(frames, settings, use_masks=use_masks)
     seconds["scene_to_cloud"] = time.perf_counter() - t
     t = time.perf_counter()
     cloud = transfer.reduce(scene.points)
@@ -191,12 +206,19 @@ def grasp_from_frames(
 GRIPPER_SKETCH = np.array([[0, -0.04, 0], [0, -0.04, -0.05], [0, 0.04, -0.05], [0, 0.04, 0], [np.nan] * 3, [0, 0, -0.05], [0, 0, -0.12]])
 
 
+#: Points drawn per cloud of an HTML view by default (a seeded subsample beyond it).
+HTML_POINTS = 4000
+
+
 def pose_view_html(
     path: Path, title: str, clouds: dict[str, tuple[np.ndarray, str]], keypoints: np.ndarray, frames: dict[str, np.ndarray], grippers: dict[str, np.ndarray],
-    max_points: int = 20000,
+    max_points: int = HTML_POINTS, offline: bool = False,
 ) -> Path:
     """An interactive view (plotly) of clouds (name -> (points, colour)), numbered keypoints
-    coloured by channel, frames' axes (name -> 4x4) and gripper poses (name -> 4x4)."""
+    coloured by channel, frames' axes (name -> 4x4) and gripper poses (name -> 4x4). Each cloud
+    is thinned to ``max_points`` (coordinates to 0.1 mm). The page loads plotly.js from its CDN
+    (a file under 1 MB); ``offline`` embeds it instead (about 3.5 MB more), for a machine with no
+    internet."""
     import plotly.graph_objects as go
 
     from useek.visualization import channel_colors
@@ -207,6 +229,7 @@ def pose_view_html(
         P = np.asarray(points)
         if len(P) > max_points:
             P = P[rng.choice(len(P), max_points, replace=False)]
+        P = np.round(P, 4)
         traces.append(go.Scatter3d(x=P[:, 0], y=P[:, 1], z=P[:, 2], mode="markers", marker={"size": 1.5, "color": color}, name=name))
     K = np.asarray(keypoints)
     colors = [f"rgb({int(255 * c[0])},{int(255 * c[1])},{int(255 * c[2])})" for c in channel_colors(len(K))]
@@ -222,16 +245,17 @@ def pose_view_html(
     fig.update_layout(title=title, scene={"aspectmode": "data"})
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.write_html(str(path), include_plotlyjs=True)
+    fig.write_html(str(path), include_plotlyjs=True if offline else "cdn")
     return path
 
 
-def grasp_html(result: GraspResult, path: Path, title: str = "", max_scene_points: int = 20000) -> Path:
+def grasp_html(result: GraspResult, path: Path, title: str = "", max_scene_points: int = HTML_POINTS, offline: bool = False) -> Path:
     """An interactive view (plotly): the fused scene, the chosen cluster, the keypoints, the task
-    frame's axes and the gripper at the pick pose (fingers, palm and approach)."""
+    frame's axes and the gripper at the pick pose (fingers, palm and approach); see
+    :func:`pose_view_html` for ``offline``."""
     fused = np.asarray(result.scene.fused if result.scene.fused is not None else result.scene.points)
     clouds = {"fused scene": (fused, "lightgray"), "chosen cluster": (np.asarray(result.scene.points), "steelblue")}
-    return pose_view_html(path, title, clouds, result.keypoints, {"task frame": result.frame}, {"gripper (pick)": result.pick}, max_scene_points)
+    return pose_view_html(path, title, clouds, result.keypoints, {"task frame": result.frame}, {"gripper (pick)": result.pick}, max_scene_points, offline)
 
 
-__all__ = ["GRIPPER_SKETCH", "GraspDemo", "GraspResult", "Transfer", "grasp_from_frames", "grasp_html", "load_demo", "pose_view_html", "prepare_transfer"]
+__all__ = ["GRIPPER_SKETCH", "HTML_POINTS", "GraspDemo", "GraspResult", "Transfer", "grasp_from_frames", "grasp_html", "load_demo", "pose_view_html", "prepare_transfer"]

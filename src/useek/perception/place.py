@@ -20,6 +20,7 @@ import numpy as np
 
 from useek.perception.grasp import GraspDemo, load_demo, pose_view_html, prepare_transfer
 from useek.perception.in_hand import InHandSettings, held_object_cloud
+from useek.perception.ros2_bag import BagSelection
 from useek.perception.segmentation import SceneCloud, SceneSettings
 from useek.robot.state import JointState
 from useek.robot.urdf import RobotModel
@@ -64,11 +65,13 @@ def _cloud_of(target: str | Path | np.ndarray, settings: SceneSettings | None, u
     if isinstance(target, np.ndarray):
         return np.asarray(target, dtype=np.float64)
     path = Path(target)
-    if path.is_dir():
-        from useek.perception.frames import read_frames
-        from useek.perception.segmentation import scene_to_cloud
+    from useek.perception.ros2_bag import is_ros2_bag
 
-        return np.asarray(scene_to_cloud(read_frames(path), settings, use_masks=use_masks).points, dtype=np.float64)
+    if path.is_dir() or is_ros2_bag(path):
+        from useek.perception.segmentation import scene_to_cloud
+        from useek.perception.sources import read_scene
+
+        return np.asarray(scene_to_cloud(read_scene(path), settings, use_masks=use_masks).points, dtype=np.float64)
     from useek.data.cloud_io import read_cloud
 
     return np.asarray(read_cloud(path), dtype=np.float64)
@@ -88,18 +91,20 @@ def place_from_frames(
     use_masks: bool = True,
     n_points: int = 2048,
     place_clearance: float = 0.10,
+    bag: BagSelection | None = None,
 ) -> PlaceResult:
     """The corrected place pose (see the module docstring). ``robot``: a URDF path or model
     (default: the Panda of ``pybullet_data``, hand link ``panda_grasptarget``); ``joint_state``:
-    a joint state file (:mod:`useek.robot.state`) or object; ``target``: a frames folder (cut by
-    the scene path with ``target_settings``), a cloud file or an array (world frame).
+    a joint state file (:mod:`useek.robot.state`) or object; ``held_frames``: a frames folder or
+    a ROS 2 bag read with ``bag``; ``target``: a frames folder or bag (cut by the scene path with
+    ``target_settings``), a cloud file or an array (world frame).
 
     Raises:
         ValueError: bad frames, joint state, demo, model, rule or URDF; no object near the hand;
             or a frame that cannot be built from the keypoints.
         FileNotFoundError: a missing file.
     """
-    from useek.perception.frames import read_frames
+    from useek.perception.sources import read_scene
     from useek.robot.panda import GRASP_LINK, panda_model
     from useek.robot.state import read_joint_state
     from useek.robot.urdf import load_urdf
@@ -118,7 +123,7 @@ def place_from_frames(
     seconds["load"] = time.perf_counter() - start
 
     t = time.perf_counter()
-    held, hand = held_object_cloud(read_frames(held_frames), model_of_robot, state, link, in_hand, use_masks=use_masks)
+    held, hand = held_object_cloud(read_scene(held_frames, bag), model_of_robot, state, link, in_hand, use_masks=use_masks)
     seconds["held_object_cloud"] = time.perf_counter() - t
     t = time.perf_counter()
     cloud = transfer.reduce(held.points)
@@ -133,14 +138,15 @@ def place_from_frames(
     return PlaceResult(keypoints, transfer.source.semantic_keypoints(cloud), frame, hand, target_frame, place, pre_place, held, target_points, seconds)
 
 
-def place_html(result: PlaceResult, path: Path, title: str = "") -> Path:
+def place_html(result: PlaceResult, path: Path, title: str = "", offline: bool = False) -> Path:
     """An interactive view: the held object's cloud and keypoints, its frame now and the target
-    frame, the target cloud, and the gripper now and at the corrected place."""
+    frame, the target cloud, and the gripper now and at the corrected place (``offline``: see
+    :func:`~useek.perception.grasp.pose_view_html`)."""
     clouds = {"held object": (np.asarray(result.held.points), "steelblue"), "target": (result.target_points, "orange")}
     if result.held.fused is not None:
         clouds = {"fused (robot included)": (np.asarray(result.held.fused), "lightgray"), **clouds}
     frames = {"object frame now": result.frame, "target frame": result.target_frame}
-    return pose_view_html(path, title, clouds, result.keypoints, frames, {"gripper now": result.hand, "gripper at the place": result.place})
+    return pose_view_html(path, title, clouds, result.keypoints, frames, {"gripper now": result.hand, "gripper at the place": result.place}, offline=offline)
 
 
 __all__ = ["PlaceResult", "place_from_frames", "place_html"]

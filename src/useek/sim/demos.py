@@ -46,7 +46,7 @@ _DEMO_CACHE: dict[tuple, list[DemoGrasp]] = {}
 #: The fields of an episode's config that are the episode's own (its instance, target, poses,
 #: outputs and scoring): every other field, a new one included, is part of the demo's cache key.
 EPISODE_OWN_FIELDS = frozenset(
-    {"instance_model", "target_model", "episode", "record", "observations", "record_look", "all_poses", "max_pose_draws", "spare_models", "protocol"}
+    {"instance_model", "target_model", "episode", "record", "observations", "record_look", "rerun", "all_poses", "max_pose_draws", "spare_models", "protocol"}
 )
 
 

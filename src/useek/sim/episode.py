@@ -78,6 +78,7 @@ class EpisodeConfig:
     perception: str = "segmentation"  # "segmentation" (PyBullet's buffer) or "scene" (useek.perception, no mask)
     protocol: str = "executed"  # "executed" (the arm places it) or "teleport" (NDF's: put at the commanded place)
     record_look: str | None = None  # a folder: the first look at the held object as frames + joint state (for useek place)
+    rerun: str | None = None  # a .rrd file: the episode as a Rerun recording (clouds, hand path, stages)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -165,7 +166,7 @@ def run_episode(cfg: EpisodeConfig) -> EpisodeResult:
     task = task_spec(cfg.category)
     rng = np.random.default_rng([cfg.seed, cfg.episode])  # poses; sensing and candidates have their own streams
     result = EpisodeResult(cfg.episode, cfg.instance_model, protocol=cfg.protocol, closed_loop=cfg.execution.closed_loop.enabled and cfg.protocol == "executed")
-    recorder = EpisodeRecorder(cfg.record)
+    recorder = EpisodeRecorder(cfg.record, rerun=cfg.rerun)
     with Scene(cfg.seed, cfg.execution.contact) as scene:
         recorder.attach(scene)
         try:
@@ -220,6 +221,7 @@ def _run(cfg: EpisodeConfig, task: TaskSpec, rng: np.random.Generator, result: E
     from useek.sim.panda import Panda
 
     panda = Panda(scene, cfg.execution)
+    recorder.robot(panda)
     demos = demo_grasps(scene, task, cfg)
     cfg, poses = _feasible_instance(scene, panda, task, cfg, rng, result)
     if poses is None:

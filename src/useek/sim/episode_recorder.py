@@ -12,7 +12,11 @@ class EpisodeRecorder:
     (``.png``), or an animation (``.gif``) with a frame every ``every`` simulation steps and one
     at each key moment, captioned with the latest moment."""
 
-    def __init__(self, path: str | None, every: int = 24) -> None:
+    def __init__(self, path: str | None, every: int = 24, rerun: str | None = None) -> None:
+        from useek.rerun_views import EpisodeLog
+
+        #: the episode as a Rerun recording too (``rerun``: a .rrd path), with the hand's path and the stages
+        self.log = None if rerun is None else EpisodeLog(rerun, every)
         self.path = path
         self.gif = bool(path) and str(path).lower().endswith(".gif")
         self.every = every
@@ -24,6 +28,11 @@ class EpisodeRecorder:
         self._scene = scene
         if self.gif:
             scene.step_hooks.append(self._tick)
+
+    def robot(self, panda) -> None:
+        """The robot whose hand the Rerun log follows."""
+        if self.log is not None:
+            self.log.attach(self._scene, panda.ee_pose)
 
     def _frame(self) -> np.ndarray:
         from useek.sim.cameras import render_rgb
@@ -37,13 +46,20 @@ class EpisodeRecorder:
     def phase(self, title: str) -> None:
         """Caption the animation frames that follow."""
         self.caption = title
+        if self.log is not None:
+            self.log.stage(title)
 
     def snap(self, scene, title: str) -> None:
+        if self.log is not None:
+            self.log.stage(title)
         if self.path:
             self.caption = title
             self.frames.append((self._frame(), title))
 
     def save(self, title: str) -> None:
+        if self.log is not None:
+            self.log.stage(title)
+            self.log.close()
         if self.path and self.frames:
             from useek.visualization import save_gif, save_image_strip
 

@@ -33,6 +33,24 @@ THRESHOLD_FACTOR = 0.1
 COARSEST_DEPTH_SCALE = 0.001
 
 
+#: What ``useek sim record --format`` writes: a frames folder, and/or a ROS 2 bag beside it.
+RECORD_FORMATS = ("frames", "ros2-bag")
+#: The ROS 2 bag's folder inside a recorded scene folder.
+BAG_FOLDER = "ros2_bag"
+
+
+def write_scene(folder: Path, frames: list, depth_scale: float, formats: tuple[str, ...]) -> None:
+    """One recorded scene in each of ``formats`` (:data:`RECORD_FORMATS`)."""
+    from useek.perception.frames import write_frames
+    from useek.perception.ros2_bag import write_ros2_bag
+
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    if "frames" in formats:
+        write_frames(folder, frames, depth_scale)
+    if "ros2-bag" in formats:
+        write_ros2_bag(Path(folder) / BAG_FOLDER, frames, depth_scale=depth_scale)
+
+
 def check_recording_folder(out: Path, overwrite: bool) -> list[Path]:
     """Whether ``out`` can take a recording: refused when it is a file, or when it already holds
     a recording (``scene_*`` or ``demo``) and ``overwrite`` is not set. Returns the old scene
@@ -71,10 +89,14 @@ def check_depth_scale(depth_scale: float, far: float) -> None:
 def record_scenes(
     category: str, data_root: Path, out: Path, scenes: int, distractors: int = 2, seed: int = 0,
     camera: CameraSettings | None = None, depth_scale: float = 1e-4, masks: bool = True, rgb: bool = True, overwrite: bool = False,
+    formats: tuple[str, ...] = ("frames",),
 ) -> list[Path]:
     """Write ``out/scene_XXXX`` (one per test instance, cycled) and ``out/demo``; returns the
     scene folders. Distractors are drawn from the other procedural categories under ``data_root``.
     A folder that holds a recording is refused unless ``overwrite`` (:func:`check_recording_folder`).
+    ``formats`` (:data:`RECORD_FORMATS`): ``frames`` writes each scene's frames folder, ``ros2-bag``
+    a ROS 2 bag (MCAP) of the same frames in ``scene_XXXX/ros2_bag`` (16UC1 depth in units of
+    ``depth_scale``, which the demo file records as ``bag_depth_scale``; no masks).
 
     Raises:
         ValueError: no task for the category, no test shapes, no other category for distractors,
@@ -83,7 +105,6 @@ def record_scenes(
     from useek.data.categories import get_category
     from useek.data.keypointnet import load_category
     from useek.geometry.transforms import make_transform
-    from useek.perception.frames import write_frames
     from useek.sim.episode import DEMO_POSITION
     from useek.sim.scene import Scene, lift_for, procedural_vertices
     from useek.sim.tasks import TASKS, demo_gripper_pose, task_spec
@@ -92,6 +113,8 @@ def record_scenes(
 
     cam = camera or CameraSettings()
     check_depth_scale(depth_scale, cam.far)
+    if not formats or any(f not in RECORD_FORMATS for f in formats):
+        raise ValueError(f"formats must be among {', '.join(RECORD_FORMATS)}, got {list(formats)}")
     stale = check_recording_folder(out, overwrite)
     task = task_spec(category)
     root, out = Path(data_root), Path(out)
@@ -113,10 +136,10 @@ def record_scenes(
         demo = scene.add_procedural_object(root, category, demos[0], pose)
         truth = demo.world_keypoints(scene.client)
         views = render_views(scene.client, corner_cameras(), cam, rng, rgb=rgb, mask_body=demo.body if masks else None)
-        write_frames(out / "demo", [v.frame for v in views], depth_scale)
+        write_scene(out / "demo", [v.frame for v in views], depth_scale, formats)
         gripper = demo_gripper_pose(task.grasps[0], truth, task.demo_rotation)
         (out / "demo" / "demo.json").write_text(json.dumps({
-            "frames": ".", "category": category, "model_id": demos[0], "grasp": task.grasps[0].name, "gripper_pose": gripper.tolist(),
+            "frames": "." if "frames" in formats else BAG_FOLDER, **({"bag_depth_scale": depth_scale} if "ros2-bag" in formats else {}), "category": category, "model_id": demos[0], "grasp": task.grasps[0].name, "gripper_pose": gripper.tolist(),
             "keypoints": {str(k): v.tolist() for k, v in truth.items()}, "near": pose[:3, 3].tolist(),
         }, indent=1) + "\n")
         scene.release(demo)
@@ -130,7 +153,7 @@ def record_scenes(
             extra = place_distractors(scene, root, others, distractors, rng, [footprint(V, pose)]) if distractors else []
             views = render_views(scene.client, corner_cameras(), cam, rng, rgb=rgb, mask_body=obj.body if masks else None)
             folder = out / f"scene_{i:04d}"
-            write_frames(folder, [v.frame for v in views], depth_scale)
+            write_scene(folder, [v.frame for v in views], depth_scale, formats)
             kp = obj.world_keypoints(scene.client)
             write_truth(folder, {
                 "category": category, "model_id": shape.model_id, "object_pose": pose.tolist(), "near": pose[:3, 3].tolist(),
@@ -288,4 +311,4 @@ def run_scene_keypoints(recorded: dict[str, Path], out: Path, models: dict[str, 
     return results
 
 
-__all__ = ["THRESHOLD_FACTOR", "compare_keypoints", "keypoints_table", "record_scenes", "run_scene_keypoints", "summarize_keypoints"]
+__all__ = ["BAG_FOLDER", "RECORD_FORMATS", "THRESHOLD_FACTOR", "write_scene", "compare_keypoints", "keypoints_table", "record_scenes", "run_scene_keypoints", "summarize_keypoints"]
