@@ -623,7 +623,8 @@ def test_every_config_field_but_the_episodes_own_is_in_the_demo_key():
     from useek.sim.settings import ExecutionSettings
 
     # what may vary between episodes sharing one demo, pinned: a field moved out of the key must be argued for here
-    assert EPISODE_OWN_FIELDS == {"instance_model", "target_model", "episode", "record", "observations", "record_look", "all_poses", "max_pose_draws", "spare_models", "protocol"}
+    # (rerun, like record: where this episode's recording is written, which the demo does not read)
+    assert EPISODE_OWN_FIELDS == {"instance_model", "target_model", "episode", "record", "observations", "record_look", "rerun", "all_poses", "max_pose_draws", "spare_models", "protocol"}
     base = EpisodeConfig("knife", "useek", "data", "demo", "a", "a", 0)
     others = {
         str: "other", int: 5, float: 0.7, bool: True, CameraSettings: CameraSettings(depth_noise=0.001),
