@@ -40,7 +40,7 @@ def _bag_selection(topics: Optional[str], info_topics: Optional[str], stamp: Opt
 
 @app.command()
 def grasp(
-    frames: Path = typer.Argument(..., help="Scene: a folder of recorded frames (per camera: NAME.json, 16-bit depth PNG), or a ROS 2 bag (its folder or .mcap / .db3 file)."),
+    frames: Path = typer.Argument(..., help="Scene: a folder of recorded frames (per camera: NAME.json, 16-bit depth PNG), a ROS 2 bag (its folder or .mcap / .db3 file), or a RealSense rig's calibration file (.json: each camera's pose and recording; with --realsense, live devices)."),
     model: str = typer.Option(..., help="Shipped model name (see `useek models`) or student run folder."),
     rule: str = typer.Option(..., help="Task-frame rule (a category of useek/manipulation/frame_rules.yaml)."),
     demo: Path = typer.Option(..., help="Demo file (JSON: gripper_pose, keypoints, frames or cloud; `useek sim record` writes demo/demo.json)."),
@@ -57,6 +57,7 @@ def grasp(
     world_frame: WorldFrame = "world",
     html_offline: HtmlOffline = False,
     rerun: RerunFile = None,
+    realsense: Optional[str] = typer.Option(None, "--realsense", help="SERIAL,...: capture one frame from each live RealSense device, posed by FRAMES, the rig's calibration file."),
     threads: Threads = 1,
 ) -> None:
     """Depth frames -> object cloud (workspace crop, RANSAC support plane, clusters) -> keypoints
@@ -72,7 +73,8 @@ def grasp(
     try:
         settings = SceneSettings(_floats(box_min, 3, "--box-min"), _floats(box_max, 3, "--box-max"), select="nearest" if point else "largest", near=point)
         bag = _bag_selection(topics, info_topics, stamp, bag_depth_scale, world_frame)
-        result = grasp_from_frames(frames, model, rule, demo, settings, use_masks=masks, bag=bag)
+        live = None if realsense is None else [s.strip() for s in realsense.split(",") if s.strip()]
+        result = grasp_from_frames(frames, model, rule, demo, settings, use_masks=masks, bag=bag, live=live)
     except (ValueError, FileNotFoundError) as exc:
         _fail(str(exc))
     text = json.dumps({**result.to_dict(), "frames": str(frames), "model": model, "rule": rule}, indent=1)

@@ -262,7 +262,7 @@ def sim_record(
     depth_noise: DepthNoise = 0.0,
     dropout: Dropout = 0.0,
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a recording already in OUT (its scenes and demo are removed first)."),
-    format: str = typer.Option("frames", "--format", help="Comma-separated: frames (a frames folder per scene) and/or ros2-bag (a ROS 2 bag, MCAP, in scene_XXXX/ros2_bag: 16UC1 depth in units of --depth-scale, TF, CameraInfo)."),
+    format: str = typer.Option("frames", "--format", help="Comma-separated: frames (a frames folder per scene), ros2-bag (a ROS 2 bag, MCAP, in scene_XXXX/ros2_bag: 16UC1 depth in units of --depth-scale, TF, CameraInfo) and/or realsense (one RealSense recording per camera and the rig's calibration file, scene_XXXX/realsense/rig.json)."),
 ) -> None:
     """Record simulated scenes as depth frames (the format `useek grasp` reads): four 320x240
     corner cameras, the object in the task's random initial pose, distractors on the table; plus

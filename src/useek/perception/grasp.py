@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -168,8 +169,10 @@ def prepare_transfer(model: str, rule: str, demo: GraspDemo, n_points: int = 204
 def grasp_from_frames(
     frames_dir: str | Path, model: str, rule: str, demo: str | Path | GraspDemo, settings: SceneSettings | None = None,
     use_masks: bool = True, n_points: int = 2048, approach_distance: float = 0.10, bag: BagSelection | None = None,
+    live: Sequence[str] | None = None,
 ) -> GraspResult:
-    """Frames (a frames folder, or a ROS 2 bag read with ``bag``: :func:`~useek.perception.sources.read_scene`)
+    """Frames (a frames folder, a ROS 2 bag read with ``bag``, a RealSense rig, or live RealSense
+    devices ``live`` posed by the rig file ``frames_dir``: :func:`~useek.perception.sources.read_scene`)
     -> object cloud (:func:`scene_to_cloud`) -> keypoints (``model``) -> task frame (frame rule
     ``rule``) -> the ``demo`` grasp transferred to the object.
 
@@ -188,7 +191,7 @@ def grasp_from_frames(
     seconds["load"] = time.perf_counter() - start
 
     t = time.perf_counter()
-    frames = read_scene(frames_dir, bag)
+    frames = read_scene(frames_dir, bag, live)
     seconds["read_frames"] = time.perf_counter() - t
     t = time.perf_counter()
     scene = scene_to_cloud(frames, settings, use_masks=use_masks)

@@ -33,10 +33,13 @@ THRESHOLD_FACTOR = 0.1
 COARSEST_DEPTH_SCALE = 0.001
 
 
-#: What ``useek sim record --format`` writes: a frames folder, and/or a ROS 2 bag beside it.
-RECORD_FORMATS = ("frames", "ros2-bag")
+#: What ``useek sim record --format`` writes: a frames folder, and/or a ROS 2 bag, and/or a
+#: RealSense rig (one recording per camera and its calibration file) beside it.
+RECORD_FORMATS = ("frames", "ros2-bag", "realsense")
 #: The ROS 2 bag's folder inside a recorded scene folder.
 BAG_FOLDER = "ros2_bag"
+#: The RealSense rig's calibration file inside a recorded scene folder.
+RIG_FILE = "realsense/rig.json"
 
 
 def write_scene(folder: Path, frames: list, depth_scale: float, formats: tuple[str, ...]) -> None:
@@ -49,6 +52,10 @@ def write_scene(folder: Path, frames: list, depth_scale: float, formats: tuple[s
         write_frames(folder, frames, depth_scale)
     if "ros2-bag" in formats:
         write_ros2_bag(Path(folder) / BAG_FOLDER, frames, depth_scale=depth_scale)
+    if "realsense" in formats:
+        from useek.perception.realsense import write_rig
+
+        write_rig(Path(folder) / Path(RIG_FILE).parent, frames, depth_scale)
 
 
 def check_recording_folder(out: Path, overwrite: bool) -> list[Path]:
@@ -96,7 +103,8 @@ def record_scenes(
     A folder that holds a recording is refused unless ``overwrite`` (:func:`check_recording_folder`).
     ``formats`` (:data:`RECORD_FORMATS`): ``frames`` writes each scene's frames folder, ``ros2-bag``
     a ROS 2 bag (MCAP) of the same frames in ``scene_XXXX/ros2_bag`` (16UC1 depth in units of
-    ``depth_scale``, which the demo file records as ``bag_depth_scale``; no masks).
+    ``depth_scale``, which the demo file records as ``bag_depth_scale``; no masks), ``realsense``
+    one RealSense recording per camera and the rig's calibration file in ``scene_XXXX/realsense``.
 
     Raises:
         ValueError: no task for the category, no test shapes, no other category for distractors,
@@ -139,7 +147,7 @@ def record_scenes(
         write_scene(out / "demo", [v.frame for v in views], depth_scale, formats)
         gripper = demo_gripper_pose(task.grasps[0], truth, task.demo_rotation)
         (out / "demo" / "demo.json").write_text(json.dumps({
-            "frames": "." if "frames" in formats else BAG_FOLDER, **({"bag_depth_scale": depth_scale} if "ros2-bag" in formats else {}), "category": category, "model_id": demos[0], "grasp": task.grasps[0].name, "gripper_pose": gripper.tolist(),
+            "frames": "." if "frames" in formats else (BAG_FOLDER if "ros2-bag" in formats else RIG_FILE), **({"bag_depth_scale": depth_scale} if "ros2-bag" in formats else {}), "category": category, "model_id": demos[0], "grasp": task.grasps[0].name, "gripper_pose": gripper.tolist(),
             "keypoints": {str(k): v.tolist() for k, v in truth.items()}, "near": pose[:3, 3].tolist(),
         }, indent=1) + "\n")
         scene.release(demo)
@@ -311,4 +319,4 @@ def run_scene_keypoints(recorded: dict[str, Path], out: Path, models: dict[str, 
     return results
 
 
-__all__ = ["BAG_FOLDER", "RECORD_FORMATS", "THRESHOLD_FACTOR", "write_scene", "compare_keypoints", "keypoints_table", "record_scenes", "run_scene_keypoints", "summarize_keypoints"]
+__all__ = ["BAG_FOLDER", "RECORD_FORMATS", "RIG_FILE", "THRESHOLD_FACTOR", "write_scene", "compare_keypoints", "keypoints_table", "record_scenes", "run_scene_keypoints", "summarize_keypoints"]

@@ -1,4 +1,5 @@
-"""ROS 2 bags (MCAP, sqlite3) as a source of frames, with no ROS install: written with rosbags,
+"""Sources of frames beside the frames folder, with no ROS install and no camera: ROS 2 bags
+(MCAP, sqlite3, written with rosbags) and RealSense recordings and software devices; each
 read back to the frames folder's cloud and pick; bad bags refused with a message naming what is
 missing."""
 
@@ -142,7 +143,7 @@ def test_bad_bags_are_refused_naming_what_is_missing(tmp_path, edit, selection, 
 
 def test_not_a_bag_and_misplaced_options_are_refused(tmp_path):
     (tmp_path / "x.bag").write_bytes(b"\0")
-    with pytest.raises(FramesError, match="RealSense .bag files are not read yet"):
+    with pytest.raises(FramesError, match="a RealSense recording of one camera: give its rig.s calibration file"):
         read_scene(tmp_path / "x.bag")
     write_frames(tmp_path / "folder", _frames(1))
     with pytest.raises(FramesError, match="but this is not a ROS 2 bag"):
@@ -170,3 +171,70 @@ def test_grasp_cli_refuses_a_bad_bag_in_one_line(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["grasp", bad, "--model", "knife", "--rule", "knife", "--demo", str(tmp_path / "demo.json"), "--bag-depth-scale", "0"])
     assert exit_info.value.code == 2 and "depth_scale must be positive" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_a_realsense_rig_and_a_software_device_give_the_folder_s_pick(tmp_path):
+    """The same simulated scene recorded as RealSense recordings (through a software device and
+    librealsense's recorder) and as a frames folder: the same pick to 1e-6 m / 1e-6 rad; and the
+    live path's frame conversion, fed software-device frames, gives the folder's depth."""
+    pytest.importorskip("pyrealsense2")
+    pytest.importorskip("pybullet")
+    from useek.data.synthetic.dataset import generate_dataset
+    from useek.geometry.transforms import pose_error
+    from useek.perception.grasp import grasp_from_frames
+    from useek.perception.realsense import read_calibration, read_recording
+    from useek.sim.scene_keypoints import RIG_FILE, record_scenes
+
+    data = tmp_path / "data"
+    generate_dataset("airplane", 12, data, seed=3, workers=1, progress=False)
+    rec = tmp_path / "rec"
+    record_scenes("airplane", data, rec, 1, distractors=0, formats=("frames", "realsense"))
+    folder = grasp_from_frames(rec / "scene_0000", "airplane", "airplane", rec / "demo" / "demo.json", use_masks=False)
+    rig = grasp_from_frames(rec / "scene_0000" / RIG_FILE, "airplane", "airplane", rec / "demo" / "demo.json", use_masks=False)
+    position, rotation = pose_error(rig.pick, folder.pick)
+    assert position < 1e-6 and rotation < 1e-6, (position, rotation)
+    cameras = read_calibration(rec / "scene_0000" / RIG_FILE)
+    frames = {f.name: f for f in read_frames(rec / "scene_0000")}
+    name, cam = sorted(cameras.items())[0]
+    played = read_recording(cam["recording"], name, cam["world_T_camera"])
+    np.testing.assert_allclose(played.depth, frames[name].depth, atol=1e-9)
+    with pytest.raises(FramesError, match="give its rig's calibration file"):
+        read_scene(cam["recording"])
+    with pytest.raises(FramesError, match="no camera with serial"):
+        read_scene(rec / "scene_0000" / RIG_FILE, live=["000"])
+
+
+def test_a_live_software_device_frame_becomes_the_camera_frame_it_carries():
+    """What capture_live does with each device's frame, on a frame injected by a
+    pyrealsense2.software_device (no camera attached): the depth, units and intrinsics come back."""
+    rs = pytest.importorskip("pyrealsense2")
+    from useek.perception.realsense import depth_frame_to_camera
+
+    source = _frames(1)[0]
+    i = source.intrinsics
+    device = rs.software_device()
+    sensor = device.add_sensor("Depth")
+    intr = rs.intrinsics()
+    intr.width, intr.height, intr.ppx, intr.ppy, intr.fx, intr.fy = i.width, i.height, i.cx, i.cy, i.fx, i.fy
+    intr.model, intr.coeffs = rs.distortion.none, [0.0] * 5
+    stream = rs.video_stream()
+    stream.type, stream.index, stream.uid, stream.width, stream.height, stream.fps, stream.bpp, stream.fmt = rs.stream.depth, 0, 0, i.width, i.height, 30, 2, rs.format.z16
+    stream.intrinsics = intr
+    profile = sensor.add_video_stream(stream)
+    sensor.add_read_only_option(rs.option.depth_units, 0.001)
+    queue = rs.frame_queue(2)
+    sensor.open(profile)
+    sensor.start(queue)
+    frame = rs.software_video_frame()
+    from useek.perception.frames import depth_units
+
+    frame.pixels = np.ascontiguousarray(depth_units(source.depth, 0.001))
+    frame.bpp, frame.stride, frame.timestamp, frame.frame_number = 2, 2 * i.width, 0.0, 0
+    frame.domain, frame.profile, frame.depth_units = rs.timestamp_domain.hardware_clock, profile.as_video_stream_profile(), 0.001
+    sensor.on_video_frame(frame)
+    got = depth_frame_to_camera("cam0", queue.wait_for_frame(5000), source.world_T_camera)
+    sensor.stop()
+    sensor.close()
+    np.testing.assert_allclose(got.depth, np.rint(source.depth / 0.001) * 0.001, atol=1e-7)
+    assert got.intrinsics == i
