@@ -191,6 +191,11 @@ def test_recorded_scene_with_a_distractor_gives_a_grasp(scene_data, tmp_path):
     assert res.exit_code == 0, res.output
     payload = json.loads(out.read_text())
     as_transform(payload["pick_pose"])
+    from scipy.spatial.transform import Rotation
+
+    ros = payload["pick_pose_ros"]  # the same pose, ROS-style, ready for a geometry_msgs/PoseStamped
+    assert ros["frame_id"] == "world" and np.allclose(ros["position"], np.asarray(payload["pick_pose"])[:3, 3])
+    assert np.allclose(Rotation.from_quat(ros["orientation_xyzw"]).as_matrix(), np.asarray(payload["pick_pose"])[:3, :3], atol=1e-9)
     assert set(payload["scene"]["counts"]) == {"fused", "cropped", "off_plane", "clustered", "object"}
     assert np.linalg.norm(np.asarray(payload["pick_pose"])[:3, 3] - truth["near"]) < 0.2
     assert 10_000 < html.stat().st_size < 1_000_000  # thinned clouds, plotly.js from its CDN

@@ -62,8 +62,9 @@ def grasp(
 ) -> None:
     """Depth frames -> object cloud (workspace crop, RANSAC support plane, clusters) -> keypoints
     -> task frame -> the demo grasp transferred. Prints `{"keypoints", "semantic_keypoints",
-    "task_frame", "pick_pose", "pre_grasp_pose", "scene": {counts, seconds, plane}, "seconds"}`,
-    poses as 4x4 world_T_frame."""
+    "task_frame", "pick_pose", "pre_grasp_pose", "pick_pose_ros", "pre_grasp_pose_ros",
+    "task_frame_ros", "scene": {counts, seconds, plane}, "seconds"}`, poses as 4x4
+    world_T_frame and (the _ros ones) as position + quaternion x, y, z, w in frame world."""
     from useek.perception.grasp import grasp_from_frames, grasp_html
     from useek.perception.segmentation import SceneSettings
 

@@ -119,12 +119,20 @@ class GraspResult:
     seconds: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: every pose as a 4x4 ``world_T_frame`` and, for the gripper poses and the
+        task frame, as ROS-style ``{frame_id, position, orientation_xyzw}`` too (a
+        ``geometry_msgs/PoseStamped`` in the ``world`` frame)."""
+        from useek.robot.poses import ros_pose
+
         return {
             "keypoints": self.keypoints.tolist(),
             "semantic_keypoints": {str(k): v.tolist() for k, v in self.semantic_keypoints.items()},
             "task_frame": self.frame.tolist(),
             "pick_pose": self.pick.tolist(),
             "pre_grasp_pose": self.pre_grasp.tolist(),
+            "pick_pose_ros": ros_pose(self.pick, "world"),
+            "pre_grasp_pose_ros": ros_pose(self.pre_grasp, "world"),
+            "task_frame_ros": ros_pose(self.frame, "world"),
             "scene": self.scene.report(),
             "seconds": dict(self.seconds),
         }
