@@ -83,7 +83,7 @@ def real_shapes_table(results: dict[str, Any]) -> str:
         lines.append(f"| {row['category']} | {row['model_id']} | {100 * row['miou']:.1f} / {100 * row['das']:.1f} | {100 * row['procedural_miou']:.1f} / {100 * row['procedural_das']:.1f} |")
     for category, pooled in results["pooled"].items():
         lines.append(f"| {category} | all {pooled['shapes']} pooled | {100 * pooled['miou']:.1f} / {100 * pooled['das']:.1f} | |")
-    lines.append("")
+    lines += ["", "One shape's DAS over its own poses is 100 for an exactly equivariant detector; the pooled rows' DAS compares shapes.", ""]
     return "\n".join(lines)
 
 
