@@ -208,33 +208,13 @@ def test_a_realsense_rig_and_a_software_device_give_the_folder_s_pick(tmp_path):
 def test_a_live_software_device_frame_becomes_the_camera_frame_it_carries():
     """What capture_live does with each device's frame, on a frame injected by a
     pyrealsense2.software_device (no camera attached): the depth, units and intrinsics come back."""
-    rs = pytest.importorskip("pyrealsense2")
-    from useek.perception.realsense import depth_frame_to_camera
+    pytest.importorskip("pyrealsense2")
+    from useek.perception.realsense import SoftwareDepthCamera, depth_frame_to_camera
 
     source = _frames(1)[0]
+    camera = SoftwareDepthCamera(source.intrinsics, 0.001)
+    got = depth_frame_to_camera("cam0", camera.inject(source.depth), source.world_T_camera)
+    camera.close()
     i = source.intrinsics
-    device = rs.software_device()
-    sensor = device.add_sensor("Depth")
-    intr = rs.intrinsics()
-    intr.width, intr.height, intr.ppx, intr.ppy, intr.fx, intr.fy = i.width, i.height, i.cx, i.cy, i.fx, i.fy
-    intr.model, intr.coeffs = rs.distortion.none, [0.0] * 5
-    stream = rs.video_stream()
-    stream.type, stream.index, stream.uid, stream.width, stream.height, stream.fps, stream.bpp, stream.fmt = rs.stream.depth, 0, 0, i.width, i.height, 30, 2, rs.format.z16
-    stream.intrinsics = intr
-    profile = sensor.add_video_stream(stream)
-    sensor.add_read_only_option(rs.option.depth_units, 0.001)
-    queue = rs.frame_queue(2)
-    sensor.open(profile)
-    sensor.start(queue)
-    frame = rs.software_video_frame()
-    from useek.perception.frames import depth_units
-
-    frame.pixels = np.ascontiguousarray(depth_units(source.depth, 0.001))
-    frame.bpp, frame.stride, frame.timestamp, frame.frame_number = 2, 2 * i.width, 0.0, 0
-    frame.domain, frame.profile, frame.depth_units = rs.timestamp_domain.hardware_clock, profile.as_video_stream_profile(), 0.001
-    sensor.on_video_frame(frame)
-    got = depth_frame_to_camera("cam0", queue.wait_for_frame(5000), source.world_T_camera)
-    sensor.stop()
-    sensor.close()
     np.testing.assert_allclose(got.depth, np.rint(source.depth / 0.001) * 0.001, atol=1e-7)
     assert got.intrinsics == i

@@ -166,56 +166,77 @@ def capture_live(serials: Sequence[str], calibration: str | Path, timeout_ms: in
     return out
 
 
+class SoftwareDepthCamera:
+    """A depth camera with no hardware (``pyrealsense2.software_device``): frames injected by
+    :meth:`inject` come out as librealsense frames, to a recorder or a frame queue, exactly as a
+    device's would. Used to write recordings and to test the live path with no camera attached."""
+
+    def __init__(self, intrinsics: Intrinsics, depth_scale: float, recording: str | Path | None = None) -> None:
+        rs = _rs()
+        self._rs = rs
+        self.intrinsics, self.depth_scale = intrinsics, float(depth_scale)
+        self.device = rs.software_device()
+        self.sensor = self.device.add_sensor("Depth")
+        intr = rs.intrinsics()
+        i = intrinsics
+        intr.width, intr.height, intr.ppx, intr.ppy, intr.fx, intr.fy = i.width, i.height, i.cx, i.cy, i.fx, i.fy
+        intr.model, intr.coeffs = rs.distortion.none, [0.0] * 5
+        stream = rs.video_stream()
+        stream.type, stream.index, stream.uid, stream.width, stream.height, stream.fps, stream.bpp, stream.fmt = rs.stream.depth, 0, 0, i.width, i.height, 30, 2, rs.format.z16
+        stream.intrinsics = intr
+        self.profile = self.sensor.add_video_stream(stream)
+        self.sensor.add_read_only_option(rs.option.depth_units, self.depth_scale)
+        self.recorder = None if recording is None else rs.recorder(str(recording), self.device)
+        self.queue = rs.frame_queue(4)
+        self.sensor.open(self.profile)
+        self.sensor.start(self.queue)
+        self._count = 0
+
+    def inject(self, depth: np.ndarray) -> Any:
+        """Send metric ``depth`` (H, W) as one z16 frame; returns the frame as received."""
+        rs = self._rs
+        frame = rs.software_video_frame()
+        frame.pixels = np.ascontiguousarray(depth_units(depth, self.depth_scale))
+        frame.bpp, frame.stride, frame.timestamp, frame.frame_number = 2, 2 * self.intrinsics.width, float(self._count), self._count
+        frame.domain, frame.profile, frame.depth_units = rs.timestamp_domain.hardware_clock, self.profile.as_video_stream_profile(), self.depth_scale
+        self.sensor.on_video_frame(frame)
+        self._count += 1
+        return self.queue.wait_for_frame(5000)
+
+    def close(self) -> None:
+        """Stop the sensor; a recording is written when its recorder is released."""
+        import time
+
+        time.sleep(0.05)
+        self.sensor.stop()
+        self.sensor.close()
+        self.recorder = None
+
+
 def write_rig(folder: str | Path, frames: Sequence[CameraFrame], depth_scale: float = 1e-4) -> Path:
     """Record ``frames`` as RealSense recordings (one per camera, through a
-    ``pyrealsense2.software_device`` and ``rs.recorder``) and their ``rig.json`` calibration file
-    in ``folder``; returns the calibration file. Depth is z16 in units of ``depth_scale``.
+    :class:`SoftwareDepthCamera` and librealsense's recorder) and their ``rig.json`` calibration
+    file in ``folder``; returns the calibration file. Depth is z16 in units of ``depth_scale``.
 
     Raises:
         FramesError: ``folder`` already holds a rig.
     """
     import json
-    import time
 
-    rs = _rs()
     folder = Path(folder)
     if (folder / "rig.json").exists():
         raise FramesError(f"{folder}: already holds a rig (rig.json)")
     folder.mkdir(parents=True, exist_ok=True)
     cameras = {}
     for f in frames:
-        i = f.intrinsics
-        device = rs.software_device()
-        sensor = device.add_sensor("Depth")
-        intr = rs.intrinsics()
-        intr.width, intr.height, intr.ppx, intr.ppy, intr.fx, intr.fy = i.width, i.height, i.cx, i.cy, i.fx, i.fy
-        intr.model, intr.coeffs = rs.distortion.none, [0.0] * 5
-        stream = rs.video_stream()
-        stream.type, stream.index, stream.uid, stream.width, stream.height, stream.fps, stream.bpp, stream.fmt = rs.stream.depth, 0, 0, i.width, i.height, 30, 2, rs.format.z16
-        stream.intrinsics = intr
-        profile = sensor.add_video_stream(stream)
-        sensor.add_read_only_option(rs.option.depth_units, float(depth_scale))
         recording = folder / f"{f.name}.db3"
-        recorder = rs.recorder(str(recording), device)
-        queue = rs.frame_queue(4)
-        sensor.open(profile)
-        sensor.start(queue)
-        frame = rs.software_video_frame()
-        frame.pixels = np.ascontiguousarray(depth_units(f.depth, depth_scale))
-        frame.bpp, frame.stride, frame.timestamp, frame.frame_number = 2, 2 * i.width, 0.0, 0
-        frame.domain = rs.timestamp_domain.hardware_clock
-        frame.profile = profile.as_video_stream_profile()
-        frame.depth_units = float(depth_scale)
-        sensor.on_video_frame(frame)
-        queue.wait_for_frame(5000)
-        time.sleep(0.05)
-        sensor.stop()
-        sensor.close()
-        del recorder  # closing the recorder writes the file
+        camera = SoftwareDepthCamera(f.intrinsics, depth_scale, recording)
+        camera.inject(f.depth)
+        camera.close()
         cameras[f.name] = {"world_T_camera": f.world_T_camera.tolist(), "recording": recording.name}
     path = folder / "rig.json"
     path.write_text(json.dumps({"world_frame": "world", "cameras": cameras}, indent=1) + "\n")
     return path
 
 
-__all__ = ["RECORDING_SUFFIXES", "capture_live", "depth_frame_to_camera", "is_realsense_rig", "read_calibration", "read_recording", "read_rig", "write_rig"]
+__all__ = ["RECORDING_SUFFIXES", "SoftwareDepthCamera", "capture_live", "depth_frame_to_camera", "is_realsense_rig", "read_calibration", "read_recording", "read_rig", "write_rig"]
