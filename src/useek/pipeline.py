@@ -184,7 +184,7 @@ def teacher_candidates_stage(s: PipelineSettings, k: int, console: Console) -> P
     time (all of them at first, then one more per collapse) are independent jobs on
     ``s.executor`` with ``s.seed_workers`` workers; each seed's training is seeded by the seed
     alone, so the choice does not depend on the backend."""
-    from useek.executors import Job, make_executor, run_job
+    from useek.executors import Job, make_executor
     from useek.training.teacher_selection import SELECTION_FILE, TeacherCandidate, choose_teacher, seeds_wanted
 
     out = Path(s.out)
@@ -198,15 +198,13 @@ def teacher_candidates_stage(s: PipelineSettings, k: int, console: Console) -> P
 
     with make_executor(s.executor, s.seed_workers, s.ray_address) as pool:
         while batch := seeds_wanted(s.seed, s.teacher_seeds, s.teacher_restarts, candidates):
-            jobs = [
-                Job(f"teacher seed {seed}", _teacher_seed_job, (s.data, s.category, run_of(seed), k, s.teacher_size, s.teacher_points,
-                    replace(s.fit_config("teacher"), seed=seed), name_of(seed)), threads=s.seed_threads)
-                for seed in batch
-            ]
-            if s.executor == "local" and s.seed_workers == 1:  # in this process, one after another: errors propagate as they are
-                for job in jobs:
-                    run_job(job.function, job.args, job.threads)
+            args = {seed: (s.data, s.category, run_of(seed), k, s.teacher_size, s.teacher_points, replace(s.fit_config("teacher"), seed=seed), name_of(seed)) for seed in batch}
+            if s.executor == "local" and s.seed_workers == 1:  # in this process, one after another, with the process's threads (as before jobs existed)
+                for seed in batch:
+                    data, category, run, k_, size, points, fit_cfg, name = args[seed]
+                    train_teacher_stage(data, category, run, k_, size, points, "none", fit_cfg, console, name)
             else:
+                jobs = [Job(f"teacher seed {seed}", _teacher_seed_job, args[seed], threads=s.seed_threads) for seed in batch]
                 outcomes = pool.map(jobs)
                 failed = [f"{job.key}: {outcomes[job.key].error}" for job in jobs if not outcomes[job.key].ok]
                 if failed:

@@ -168,7 +168,8 @@ def test_committed_reports_render_to_their_committed_tables():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2] / "docs" / "results" / "keypoints"
-    reports = sorted(root.rglob("results.json"))
+    # the keypoint benchmark's reports (other reports beside them, e.g. real_shapes/, have their own tables)
+    reports = sorted(p for p in root.rglob("results.json") if "row_labels" in json.loads(p.read_text()))
     assert reports, "no committed keypoint report"
     for path in reports:
         rendered = keypoint_table_markdown(json.loads(path.read_text()))

@@ -105,3 +105,25 @@ def test_robustness_benchmark_small_run(tmp_path):
         assert (s.out / name).is_file()
     with pytest.raises(ValueError, match="unknown axes"):
         RobustnessSettings(data=root, categories=["knife"], out=tmp_path, axes=["fog"])
+
+
+@pytest.mark.slow
+def test_robustness_categories_as_parallel_jobs_give_the_same_table(tmp_path):
+    """Two categories run as two jobs at once (local processes) give the sequential run's numbers."""
+    from useek.benchmark.robustness import RobustnessSettings, run_robustness_benchmark
+    from useek.data.synthetic.dataset import generate_dataset
+    from useek.executors import LocalExecutor
+
+    root = tmp_path / "data"
+    generate_dataset("knife", 10, root, seed=4, workers=1, progress=False)
+    generate_dataset("airplane", 10, root, seed=3, workers=1, progress=False)
+
+    def run(label, **extra):
+        s = RobustnessSettings(data=tmp_path / "none", categories=["knife", "airplane"], out=tmp_path / label, runs=tmp_path / "runs", procedural=root,
+                               test_limit=2, axes=["noise"], progress=False)
+        results = run_robustness_benchmark(s, **extra)
+        return {c: {m: {lvl: v["miou"] for lvl, v in per.items()} for m, per in e["axes"]["noise"].items()} for c, e in results["categories"].items()}
+
+    sequential = run("sequential")
+    parallel = run("parallel", executor=LocalExecutor(2))
+    assert list(parallel) == ["knife", "airplane"] and parallel == sequential

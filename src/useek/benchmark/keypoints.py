@@ -27,6 +27,7 @@ from useek.data.categories import get_category
 from useek.data.keypointnet import count_shapes
 from useek.evaluation.protocol import EvaluationResult, evaluate_method
 from useek.evaluation.registry import KeypointMethod, build_method
+from useek.executors import Executor
 from useek.geometry.sampling import resample_cloud
 from useek.io import read_json
 from useek.pipeline import (
@@ -254,14 +255,63 @@ def _evaluate(method: KeypointMethod, shapes: list, category: str, split: str, s
     return result.metrics()
 
 
-def run_keypoint_benchmark(s: KeypointBenchmarkSettings, console: Console | None = None, command: str = "") -> dict[str, Any]:
+def benchmark_category(s: KeypointBenchmarkSettings, category: str, console: Console | None = None) -> tuple[dict[str, Any], list, dict[str, float]]:
+    """One category of the benchmark, an independent job (:mod:`useek.executors`): its data,
+    its training (what ``s.runs`` lacks), every row's evaluation and the ablations. Returns the
+    category's results entry, its qualitative panels and its timings."""
+    from useek.io import read_json
+    from useek.training.teacher_selection import SELECTION_FILE
+
+    console = console or Console()
+    out = Path(s.out)
+    console.rule(f"[bold]{category}")
+    t0 = time.perf_counter()
+    source = resolve_data(category, s.data, s.procedural, s.procedural_count, s.seed, s.progress)
+    t_data = time.perf_counter() - t0
+    models = train_category(s, category, source, console)
+    t_train = time.perf_counter() - t0 - t_data
+    shapes = _test_shapes(source.root, category, "test", s.test_limit)
+    cat_out = out / "categories" / category
+    entry: dict[str, Any] = {
+        "data": source.kind,
+        "data_root": str(source.root),
+        "n_test": len(shapes),
+        "channels": models.channels,
+        "rows": {},
+        "stage_seconds": models.stage_seconds,
+    }
+    selection = Path(s.runs) / category / SELECTION_FILE
+    if selection.is_file():
+        entry["teacher_selection"] = read_json(selection)
+    eval_start = time.perf_counter()
+    for row, factory, transform in row_methods(category, models, source, s.rows):
+        metrics = _evaluate(factory(), shapes, category, "test", s, transform, cat_out / row)
+        entry["rows"][row] = metrics
+        console.print(
+            f"  {ROWS[row].label:44s} mIoU {100 * metrics['miou']:5.1f}%  DAS {100 * metrics['das']:5.1f}%  "
+            f"{1000 * metrics['seconds_per_cloud']:7.1f} ms/cloud"
+        )
+    entry["evaluation_seconds"] = time.perf_counter() - eval_start
+    if s.ablations:
+        entry["ablations"] = _ablations(category, models, shapes, s, cat_out / "ablations", console)
+    if category in s.training_ablations:
+        entry["training_ablations"] = _training_ablations(category, source, models, shapes, s, cat_out / "training_ablations", console)
+    panels = _panels(shapes, cat_out / "useek" / "predictions.npz") if "useek" in s.rows else []
+    timings = {"data": t_data, "training (this run)": t_train, "evaluation": entry["evaluation_seconds"], "total": time.perf_counter() - t0}
+    return entry, panels, timings
+
+
+def run_keypoint_benchmark(
+    s: KeypointBenchmarkSettings, console: Console | None = None, command: str = "", executor: Executor | None = None, threads: int = 1,
+) -> dict[str, Any]:
     """Train what is missing, evaluate every row, write the report; returns ``results.json``'s
-    contents."""
+    contents. Each category is one job (:func:`benchmark_category`) on ``executor`` (default: one
+    after another in this process), with ``threads`` threads; results are gathered by category,
+    in the settings' order."""
     from useek import __version__
     from useek.evaluation.report import write_keypoint_report
-    from useek.io import read_json
+    from useek.executors import Job
     from useek.provenance import code_version
-    from useek.training.teacher_selection import SELECTION_FILE
 
     console = console or Console()
     out = Path(s.out)
@@ -277,48 +327,20 @@ def run_keypoint_benchmark(s: KeypointBenchmarkSettings, console: Console | None
         "timings_seconds": {},
     }
     qualitative: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    if executor is None:
+        outcomes = {c: benchmark_category(s, c, console) for c in s.categories}
+    else:
+        done = executor.map([Job(c, benchmark_category, (s, c), threads=threads) for c in s.categories])
+        failed = [f"{c}: {done[c].error}" for c in s.categories if not done[c].ok]
+        if failed:
+            raise RuntimeError("benchmark categories failed: " + "; ".join(failed))
+        outcomes = {c: done[c].value for c in s.categories}
     for category in s.categories:
-        console.rule(f"[bold]{category}")
-        t0 = time.perf_counter()
-        source = resolve_data(category, s.data, s.procedural, s.procedural_count, s.seed, s.progress)
-        t_data = time.perf_counter() - t0
-        models = train_category(s, category, source, console)
-        t_train = time.perf_counter() - t0 - t_data
-        shapes = _test_shapes(source.root, category, "test", s.test_limit)
-        cat_out = out / "categories" / category
-        entry: dict[str, Any] = {
-            "data": source.kind,
-            "data_root": str(source.root),
-            "n_test": len(shapes),
-            "channels": models.channels,
-            "rows": {},
-            "stage_seconds": models.stage_seconds,
-        }
-        selection = Path(s.runs) / category / SELECTION_FILE
-        if selection.is_file():
-            entry["teacher_selection"] = read_json(selection)
-        eval_start = time.perf_counter()
-        for row, factory, transform in row_methods(category, models, source, s.rows):
-            metrics = _evaluate(factory(), shapes, category, "test", s, transform, cat_out / row)
-            entry["rows"][row] = metrics
-            console.print(
-                f"  {ROWS[row].label:44s} mIoU {100 * metrics['miou']:5.1f}%  DAS {100 * metrics['das']:5.1f}%  "
-                f"{1000 * metrics['seconds_per_cloud']:7.1f} ms/cloud"
-            )
-        entry["evaluation_seconds"] = time.perf_counter() - eval_start
-        if s.ablations:
-            entry["ablations"] = _ablations(category, models, shapes, s, cat_out / "ablations", console)
-        if category in s.training_ablations:
-            entry["training_ablations"] = _training_ablations(category, source, models, shapes, s, cat_out / "training_ablations", console)
-        if "useek" in s.rows:
-            qualitative[category] = _panels(shapes, cat_out / "useek" / "predictions.npz")
+        entry, panels, timings = outcomes[category]
+        if panels:
+            qualitative[category] = panels
         results["categories"][category] = entry
-        results["timings_seconds"][category] = {
-            "data": t_data,
-            "training (this run)": t_train,
-            "evaluation": entry["evaluation_seconds"],
-            "total": time.perf_counter() - t0,
-        }
+        results["timings_seconds"][category] = timings
     if s.real_airplanes and "airplane" in s.categories:
         real = _real_airplanes(s, out / "real_airplanes", console)
         if real is not None:

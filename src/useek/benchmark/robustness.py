@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from useek.executors import Executor
 from useek.provenance import portable_path, provenance
 from useek.checks import check_fields
 from useek.data.categories import get_category
@@ -110,11 +111,48 @@ def category_methods(category: str, runs: Path) -> dict[str, Callable[[], Keypoi
     return out
 
 
-def run_robustness_benchmark(s: RobustnessSettings, console: Console | None = None, command: str = "") -> dict[str, Any]:
-    """Evaluate every method at every level of every axis; write ``results.json``, ``table.md``
-    and one PNG per axis into ``s.out``."""
+def robustness_category(s: RobustnessSettings, category: str, console: Console | None = None) -> dict[str, Any] | None:
+    """One category of the benchmark, an independent job (:mod:`useek.executors`): every method
+    at every level of every axis. None when the category has no shipped model."""
     from useek.benchmark.keypoints import resolve_data
     from useek.data.keypointnet import load_category
+
+    console = console or Console()
+    source = resolve_data(category, s.data, s.procedural, 1000, s.seed, s.progress)
+    shapes = list(load_category(source.root, category, split="test").shapes)[: s.test_limit]
+    methods = category_methods(category, s.runs)
+    if not methods:
+        console.print(f"[yellow]{category}: no shipped model, skipped")
+        return None
+    entry: dict[str, Any] = {"data": source.kind, "n_test": len(shapes), "axes": {}}
+    console.rule(f"[bold]{category}[/] ({source.kind}, {len(shapes)} shapes)")
+    for axis in s.axes:
+        if axis == "views":
+            if source.kind != "procedural":
+                continue
+            class_id = get_category(category).class_id
+            levels = [(name, view_perturbation(source.root, class_id, 1 if i == 0 else 4)) for i, name in enumerate(VIEW_LEVELS)]
+        else:
+            levels = [(str(v), level_perturbation(axis, v)) for v in AXES[axis][1]]
+        table: dict[str, dict[str, float]] = {}
+        for method, factory in methods.items():
+            detector = factory()
+            table[method] = {}
+            for name, perturb in levels:
+                r = evaluate_method(detector, shapes, category, "test", s.seed, True, progress=False, perturb=perturb)
+                table[method][name] = {"miou": r.miou, "das": r.das, "seconds_per_cloud": r.seconds_per_cloud}
+            console.print(f"  {axis:9s} {method:24s} " + "  ".join(f"{n}: {100 * m['miou']:.1f}" for n, m in table[method].items()))
+        entry["axes"][axis] = table
+    return entry
+
+
+def run_robustness_benchmark(
+    s: RobustnessSettings, console: Console | None = None, command: str = "", executor: Executor | None = None, threads: int = 1,
+) -> dict[str, Any]:
+    """Evaluate every method at every level of every axis; write ``results.json``, ``table.md``
+    and one PNG per axis into ``s.out``. Each category is one job (:func:`robustness_category`)
+    on ``executor`` (default: one after another in this process), gathered in the settings' order."""
+    from useek.executors import Job
 
     console = console or Console()
     started = time.perf_counter()
@@ -125,33 +163,15 @@ def run_robustness_benchmark(s: RobustnessSettings, console: Console | None = No
         "axes": {a: {"label": AXES[a][2] if a in AXES else "cameras", "levels": list(AXES[a][1]) if a in AXES else list(VIEW_LEVELS)} for a in s.axes},
         "categories": {},
     }
-    for category in s.categories:
-        source = resolve_data(category, s.data, s.procedural, 1000, s.seed, s.progress)
-        shapes = list(load_category(source.root, category, split="test").shapes)[: s.test_limit]
-        methods = category_methods(category, s.runs)
-        if not methods:
-            console.print(f"[yellow]{category}: no shipped model, skipped")
-            continue
-        entry: dict[str, Any] = {"data": source.kind, "n_test": len(shapes), "axes": {}}
-        console.rule(f"[bold]{category}[/] ({source.kind}, {len(shapes)} shapes)")
-        for axis in s.axes:
-            if axis == "views":
-                if source.kind != "procedural":
-                    continue
-                class_id = get_category(category).class_id
-                levels = [(name, view_perturbation(source.root, class_id, 1 if i == 0 else 4)) for i, name in enumerate(VIEW_LEVELS)]
-            else:
-                levels = [(str(v), level_perturbation(axis, v)) for v in AXES[axis][1]]
-            table: dict[str, dict[str, float]] = {}
-            for method, factory in methods.items():
-                detector = factory()
-                table[method] = {}
-                for name, perturb in levels:
-                    r = evaluate_method(detector, shapes, category, "test", s.seed, True, progress=False, perturb=perturb)
-                    table[method][name] = {"miou": r.miou, "das": r.das, "seconds_per_cloud": r.seconds_per_cloud}
-                console.print(f"  {axis:9s} {method:24s} " + "  ".join(f"{n}: {100 * m['miou']:.1f}" for n, m in table[method].items()))
-            entry["axes"][axis] = table
-        results["categories"][category] = entry
+    if executor is None:
+        entries = {c: robustness_category(s, c, console) for c in s.categories}
+    else:
+        done = executor.map([Job(c, robustness_category, (s, c), threads=threads) for c in s.categories])
+        failed = [f"{c}: {done[c].error}" for c in s.categories if not done[c].ok]
+        if failed:
+            raise RuntimeError("benchmark categories failed: " + "; ".join(failed))
+        entries = {c: done[c].value for c in s.categories}
+    results["categories"] = {c: e for c, e in entries.items() if e is not None}
     results["wall_s"] = time.perf_counter() - started
     write_robustness_report(results, Path(s.out))
     return results

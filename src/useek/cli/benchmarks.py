@@ -8,6 +8,9 @@ from typing import Optional
 import typer
 
 from useek.cli.common import (
+    CategoryJobs,
+    ExecutorKind,
+    RayAddress,
     Categories,
     CategoryName,
     Epochs,
@@ -55,6 +58,9 @@ def benchmark_keypoints(
     max_steps: Optional[int] = typer.Option(None, min=1, help="Cap on training steps per epoch (smoke runs)."),
     threads: Threads = 2,
     progress: bool = typer.Option(True, help="Show progress bars."),
+    jobs: CategoryJobs = 1,
+    executor: ExecutorKind = "local",
+    ray_address: RayAddress = None,
 ) -> None:
     """Reproduce the paper's keypoint table: train what is missing (resumable), evaluate ISS,
     Skeleton Merger (plain, augmented, ICP, SPRIN encoder), USEEK w/ KL, USEEK and the teacher on
@@ -77,7 +83,7 @@ def benchmark_keypoints(
             max_steps=max_steps,
             progress=progress,
         ),
-        out,
+        out, executor, jobs, ray_address, threads,
     )
 
 
@@ -92,6 +98,9 @@ def benchmark_robustness(
     test_limit: int = typer.Option(50, min=2, help="Test shapes per category."),
     seed: int = typer.Option(0, help="Seed of transforms and degradations."),
     threads: Threads = 2,
+    jobs: CategoryJobs = 1,
+    executor: ExecutorKind = "local",
+    ray_address: RayAddress = None,
 ) -> None:
     """Keypoint mIoU under SE(3) with degraded input (noise, outliers, density, fewer points, a
     cut-away slab, simulated camera views) for USEEK, USEEK with outlier removal, the teacher and
@@ -106,7 +115,7 @@ def benchmark_robustness(
             test_limit=test_limit,
             **({"axes": _csv(axes)} if axes else {}),
         ),
-        out,
+        out, executor, jobs, ray_address, threads,
     )
 
 

@@ -108,8 +108,9 @@ Threads = Annotated[int, typer.Option(min=1, help="Torch threads.")]
 ThreadsPerProcess = Annotated[int, typer.Option(min=1, help="Torch threads per process.")]
 TimeLimit = Annotated[float, typer.Option(help="Seconds an episode may run before it is recorded as a timeout.")]
 Workers = Annotated[int, typer.Option(min=1, help="Worker processes (with --executor ray and no --ray-address: the CPUs of the local Ray).")]
-ExecutorKind = Annotated[str, typer.Option("--executor", help="Where the episodes run: local (this machine's processes) or ray (pip install 'useek[ray]').")]
+ExecutorKind = Annotated[str, typer.Option("--executor", help="Where the jobs (episodes, seeds, categories) run: local (this machine's processes) or ray (pip install 'useek[ray]').")]
 RayAddress = Annotated[Optional[str], typer.Option("--ray-address", help="With --executor ray: the cluster's address (e.g. ray://head:10001, or auto); default: a local Ray started for the run.")]
+CategoryJobs = Annotated[int, typer.Option("--jobs", min=1, help="Categories run at once, each an independent job with --threads threads (1: one after another, in this process).")]
 RerunFile = Annotated[Optional[Path], typer.Option("--rerun", help="Also write a Rerun recording (.rrd; pip install rerun-sdk): clouds, keypoints by channel, frames, grasp poses.")]
 ResumeEpisodes = Annotated[bool, typer.Option("--resume", help="Keep the episodes --out already holds for the same settings and run only the rest.")]
 
@@ -239,11 +240,19 @@ def _train(make_task, out: Path, resume: bool, threads: int, errors: tuple = (),
     )
 
 
-def _report(run, make_settings, out: Path) -> None:
-    """``run(make_settings(), console, command=...)`` for a benchmark that writes OUT/table.md;
-    bad settings or missing data end the command with the error."""
+def _report(run, make_settings, out: Path, executor: str = "local", jobs: int = 1, ray_address: str | None = None, threads: int = 1) -> None:
+    """``run(make_settings(), console, command=...)`` for a benchmark that writes OUT/table.md,
+    its categories as ``jobs`` independent jobs at once on ``executor`` (1 local job: in this
+    process, one category after another); bad settings or missing data end the command with the error."""
+    from useek.executors import make_executor
+
     try:
-        run(make_settings(), console, command=_command_line())
-    except (ValueError, FileNotFoundError) as exc:
+        settings = make_settings()
+        if executor == "local" and jobs == 1 and not ray_address:
+            run(settings, console, command=_command_line())
+        else:
+            with make_executor(executor, jobs, ray_address) as pool:
+                run(settings, console, command=_command_line(), executor=pool, threads=threads)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
         _fail(str(exc))
     console.print(f"report -> {out / 'table.md'}")
