@@ -172,6 +172,20 @@ def test_the_headline_table_puts_the_loops_and_protocols_side_by_side():
     assert lines[2] == "| knife | useek | 0.93 / 0.85 | 0.60 / 0.40 | 0.60 / 0.30 | 0.60 / 0.50 | 0.050 |"
 
 
+def test_the_failures_table_sets_the_loops_side_by_side_by_stage():
+    from useek.sim.benchmark import failures_table
+
+    def row(**failures):
+        return {"grasp_success": 0.5, "overall_success": 0.5, "failures": {"none": 5, **failures}}
+
+    results = {"categories": {"knife": {"useek": row(ik=2), "useek (open loop)": row(ik=15, **{"placed off target": 3, "timeout": 1}), "useek (teleport)": row(grasp=1)}}}
+    lines = failures_table(results)
+    assert lines[0] == "Failed episodes by stage (open loop / closed loop / teleport; the same episodes):"
+    assert lines[2] == "| category | method | infeasible | grasp | ik | planning | dropped on the way | placed off target | other |"
+    assert lines[4] == "| knife | useek | 0 / 0 / 0 | 0 / 0 / 1 | 15 / 2 / 0 | 0 / 0 / 0 | 0 / 0 / 0 | 3 / 0 / 0 | 1 / 0 / 0 |"
+    assert failures_table({"categories": {"knife": {"useek": row(ik=2)}}}) == []  # one loop only: nothing to compare
+
+
 def test_the_committed_manipulation_table_is_what_its_results_render():
     """docs/results/manipulation/table.md is rendered from results.json beside it (a number
     changed in the table alone, or in the README's copy, fails here or in test_docs)."""

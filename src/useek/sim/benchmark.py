@@ -117,6 +117,7 @@ def manipulation_table(results: dict[str, Any]) -> str:
     ]
     if rejection and results.get("episodes_kind") == "feasible":
         lines += ["", "Pose draws rejected by the feasibility filter (the ground-truth grasp not executable): " + "; ".join(rejection) + "."]
+    lines += ["", *failures_table(results)]
     lines += ["", *loop_table(results)]
     lines += [
         "",
@@ -137,6 +138,43 @@ def manipulation_table(results: dict[str, Any]) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+#: The failure kinds of :func:`failures_table`, in the order an episode meets them.
+FAILURE_STAGES = ("infeasible", "grasp", "ik", "planning", "dropped on the way", "placed off target")
+
+
+def failures_table(results: dict[str, Any]) -> list[str]:
+    """Markdown lines: per category and method, the failed episodes by stage for the open loop,
+    the closed loop and the teleport protocol side by side (``open / closed / teleport``)."""
+    present = sorted({row_kind(label)[1] for per in results["categories"].values() for label in per}, key=list(ROW_KINDS).index)
+    order = [k for k in ("open loop", "", "teleport") if k in present]
+    if len(order) < 2:
+        return []
+    rows = []
+    for category, per_method in results["categories"].items():
+        groups: dict[str, dict[str, Any]] = {}
+        for label, summary in per_method.items():
+            name, kind = row_kind(label)
+            groups.setdefault(name, {})[kind] = summary
+        for name, by_kind in groups.items():
+            cells = []
+            for stage in (*FAILURE_STAGES, "other"):
+                counts = []
+                for kind in order:
+                    failures = by_kind.get(kind, {}).get("failures", {})
+                    value = failures.get(stage, 0) if stage != "other" else sum(v for k, v in failures.items() if k not in (*FAILURE_STAGES, "none"))
+                    counts.append(str(value) if kind in by_kind else "-")
+                cells.append(" / ".join(counts))
+            rows.append(f"| {category} | {name} | " + " | ".join(cells) + " |")
+    names = " / ".join(ROW_KINDS[k] for k in order)
+    return [
+        f"Failed episodes by stage ({names}; the same episodes):",
+        "",
+        "| category | method | " + " | ".join(FAILURE_STAGES) + " | other |",
+        "|---|---|" + "---|" * (len(FAILURE_STAGES) + 1),
+        *rows,
+    ]
 
 
 def loop_table(results: dict[str, Any]) -> list[str]:
@@ -275,4 +313,4 @@ def run_manipulation_benchmark(
     return results
 
 
-__all__ = ["LOOP_VARIANTS", "PAPER_SUCCESS", "ROW_KINDS", "headline_table", "loop_table", "row_kind", "loop_variants", "manipulation_table", "run_manipulation_benchmark"]
+__all__ = ["FAILURE_STAGES", "LOOP_VARIANTS", "PAPER_SUCCESS", "ROW_KINDS", "failures_table", "headline_table", "loop_table", "row_kind", "loop_variants", "manipulation_table", "run_manipulation_benchmark"]
