@@ -50,8 +50,8 @@ knife:
   # that size flips the roll (the shipped student's keypoints are 1-4 cm off on camera clouds):
   # the grasp of the frame's half turn about the axis is tried when the frame's own is not
   # executable (a lying knife's flipped grasp comes from under the table). On 40 feasible knife
-  # episodes this took USEEK from 0.40 to 0.60 overall (IK failures 15 -> 2) and left the oracle
-  # at 0.925 (docs/results/manipulation/knife_roll).
+  # episodes this took USEEK from 0.375 to 0.60 overall (IK failures 14 -> 1) and left the oracle
+  # at 0.90 (docs/results/manipulation/knife_roll, code eb1604d).
   primary: {axis: y, kind: keypoints, from: [1], to: [0]}
   secondary: {axis: z, kind: flat_side, near: [0, 3], radius: 0.08, sign_away_from: [3]}
   origin: {kind: grasp_on_axis}
