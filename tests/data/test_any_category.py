@@ -169,7 +169,7 @@ def test_teacher_seeds_as_parallel_jobs_give_the_same_choice_and_weights(unknown
     if executor == "ray":
         pytest.importorskip("ray")
     resolve_category(NEW_NAME, unknown_root)
-    base = dict(data=unknown_root, category=NEW_NAME, teacher_epochs=1, teacher_points=256, teacher_batch=4, teacher_seeds=2, max_steps=2, progress=False)
+    base = dict(data=unknown_root, category=NEW_NAME, teacher_epochs=1, teacher_points=256, teacher_batch=4, teacher_seeds=2, teacher_restarts=0, max_steps=2, progress=False)
     found = {}
     for label, extra in (("sequential", {}), ("parallel", {"seed_workers": 2, "executor": executor})):
         out = tmp_path / label
@@ -178,7 +178,7 @@ def test_teacher_seeds_as_parallel_jobs_give_the_same_choice_and_weights(unknown
             p.name: {k: v.tobytes() for k, v in load_file(p / "model.safetensors").items()} for p in sorted(out.iterdir()) if (p / "model.safetensors").is_file()
         }
         found[label] = (chosen.name, json.loads((out / SELECTION_FILE).read_text()), weights)
-    assert set(found["parallel"][2]) >= {"teacher", "teacher_seed1"}  # and the seeds that collapses earned
+    assert set(found["parallel"][2]) == {"teacher", "teacher_seed1"}
     assert found["parallel"] == found["sequential"]
 
 
