@@ -140,3 +140,14 @@ def test_ray_gives_the_local_pool_s_values_and_retries_a_killed_worker(ray_pool,
     out = ray_pool.map([Job("dies once", die_once, (str(tmp_path / "marker"), 7)), *_seeded_jobs(2), Job("raises", raise_error)])
     assert out["dies once"].value == 7 and out["dies once"].attempts == 2
     assert out["raises"].error == "ArithmeticError: bad job" and out["seed 1"].ok
+
+
+def test_values_by_key_here_or_on_an_executor():
+    from useek.executors import values
+
+    jobs = _seeded_jobs(3)
+    assert values(jobs, None) == values(jobs, LocalExecutor(2)) == {f"seed {s}": seeded_value(s) for s in range(3)}
+    with pytest.raises(ArithmeticError, match="bad job"):  # in this process: the job's own error
+        values([Job("raises", raise_error)], None)
+    with pytest.raises(RuntimeError, match="categories failed: raises: ArithmeticError: bad job"):
+        values([Job("raises", raise_error), *jobs], LocalExecutor(2), "categories")

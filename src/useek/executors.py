@@ -240,6 +240,22 @@ class RayExecutor(Executor):
             self._ray.shutdown()
 
 
+def values(jobs: Sequence[Job], executor: Executor | None, what: str = "jobs") -> dict[str, Any]:
+    """Every job's value, by key: on ``executor``, or with None in this process, one after
+    another, the jobs' own errors propagating as they are.
+
+    Raises:
+        RuntimeError: a job failed on the executor (the message names each, with its error).
+    """
+    if executor is None:
+        return {job.key: job.function(*job.args) for job in jobs}
+    done = executor.map(jobs)
+    failed = [f"{job.key}: {done[job.key].error}" for job in jobs if not done[job.key].ok]
+    if failed:
+        raise RuntimeError(f"{what} failed: " + "; ".join(failed))
+    return {job.key: done[job.key].value for job in jobs}
+
+
 def make_executor(kind: str = "local", workers: int = 1, address: str | None = None, max_retries: int = 2) -> Executor:
     """The executor named ``kind`` (:data:`EXECUTORS`).
 
@@ -255,4 +271,4 @@ def make_executor(kind: str = "local", workers: int = 1, address: str | None = N
     raise ValueError(f"unknown executor {kind!r}: choose one of {', '.join(EXECUTORS)}")
 
 
-__all__ = ["EXECUTORS", "Executor", "Job", "JobOutcome", "LocalExecutor", "RayExecutor", "make_executor", "run_job"]
+__all__ = ["EXECUTORS", "Executor", "Job", "JobOutcome", "LocalExecutor", "RayExecutor", "make_executor", "run_job", "values"]

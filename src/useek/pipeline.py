@@ -184,7 +184,7 @@ def teacher_candidates_stage(s: PipelineSettings, k: int, console: Console) -> P
     time (all of them at first, then one more per collapse) are independent jobs on
     ``s.executor`` with ``s.seed_workers`` workers; each seed's training is seeded by the seed
     alone, so the choice does not depend on the backend."""
-    from useek.executors import Job, make_executor
+    from useek.executors import Job, make_executor, values
     from useek.training.teacher_selection import SELECTION_FILE, TeacherCandidate, choose_teacher, seeds_wanted
 
     out = Path(s.out)
@@ -204,11 +204,7 @@ def teacher_candidates_stage(s: PipelineSettings, k: int, console: Console) -> P
                     data, category, run, k_, size, points, fit_cfg, name = args[seed]
                     train_teacher_stage(data, category, run, k_, size, points, "none", fit_cfg, console, name)
             else:
-                jobs = [Job(f"teacher seed {seed}", _teacher_seed_job, args[seed], threads=s.seed_threads) for seed in batch]
-                outcomes = pool.map(jobs)
-                failed = [f"{job.key}: {outcomes[job.key].error}" for job in jobs if not outcomes[job.key].ok]
-                if failed:
-                    raise RuntimeError("teacher seeds failed: " + "; ".join(failed))
+                values([Job(f"teacher seed {seed}", _teacher_seed_job, args[seed], threads=s.seed_threads) for seed in batch], pool, "teacher seeds")
             for seed in batch:
                 candidates.append(TeacherCandidate.from_run(seed, run_of(seed)))
                 c = candidates[-1]

@@ -310,7 +310,7 @@ def run_keypoint_benchmark(
     in the settings' order."""
     from useek import __version__
     from useek.evaluation.report import write_keypoint_report
-    from useek.executors import Job
+    from useek.executors import Job, values
     from useek.provenance import code_version
 
     console = console or Console()
@@ -327,14 +327,8 @@ def run_keypoint_benchmark(
         "timings_seconds": {},
     }
     qualitative: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
-    if executor is None:
-        outcomes = {c: benchmark_category(s, c, console) for c in s.categories}
-    else:
-        done = executor.map([Job(c, benchmark_category, (s, c), threads=threads) for c in s.categories])
-        failed = [f"{c}: {done[c].error}" for c in s.categories if not done[c].ok]
-        if failed:
-            raise RuntimeError("benchmark categories failed: " + "; ".join(failed))
-        outcomes = {c: done[c].value for c in s.categories}
+    here = executor is None  # in this process, the console reports
+    outcomes = values([Job(c, benchmark_category, (s, c, console) if here else (s, c), threads=threads) for c in s.categories], executor, "benchmark categories")
     for category in s.categories:
         entry, panels, timings = outcomes[category]
         if panels:

@@ -152,7 +152,7 @@ def run_robustness_benchmark(
     """Evaluate every method at every level of every axis; write ``results.json``, ``table.md``
     and one PNG per axis into ``s.out``. Each category is one job (:func:`robustness_category`)
     on ``executor`` (default: one after another in this process), gathered in the settings' order."""
-    from useek.executors import Job
+    from useek.executors import Job, values
 
     console = console or Console()
     started = time.perf_counter()
@@ -163,14 +163,8 @@ def run_robustness_benchmark(
         "axes": {a: {"label": AXES[a][2] if a in AXES else "cameras", "levels": list(AXES[a][1]) if a in AXES else list(VIEW_LEVELS)} for a in s.axes},
         "categories": {},
     }
-    if executor is None:
-        entries = {c: robustness_category(s, c, console) for c in s.categories}
-    else:
-        done = executor.map([Job(c, robustness_category, (s, c), threads=threads) for c in s.categories])
-        failed = [f"{c}: {done[c].error}" for c in s.categories if not done[c].ok]
-        if failed:
-            raise RuntimeError("benchmark categories failed: " + "; ".join(failed))
-        entries = {c: done[c].value for c in s.categories}
+    here = executor is None  # in this process, the console reports
+    entries = values([Job(c, robustness_category, (s, c, console) if here else (s, c), threads=threads) for c in s.categories], executor, "benchmark categories")
     results["categories"] = {c: e for c, e in entries.items() if e is not None}
     results["wall_s"] = time.perf_counter() - started
     write_robustness_report(results, Path(s.out))
