@@ -23,6 +23,10 @@ def _floats(text: Optional[str], count: int, name: str) -> Optional[tuple[float,
     return values
 
 
+ModelName = Annotated[str, typer.Option(help="Shipped model name (see `useek models`) or student run folder.")]
+RuleName = Annotated[str, typer.Option(help="Task-frame rule (a category of useek/manipulation/frame_rules.yaml).")]
+JsonOut = Annotated[Optional[Path], typer.Option(help="Write the JSON here (default: print it).")]
+UseMasks = Annotated[bool, typer.Option(help="Use the cameras' object masks where every camera has one (then nothing is segmented).")]
 Topics = Annotated[Optional[str], typer.Option(help="ROS 2 bag: comma-separated depth Image topics, one per camera (default: every Image topic).")]
 InfoTopics = Annotated[Optional[str], typer.Option(help="ROS 2 bag: their CameraInfo topics, in order (default: each topic's namespace + camera_info).")]
 Stamp = Annotated[Optional[float], typer.Option(help="ROS 2 bag: take each topic's message nearest this time (s since the epoch; default: the first).")]
@@ -40,16 +44,16 @@ def _bag_selection(topics: Optional[str], info_topics: Optional[str], stamp: Opt
 
 @app.command()
 def grasp(
-    frames: Path = typer.Argument(..., help="Scene: a folder of recorded frames (per camera: NAME.json, 16-bit depth PNG), a ROS 2 bag (its folder or .mcap / .db3 file), or a RealSense rig's calibration file (.json: each camera's pose and recording; with --realsense, live devices)."),
-    model: str = typer.Option(..., help="Shipped model name (see `useek models`) or student run folder."),
-    rule: str = typer.Option(..., help="Task-frame rule (a category of useek/manipulation/frame_rules.yaml)."),
+    frames: Annotated[Path, typer.Argument(help="Scene: a folder of recorded frames (per camera: NAME.json, 16-bit depth PNG), a ROS 2 bag (its folder or .mcap / .db3 file), or a RealSense rig's calibration file (.json: each camera's pose and recording; with --realsense, live devices).")],
+    model: ModelName,
+    rule: RuleName,
     demo: Path = typer.Option(..., help="Demo file (JSON: gripper_pose, keypoints, frames or cloud; `useek sim record` writes demo/demo.json)."),
-    out: Optional[Path] = typer.Option(None, help="Write the JSON here (default: print it)."),
+    out: JsonOut = None,
     html: Optional[Path] = typer.Option(None, help="Also write an interactive view: fused scene, chosen cluster, keypoints, task frame, gripper."),
     near: Optional[str] = typer.Option(None, help="X,Y,Z: take the cluster nearest this world point (default: the largest cluster)."),
     box_min: str = typer.Option("0.15,-0.6,-0.1", help="Workspace box corner X,Y,Z (world, m)."),
     box_max: str = typer.Option("1.0,0.6,1.2", help="Workspace box corner X,Y,Z (world, m)."),
-    masks: bool = typer.Option(True, help="Use the cameras' object masks where every camera has one (then nothing is segmented)."),
+    masks: UseMasks = True,
     topics: Topics = None,
     info_topics: InfoTopics = None,
     stamp: Stamp = None,
@@ -90,19 +94,19 @@ def grasp(
 
 @app.command()
 def place(
-    frames: Path = typer.Argument(..., help="Recorded frames of the object held in the hand: a frames folder or a ROS 2 bag (as `useek grasp` reads)."),
-    joints: Path = typer.Option(..., help="Joint state file (JSON: joints by name or in URDF order, optional base pose) at which the frames were taken."),
-    model: str = typer.Option(..., help="Shipped model name (see `useek models`) or student run folder."),
-    rule: str = typer.Option(..., help="Task-frame rule (a category of useek/manipulation/frame_rules.yaml)."),
+    frames: Annotated[Path, typer.Argument(help="Recorded frames of the object held in the hand: a frames folder or a ROS 2 bag (as `useek grasp` reads).")],
+    joints: Annotated[Path, typer.Option(help="Joint state file (JSON: joints by name or in URDF order, optional base pose) at which the frames were taken.")],
+    model: ModelName,
+    rule: RuleName,
     demo: Path = typer.Option(..., help="Demo file (JSON: gripper_pose, keypoints, frames or cloud)."),
     target: Path = typer.Option(..., help="The target: a frames folder of the object at the target pose, or a cloud file (world frame)."),
     urdf: Optional[Path] = typer.Option(None, help="The robot's URDF (default: the Franka Panda of pybullet_data)."),
     hand_link: Optional[str] = typer.Option(None, help="The URDF link whose pose is the hand (default: panda_grasptarget)."),
     margin: float = typer.Option(0.01, min=0.0, help="Inflation of the robot's collision shapes in the self-filter (m)."),
-    out: Optional[Path] = typer.Option(None, help="Write the JSON here (default: print it)."),
+    out: JsonOut = None,
     html: Optional[Path] = typer.Option(None, help="Also write an interactive view: held object, keypoints, frames, target, gripper now and at the place."),
     target_near: Optional[str] = typer.Option(None, help="X,Y,Z: a target frames folder's cluster nearest this world point (default: the largest)."),
-    masks: bool = typer.Option(True, help="Use the cameras' object masks where every camera has one."),
+    masks: UseMasks = True,
     topics: Topics = None,
     info_topics: InfoTopics = None,
     stamp: Stamp = None,
