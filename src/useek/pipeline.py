@@ -169,11 +169,13 @@ def labels_stage(
     return labels_dir
 
 
-def _teacher_seed_job(data: Path, category: str, run: Path, k: int, size: str, n_points: int, fit_cfg: FitConfig, name: str) -> str:
+def _teacher_seed_job(
+    data: Path, category: str, run: Path, k: int, size: str, n_points: int, fit_cfg: FitConfig, name: str, console: Console | None = None
+) -> str:
     """One teacher seed as an independent job (:mod:`useek.executors`): its run folder. A fresh
     worker process learns a category read from ``data``'s annotations here."""
     resolve_category(category, data)
-    train_teacher_stage(data, category, run, k, size, n_points, "none", fit_cfg, Console(), name)
+    train_teacher_stage(data, category, run, k, size, n_points, "none", fit_cfg, console or Console(), name)
     return str(run)
 
 
@@ -201,8 +203,7 @@ def teacher_candidates_stage(s: PipelineSettings, k: int, console: Console) -> P
             args = {seed: (s.data, s.category, run_of(seed), k, s.teacher_size, s.teacher_points, replace(s.fit_config("teacher"), seed=seed), name_of(seed)) for seed in batch}
             if s.executor == "local" and s.seed_workers == 1:  # in this process, one after another, with the process's threads (as before jobs existed)
                 for seed in batch:
-                    data, category, run, k_, size, points, fit_cfg, name = args[seed]
-                    train_teacher_stage(data, category, run, k_, size, points, "none", fit_cfg, console, name)
+                    _teacher_seed_job(*args[seed], console=console)
             else:
                 values([Job(f"teacher seed {seed}", _teacher_seed_job, args[seed], threads=s.seed_threads) for seed in batch], pool, "teacher seeds")
             for seed in batch:

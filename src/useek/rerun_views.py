@@ -8,8 +8,8 @@ Entities, in the world frame (metres):
 - ``world/<frame>``: task frames as three arrows (x red, y green, z blue);
 - ``world/<gripper>``: gripper poses as line sketches (fingers, palm, approach);
 - for an episode, on the ``sim_time`` timeline: ``world/hand`` (the hand's pose every
-  ``every`` simulation steps), ``world/hand_path`` (its path so far) and ``stage`` (the
-  episode's current stage, as text).
+  ``every`` simulation steps), ``world/hand_path`` (its path so far, at each stage) and
+  ``stage`` (the episode's current stage, as text).
 """
 
 from __future__ import annotations
@@ -155,17 +155,21 @@ class EpisodeLog:
     def _tick(self, steps: int) -> None:
         if steps % self.every:
             return
-        rr = _rerun()
         self._time(steps)
         T = np.asarray(self._hand(), dtype=np.float64)
         self.path.append(T[:3, 3].astype(np.float32))
         log_gripper(self.rec, "hand", T)
-        self.rec.log("world/hand_path", rr.LineStrips3D([np.asarray(self.path)], colors=[(200, 60, 160)], radii=0.002))
+
+    def _log_path(self) -> None:
+        if self.path:
+            self.rec.log("world/hand_path", _rerun().LineStrips3D([np.asarray(self.path)], colors=[(200, 60, 160)], radii=0.002))
 
     def stage(self, name: str) -> None:
+        """Log the stage's name, and the hand's path up to it (once per stage, not per tick)."""
         rr = _rerun()
         if self._scene is not None:
             self._time(getattr(self._scene, "steps", 0))
+        self._log_path()
         self.rec.log("stage", rr.TextDocument(name))
 
     def close(self) -> None:

@@ -72,10 +72,9 @@ def info_topic_of(topic: str) -> str:
     return topic.rsplit("/", 1)[0] + "/camera_info" if "/" in topic.strip("/") else "/camera_info"
 
 
-def _nearest(messages: list[tuple[int, bytes]], stamp: int | None) -> bytes:
-    if stamp is None:
-        return min(messages, key=lambda m: m[0])[1]
-    return min(messages, key=lambda m: abs(m[0] - stamp))[1]
+def _distance(recorded: int, stamp: int | None) -> int:
+    """How far a message recorded at ``recorded`` is from the wanted ``stamp`` (None: the first)."""
+    return recorded if stamp is None else abs(recorded - stamp)
 
 
 def _matrix(transform) -> np.ndarray:
@@ -147,11 +146,15 @@ def read_ros2_bag(path: str | Path, selection: BagSelection | None = None) -> li
             if info not in by_topic:
                 raise FramesError(f"{where}: no CameraInfo for {topic}: topic {info} is not in the bag (--info-topics names it)")
         wanted = [by_topic[t] for t in {*topics, *infos}] + [c for c in reader.connections if c.msgtype == TF]
-        messages: dict[str, list[tuple[int, bytes]]] = {}
+        nearest: dict[str, tuple[int, bytes]] = {}  # per image and info topic, only the message nearest the stamp is kept
+        tf_messages: list[tuple[int, bytes, str]] = []
         for connection, stamp, raw in reader.messages(connections=wanted):
-            messages.setdefault(connection.topic, []).append((stamp, bytes(raw)))
+            if connection.msgtype == TF:
+                tf_messages.append((stamp, bytes(raw), connection.topic))
+            elif connection.topic not in nearest or _distance(stamp, sel.stamp_ns) < nearest[connection.topic][0]:
+                nearest[connection.topic] = (_distance(stamp, sel.stamp_ns), bytes(raw))
         edges: dict[str, tuple[str, np.ndarray]] = {}
-        tf_messages = sorted((s, r, c.topic) for c in reader.connections if c.msgtype == TF for s, r in messages.get(c.topic, []))
+        tf_messages.sort(key=lambda m: m[0])
         for stamp, raw, topic in tf_messages:  # static first-to-last, then /tf up to the stamp: the latest edge wins
             if topic != "/tf_static" and sel.stamp_ns is not None and stamp > sel.stamp_ns:
                 continue
@@ -159,12 +162,12 @@ def read_ros2_bag(path: str | Path, selection: BagSelection | None = None) -> li
                 edges[t.child_frame_id] = (t.header.frame_id, _matrix(t.transform))
         frames = []
         for topic, info in zip(topics, infos):
-            if not messages.get(topic):
+            if topic not in nearest:
                 raise FramesError(f"{where}: topic {topic} holds no message")
-            if not messages.get(info):
+            if info not in nearest:
                 raise FramesError(f"{where}: no CameraInfo for {topic}: topic {info} holds no message")
-            image = store.deserialize_cdr(_nearest(messages[topic], sel.stamp_ns), IMAGE)
-            cam = store.deserialize_cdr(_nearest(messages[info], sel.stamp_ns), INFO)
+            image = store.deserialize_cdr(nearest[topic][1], IMAGE)
+            cam = store.deserialize_cdr(nearest[info][1], INFO)
             k = np.asarray(cam.k, dtype=np.float64)
             if (cam.width, cam.height) != (image.width, image.height):
                 raise FramesError(f"{where}: {info} is {cam.width}x{cam.height}, the depth image {image.width}x{image.height}")

@@ -43,6 +43,16 @@ def row_kind(label: str) -> tuple[str, str]:
     return (f"{method} ({', '.join(rest)})" if rest else method), kind
 
 
+def grouped_rows(per_method: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """One category's results rows grouped by method (with its perception), then by row kind:
+    ``{"useek": {"": closed loop, "open loop": ..., "teleport": ...}}``."""
+    groups: dict[str, dict[str, Any]] = {}
+    for label, summary in per_method.items():
+        name, kind = row_kind(label)
+        groups.setdefault(name, {})[kind] = summary
+    return groups
+
+
 def headline_table(results: dict[str, Any]) -> list[str]:
     """Markdown lines: per category and method (and perception), grasp / overall success of the
     closed loop, the open loop and the teleport protocol side by side, the paper's beside them,
@@ -53,11 +63,7 @@ def headline_table(results: dict[str, Any]) -> list[str]:
         "|---|---|---|" + "---|" * len(present) + "---|",
     ]
     for category, per_method in results["categories"].items():
-        groups: dict[str, dict[str, Any]] = {}
-        for label, summary in per_method.items():
-            name, kind = row_kind(label)
-            groups.setdefault(name, {})[kind] = summary
-        for name, rows in groups.items():
+        for name, rows in grouped_rows(per_method).items():
             paper = PAPER_SUCCESS.get(name, {}).get(category)
             cells = [f"{rows[k]['grasp_success']:.2f} / {rows[k]['overall_success']:.2f}" if k in rows else "-" for k in present]
             looking = rows.get("", {}).get("mean_reperception_s")
@@ -153,11 +159,7 @@ def failures_table(results: dict[str, Any]) -> list[str]:
         return []
     rows = []
     for category, per_method in results["categories"].items():
-        groups: dict[str, dict[str, Any]] = {}
-        for label, summary in per_method.items():
-            name, kind = row_kind(label)
-            groups.setdefault(name, {})[kind] = summary
-        for name, by_kind in groups.items():
+        for name, by_kind in grouped_rows(per_method).items():
             cells = []
             for stage in (*FAILURE_STAGES, "other"):
                 counts = []
@@ -313,4 +315,4 @@ def run_manipulation_benchmark(
     return results
 
 
-__all__ = ["FAILURE_STAGES", "LOOP_VARIANTS", "PAPER_SUCCESS", "ROW_KINDS", "failures_table", "headline_table", "loop_table", "row_kind", "loop_variants", "manipulation_table", "run_manipulation_benchmark"]
+__all__ = ["FAILURE_STAGES", "LOOP_VARIANTS", "PAPER_SUCCESS", "ROW_KINDS", "failures_table", "grouped_rows", "headline_table", "loop_table", "row_kind", "loop_variants", "manipulation_table", "run_manipulation_benchmark"]

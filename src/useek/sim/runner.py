@@ -65,10 +65,11 @@ def episode_key(cfg: EpisodeConfig) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def finished_records(path: Path, configs: Sequence[EpisodeConfig]) -> dict[int, dict[str, Any]]:
-    """The records of ``path`` (an ``episodes.jsonl``) whose ``episode_key`` is that of one of
-    ``configs``, by episode; a line cut off by a kill, or a record of other settings, is skipped."""
-    wanted = {episode_key(c): c.episode for c in configs}
+def finished_records(path: Path, keys: dict[int, str]) -> dict[int, dict[str, Any]]:
+    """The records of ``path`` (an ``episodes.jsonl``) whose ``episode_key`` is the one ``keys``
+    (episode -> :func:`episode_key`) gives their episode; a line cut off by a kill, or a record of
+    other settings, is skipped."""
+    wanted = {key: episode for episode, key in keys.items()}
     out: dict[int, dict[str, Any]] = {}
     if not Path(path).is_file():
         return out
@@ -247,9 +248,9 @@ def run_episodes(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    kept = finished_records(out / "episodes.jsonl", configs) if resume else {}
-    todo = [c for c in configs if c.episode not in kept]
     keys = {c.episode: episode_key(c) for c in configs}
+    kept = finished_records(out / "episodes.jsonl", keys) if resume else {}
+    todo = [c for c in configs if c.episode not in kept]
     records: list[dict[str, Any]] = list(kept.values())
     start = time.perf_counter()
     pool = executor or LocalExecutor(max(1, workers))
